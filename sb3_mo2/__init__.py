@@ -1,0 +1,54 @@
+"""sb3-mo2: MO2 (Model-Based Offline Options) and HO2 option inference for Stable-Baselines3.
+
+The public API is re-exported here. Heavy submodules (torch networks, MPO) are imported lazily on first
+attribute access so that ``import sb3_mo2`` stays cheap; importing the package registers the transfer
+environments ``sb3_mo2/PointMazeTransfer-v0`` and ``sb3_mo2/AntMazeTransfer-v0`` with gymnasium.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from sb3_mo2.envs.registration import register_envs
+from sb3_mo2.version import __version__
+
+register_envs()
+
+# public name -> module that defines it
+_LAZY_EXPORTS: dict[str, str] = {
+    # data
+    "MazeGraph": "sb3_mo2.data.maze",
+    "WaypointController": "sb3_mo2.data.controllers",
+    "collect_pointmaze_dataset": "sb3_mo2.data.collect",
+    "SequenceDataset": "sb3_mo2.data.sequences",
+    "SnippetBatch": "sb3_mo2.data.sequences",
+    # options
+    "hindsight_option_posterior": "sb3_mo2.options.inference",
+    "PosteriorOutput": "sb3_mo2.options.inference",
+    "OptionPolicy": "sb3_mo2.options.policy",
+    "TransitionModel": "sb3_mo2.options.transition_model",
+    # offline training
+    "OfflineOptionTrainer": "sb3_mo2.offline.trainer",
+    "MO2": "sb3_mo2.offline.trainer",
+    "HO2": "sb3_mo2.offline.trainer",
+    "evaluate_options": "sb3_mo2.offline.metrics",
+    # transfer
+    "OptionEnv": "sb3_mo2.envs.option_env",
+    "MPO": "sb3_mo2.mpo",
+}
+
+__all__ = ["__version__", "register_envs", *_LAZY_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    module_name = _LAZY_EXPORTS.get(name)
+    if module_name is None:
+        raise AttributeError(f"module 'sb3_mo2' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module_name), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -1,0 +1,97 @@
+"""Heading-frame observations for the ant walker.
+
+The ant's 27-dim proprioceptive observation (gymnasium-robotics AntMaze ``obs["observation"]``, MuJoCo Ant v5 with
+``include_cfrc_ext_in_observation=False``) is laid out as::
+
+    [0]      torso z
+    [1:5]    torso orientation quaternion (w, x, y, z), world frame
+    [5:13]   8 joint angles
+    [13:16]  torso linear velocity, world frame (MuJoCo free joint)
+    [16:19]  torso angular velocity, body frame (MuJoCo free joint)
+    [19:27]  8 joint velocities
+
+On a flat floor the ant's dynamics do not depend on its yaw, so the walker observes everything in the ant's
+heading frame: the yaw is removed from the quaternion, the world-frame linear velocity and the commanded walking
+direction are rotated into the heading frame (the angular velocity is already in the body frame). The policy is
+then exactly invariant to rotations about the vertical axis, which makes the directional task easier to learn and
+means a waypoint controller only has to pass the world-frame direction to the next waypoint.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+PROPRIO_DIM = 27
+WALKER_OBS_DIM = PROPRIO_DIM + 2
+
+_QUAT = slice(1, 5)
+_LIN_VEL = slice(13, 16)
+
+
+def yaw_from_quat(quat: np.ndarray) -> np.ndarray:
+    """Yaw (heading) of the torso: the angle of its body x axis projected onto the world xy plane.
+
+    :param quat: quaternions (w, x, y, z), shape [..., 4]
+    :return: yaw angles in radians, shape [...]
+    """
+    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def up_z_from_quat(quat: np.ndarray) -> np.ndarray:
+    """World z component of the torso's body z axis (1 upright, 0 on its side, -1 upside down).
+
+    :param quat: quaternions (w, x, y, z), shape [..., 4]
+    :return: shape [...]
+    """
+    x, y = quat[..., 1], quat[..., 2]
+    return 1.0 - 2.0 * (x * x + y * y)
+
+
+def rotate_xy(vec: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotate the first two components of ``vec`` by ``angle`` (counter-clockwise) about the z axis.
+
+    :param vec: shape [..., k] with k >= 2
+    :param angle: shape [...] (broadcast against ``vec[..., 0]``)
+    :return: a rotated copy, same shape as ``vec``
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.array(vec, dtype=np.float64, copy=True)
+    out[..., 0] = c * vec[..., 0] - s * vec[..., 1]
+    out[..., 1] = s * vec[..., 0] + c * vec[..., 1]
+    return out
+
+
+def heading_frame_observation(proprio: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """The walker's observation: heading-frame proprioception and commanded direction.
+
+    :param proprio: the ant's 27-dim proprioceptive observation (see module docstring), shape [..., 27]
+    :param direction: commanded walking direction in the world xy plane, shape [..., 2] (normalised here)
+    :return: float32 array [..., 29]: canonical proprioception (27) then the unit direction in the heading frame (2)
+    """
+    proprio = np.asarray(proprio, dtype=np.float64)
+    direction = np.asarray(direction, dtype=np.float64)
+    if proprio.shape[-1] != PROPRIO_DIM:
+        raise ValueError(
+            f"proprio must have {PROPRIO_DIM} dims in its last axis (ant obs['observation']), got {proprio.shape}"
+        )
+    if direction.shape[-1] != 2:
+        raise ValueError(f"direction must be an xy vector (last axis 2), got shape {direction.shape}")
+    norm = np.linalg.norm(direction, axis=-1, keepdims=True)
+    if np.any(norm < 1e-8):
+        raise ValueError("direction must be a non-zero xy vector")
+    direction = direction / norm
+
+    quat = proprio[..., _QUAT]
+    yaw = yaw_from_quat(quat)
+    out = proprio.copy()
+    # q_canonical = q_z(-yaw) * q, with q_z(-yaw) = (cos(yaw/2), 0, 0, -sin(yaw/2))
+    cw, sz = np.cos(0.5 * yaw), -np.sin(0.5 * yaw)
+    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    canon = np.stack([cw * w - sz * z, cw * x - sz * y, cw * y + sz * x, cw * z + sz * w], axis=-1)
+    # fix the quaternion's sign (q and -q are the same rotation) so the observation is continuous
+    canon = np.where(canon[..., :1] < 0.0, -canon, canon)
+    out[..., _QUAT] = canon
+    out[..., _LIN_VEL] = rotate_xy(proprio[..., _LIN_VEL], -yaw)
+    local_dir = rotate_xy(direction, -yaw)
+    return np.concatenate([out, local_dir], axis=-1).astype(np.float32)

@@ -1,0 +1,268 @@
+"""Collect D4RL-style Maze2D data into a Minari dataset: goal-to-goal episodes along shortest paths.
+
+Each episode is one trip: it starts where the previous trip ended (the point is not reset), a goal cell is drawn
+uniformly among the other free cells (position jittered inside the cell as gymnasium-robotics does), and the
+:class:`~sb3_mo2.data.controllers.WaypointController` drives the point there. The episode ends with
+``terminated=True`` on arrival (the env's own success test, distance <= 0.45, at a speed of at most
+``arrival_speed``, since D4RL's controller also waited to come to rest at a goal) and the next trip begins from that state
+with a new goal, as in D4RL/Minari's pointmaze datasets. A trip that takes longer than ``max_episode_steps`` is
+truncated and the point is reset to a random cell; the last trip is truncated when the step budget runs out.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+from sb3_mo2.data.controllers import WaypointController
+from sb3_mo2.data.maze import MazeGraph
+from sb3_mo2.envs.registration import make_maze_env
+
+DEFAULT_POINTMAZE_DATASET_ID = "sb3_mo2/pointmaze-large-v0"
+POINTMAZE_ENV_ID = "PointMaze_Large-v3"
+
+# collector name (CLI argument) -> (env id, description); `sb3-mo2 collect <name>`
+ARRIVAL_SPEED = 0.5
+
+SUPPORTED_COLLECTORS: dict[str, str] = {
+    "pointmaze-large": POINTMAZE_ENV_ID,
+}
+
+
+@dataclass
+class _Trip:
+    """Preallocated arrays of one goal-to-goal episode."""
+
+    observation: np.ndarray
+    achieved_goal: np.ndarray
+    desired_goal: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    success: np.ndarray
+    length: int = 0
+
+    @classmethod
+    def empty(cls, capacity: int, obs_dim: int, act_dim: int) -> _Trip:
+        return cls(
+            observation=np.empty((capacity + 1, obs_dim)),
+            achieved_goal=np.empty((capacity + 1, 2)),
+            desired_goal=np.empty((capacity + 1, 2)),
+            actions=np.empty((capacity, act_dim), dtype=np.float32),
+            rewards=np.empty(capacity),
+            success=np.zeros(capacity + 1, dtype=bool),
+        )
+
+    def record_obs(self, i: int, obs: dict[str, np.ndarray]) -> None:
+        self.observation[i] = obs["observation"]
+        self.achieved_goal[i] = obs["achieved_goal"]
+        self.desired_goal[i] = obs["desired_goal"]
+
+    def to_buffer(self, episode_id: int, terminated: bool) -> Any:
+        from minari.data_collector import EpisodeBuffer
+
+        n = self.length
+        terminations = np.zeros(n, dtype=bool)
+        truncations = np.zeros(n, dtype=bool)
+        (terminations if terminated else truncations)[-1] = True
+        return EpisodeBuffer(
+            id=episode_id,
+            observations={
+                "achieved_goal": self.achieved_goal[: n + 1].copy(),
+                "desired_goal": self.desired_goal[: n + 1].copy(),
+                "observation": self.observation[: n + 1].copy(),
+            },
+            actions=self.actions[:n].copy(),
+            rewards=self.rewards[:n].copy(),
+            terminations=terminations,
+            truncations=truncations,
+            infos={"success": self.success[: n + 1].copy()},
+        )
+
+
+def validate_dataset_id(dataset_id: str) -> None:
+    """Raise a clear error for an id Minari cannot store, before any data is collected.
+
+    :param dataset_id: a Minari id, ``(namespace/)name-v(version)``, e.g. ``"sb3_mo2/pointmaze-large-v0"``
+    """
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    try:
+        parse_dataset_id(dataset_id)
+    except (ValueError, TypeError):
+        suggestion = dataset_id if "-v" in dataset_id else f"{dataset_id}-v0"
+        raise ValueError(
+            f"{dataset_id!r} is not a valid Minari dataset id: it must look like (namespace/)name-v<version>, with a "
+            f"namespace of at least two characters, e.g. {DEFAULT_POINTMAZE_DATASET_ID!r} or {suggestion!r}"
+        ) from None
+
+
+def _check_new_dataset_id(dataset_id: str, overwrite: bool) -> None:
+    import minari
+
+    validate_dataset_id(dataset_id)
+    local = minari.list_local_datasets()
+    if dataset_id in local:
+        if not overwrite:
+            raise FileExistsError(
+                f"dataset {dataset_id!r} already exists in {minari.storage.get_dataset_path()}; "
+                "pick another --dataset-id or pass overwrite=True (CLI: --overwrite)"
+            )
+        minari.delete_dataset(dataset_id)
+
+
+def collect_pointmaze_dataset(
+    dataset_id: str = DEFAULT_POINTMAZE_DATASET_ID,
+    n_steps: int = 1_000_000,
+    seed: int = 0,
+    noise: float = 0.5,
+    max_episode_steps: int = 1000,
+    arrival_speed: float = ARRIVAL_SPEED,
+    env_id: str = POINTMAZE_ENV_ID,
+    progress_bar: bool = True,
+    overwrite: bool = False,
+) -> Any:
+    """Collect ``n_steps`` steps of D4RL-style goal-to-goal Maze2D data and write them as a Minari dataset.
+
+    The dataset lands under ``MINARI_DATASETS_PATH`` (Minari's default root when unset) and loads with plain
+    ``minari.load_dataset(dataset_id)``.
+
+    :param dataset_id: Minari id, ``(namespace/)name-v(version)``
+    :param n_steps: number of environment steps (D4RL's Maze2D-large used 4,000,000)
+    :param seed: seeds the env (start position, goal jitter), the goal draws and the action noise
+    :param noise: standard deviation of the Gaussian action noise (D4RL's noisy datasets: 0.5)
+    :param max_episode_steps: a trip still under way after this many steps is truncated and the point reset
+    :param arrival_speed: a trip ends (``terminated``) once the point is within the env's success radius of the goal
+        and no faster than this (m/s)
+    :param env_id: the PointMaze id to collect in
+    :param progress_bar: show a tqdm progress bar
+    :param overwrite: replace an existing local dataset of the same id (otherwise that is an error)
+    :return: the written ``minari.MinariDataset``
+    """
+    import minari
+
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+    if noise < 0:
+        raise ValueError(f"noise must be >= 0, got {noise}")
+    if "PointMaze" not in env_id:
+        raise ValueError(f"collect_pointmaze_dataset drives a point mass; {env_id!r} is not a PointMaze env")
+    _check_new_dataset_id(dataset_id, overwrite)
+
+    env = make_maze_env(env_id, continuing_task=True, reset_target=False, max_episode_steps=max_episode_steps)
+    core = env.unwrapped  # step the core env: the collector handles goals and time limits itself
+    maze = MazeGraph.from_env(env)
+    rng = np.random.default_rng(seed)
+    controller = WaypointController(maze, noise_std=noise, seed=int(rng.integers(2**31)))
+    act_low, act_high = core.action_space.low, core.action_space.high
+    controller.action_low, controller.action_high = float(act_low.min()), float(act_high.max())
+
+    obs, _ = core.reset(seed=seed)
+    trip = _Trip.empty(max_episode_steps, obs["observation"].shape[0], core.action_space.shape[0])
+    buffers: list[Any] = []
+    n_cells = len(maze.free_cells)
+
+    def new_goal(current_obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        here = maze.xy_to_cell(current_obs["achieved_goal"])
+        while True:
+            goal_cell = maze.free_cells[int(rng.integers(n_cells))]
+            if goal_cell != here:
+                break
+        core.goal = core.add_xy_position_noise(maze.cell_to_xy(goal_cell))
+        core.update_target_site_pos()
+        controller.set_goal(core.goal, current_obs["achieved_goal"])
+        return {**current_obs, "desired_goal": core.goal.copy()}
+
+    obs = new_goal(obs)
+    trip.record_obs(0, obs)
+    bar = tqdm(total=n_steps, desc=f"collect {dataset_id}", unit="step", disable=not progress_bar, mininterval=0.5)
+    steps = 0
+    try:
+        while steps < n_steps:
+            xy = obs["observation"]
+            action = controller.act(xy[:2], xy[2:4])
+            obs, reward, _, _, info = core.step(action)
+            i = trip.length
+            trip.actions[i] = action
+            trip.rewards[i] = reward
+            trip.length = i + 1
+            trip.record_obs(i + 1, obs)
+            success = bool(info.get("success", False))
+            trip.success[i + 1] = success
+            steps += 1
+            if steps % 2048 == 0:
+                bar.update(2048)
+            # D4RL's controller declares a goal done only once the point has (almost) stopped there; arriving at
+            # speed would carry the next trip backwards through the neighbouring cell.
+            arrived = success and math.hypot(obs["observation"][2], obs["observation"][3]) <= arrival_speed
+            if arrived or trip.length >= max_episode_steps or steps >= n_steps:
+                buffers.append(trip.to_buffer(len(buffers), terminated=arrived))
+                trip.length = 0
+                if not arrived:
+                    obs, _ = core.reset()
+                obs = new_goal(obs)
+                trip.success[0] = False
+                trip.record_obs(0, obs)
+        bar.update(steps - bar.n)
+    finally:
+        bar.close()
+
+    description = (
+        f"D4RL-style Maze2D-large data: goal-to-goal trips along BFS shortest paths, PD waypoint controller "
+        f"(p=10, d=1), Gaussian action noise {noise}, {n_steps} steps, seed {seed}. Written by sb3-mo2."
+    )
+    from sb3_mo2.version import __version__
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*(author_email|code_permalink).*")
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id=dataset_id,
+            buffer=buffers,
+            env=env,
+            eval_env=env.spec,
+            algorithm_name="sb3_mo2.WaypointController (BFS shortest path, PD)",
+            author="sb3-mo2",
+            description=description,
+            requirements=[f"sb3-mo2=={__version__}", "gymnasium-robotics>=1.4"],
+            data_format="hdf5",
+        )
+    env.close()
+    return dataset
+
+
+def collect(name: str, **kwargs: Any) -> Any:
+    """Dispatch ``sb3-mo2 collect <name>`` to the collector of that environment.
+
+    :param name: one of :data:`SUPPORTED_COLLECTORS`
+    :param kwargs: passed to the collector
+    """
+    if name == "pointmaze-large":
+        return collect_pointmaze_dataset(**kwargs)
+    if name == "antmaze-large-diverse":
+        try:
+            from sb3_mo2.ant.collect import collect_antmaze_dataset  # type: ignore[import-not-found]
+        except ImportError as exc:  # the ant walker ships with its own module
+            raise NotImplementedError(
+                "antmaze-large-diverse collection needs the trained ant walker (sb3_mo2.ant), which is not available"
+            ) from exc
+        return collect_antmaze_dataset(**kwargs)
+    supported = ", ".join(sorted({*SUPPORTED_COLLECTORS, "antmaze-large-diverse"}))
+    raise ValueError(f"no collector for {name!r}; supported: {supported}")
+
+
+def datasets_root() -> str:
+    """Where Minari reads and writes datasets (``MINARI_DATASETS_PATH`` or Minari's default)."""
+    from minari.storage import get_dataset_path
+
+    return os.fspath(get_dataset_path())
+
+
+def make_env_for(dataset_env_id: str, **kwargs: Any) -> gym.Env:
+    """Make the env a dataset was collected in (alias of :func:`~sb3_mo2.envs.registration.make_maze_env`)."""
+    return make_maze_env(dataset_env_id, **kwargs)

@@ -1,0 +1,145 @@
+"""Loading Minari datasets (ours or the official D4RL ones a user has locally) into flat arrays, with clear errors."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sb3_mo2.data.states import STATE_LAYOUTS, layout_for_env_id, state_from_obs
+
+
+class DatasetNotFoundError(FileNotFoundError):
+    """A Minari dataset id that is not in the local dataset root."""
+
+
+def load_minari_dataset(dataset_id: str) -> Any:
+    """``minari.load_dataset`` without downloading, with an error that lists the local datasets and the collect command.
+
+    :param dataset_id: a Minari id such as ``"sb3_mo2/pointmaze-large-v0"`` or ``"D4RL/pointmaze/large-v2"``
+    """
+    import minari
+    from minari.storage import get_dataset_path
+
+    local = sorted(minari.list_local_datasets())
+    if dataset_id not in local:
+        listed = "\n  ".join(local) if local else "(none)"
+        raise DatasetNotFoundError(
+            f"Minari dataset {dataset_id!r} is not in {get_dataset_path()} (set MINARI_DATASETS_PATH to look elsewhere).\n"
+            f"Local datasets:\n  {listed}\n"
+            f"Collect one with:  sb3-mo2 collect pointmaze-large --steps 1000000 --seed 0 --dataset-id {dataset_id}"
+        )
+    return minari.load_dataset(dataset_id)
+
+
+@dataclass
+class FlatEpisodes:
+    """All episodes of a dataset as flat arrays: step ``i`` of episode ``e`` is row ``offsets[e] + i``.
+
+    ``states`` and ``actions`` hold one row per action (the final observation of each episode, which has no action,
+    is dropped).
+    """
+
+    states: np.ndarray  # float32 [N, D]
+    actions: np.ndarray  # float32 [N, A]
+    offsets: np.ndarray  # int64 [E]
+    lengths: np.ndarray  # int64 [E]
+    episode_ids: np.ndarray  # int64 [E], the Minari episode ids
+    env_id: str | None
+    state_layout: str
+
+
+def _env_id_of(dataset: Any) -> str | None:
+    spec = getattr(dataset, "env_spec", None) or getattr(getattr(dataset, "spec", None), "env_spec", None)
+    return None if spec is None else spec.id
+
+
+def _layout_of(dataset: Any, env_id: str | None, state_layout: str | None) -> str:
+    if state_layout is not None:
+        if state_layout not in STATE_LAYOUTS:
+            raise ValueError(f"unknown state layout {state_layout!r}; known: {sorted(STATE_LAYOUTS)}")
+        return state_layout
+    if env_id is not None:
+        return layout_for_env_id(env_id)
+    obs_dim = dataset.observation_space["observation"].shape[0]
+    guesses = {"point": 4, "ant": 27}
+    for layout, dim in guesses.items():
+        if obs_dim == dim:
+            return layout
+    raise ValueError(f"dataset {dataset.id!r} names no env and has a {obs_dim}-dim observation: pass state_layout")
+
+
+def _check_finite(episode_id: int, dataset_id: str, **arrays: np.ndarray) -> None:
+    for name, arr in arrays.items():
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            step = int(np.argwhere(bad)[0][0])
+            raise ValueError(
+                f"dataset {dataset_id!r}: episode {episode_id} has NaN or inf in {name} (first at step {step}); "
+                "remove or repair that episode"
+            )
+
+
+def _raw_episodes(dataset: Any) -> Any:
+    """Yield (id, observation dict, actions) per episode, reading HDF5 directly where possible (much faster)."""
+    storage = dataset.storage
+    path = getattr(storage, "_file_path", None)
+    if type(storage).__name__ == "HDF5Storage" and path is not None and not isinstance(dataset.action_space, dict):
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            for episode_id in dataset.episode_indices:
+                group = f[f"episode_{int(episode_id)}"]
+                obs_group = group["observations"]
+                obs = {k: obs_group[k][()] for k in ("observation", "achieved_goal", "desired_goal") if k in obs_group}
+                yield int(episode_id), obs, group["actions"][()]
+        return
+    for episode in dataset.iterate_episodes():
+        yield int(episode.id), episode.observations, episode.actions
+
+
+def flatten_episodes(dataset: Any, state_layout: str | None = None, progress_bar: bool = False) -> FlatEpisodes:
+    """Read every episode of a Minari dataset into flat state/action arrays (DESIGN.md state, never the goal).
+
+    :param dataset: a ``minari.MinariDataset``
+    :param state_layout: ``"point"`` or ``"ant"``; inferred from the dataset's env id when omitted
+    :param progress_bar: show a progress bar while reading
+    """
+    from tqdm.auto import tqdm
+
+    env_id = _env_id_of(dataset)
+    layout = _layout_of(dataset, env_id, state_layout)
+    states, actions, lengths, ids = [], [], [], []
+    for episode_id, obs, act in tqdm(
+        _raw_episodes(dataset), total=dataset.total_episodes, desc=f"load {dataset.id}", disable=not progress_bar
+    ):
+        act = np.asarray(act, dtype=np.float32)
+        if act.ndim == 1:
+            act = act[:, None]
+        n = act.shape[0]
+        if n == 0:
+            continue
+        s = state_from_obs(obs, layout)
+        if s.shape[0] != n + 1:
+            raise ValueError(
+                f"dataset {dataset.id!r}: episode {episode_id} has {s.shape[0]} observations for {n} actions (expected n + 1)"
+            )
+        _check_finite(episode_id, dataset.id, states=s[:n], actions=act)
+        states.append(s[:n])
+        actions.append(act)
+        lengths.append(n)
+        ids.append(episode_id)
+    if not lengths:
+        raise ValueError(f"dataset {dataset.id!r} has no non-empty episodes")
+    lengths_arr = np.asarray(lengths, dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths_arr)[:-1]]).astype(np.int64)
+    return FlatEpisodes(
+        states=np.concatenate(states).astype(np.float32, copy=False),
+        actions=np.concatenate(actions).astype(np.float32, copy=False),
+        offsets=offsets,
+        lengths=lengths_arr,
+        episode_ids=np.asarray(ids, dtype=np.int64),
+        env_id=env_id,
+        state_layout=layout,
+    )

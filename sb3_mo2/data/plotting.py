@@ -1,0 +1,102 @@
+"""Pictures over the maze: walls, junction cells and trajectories (matplotlib, headless)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_mo2.data.maze import MazeGraph
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def draw_maze(ax: Any, maze: MazeGraph, show_junctions: bool = True) -> None:
+    """Draw the maze's walls (dark) and, optionally, its junction cells (shaded) on a matplotlib axis.
+
+    :param ax: a matplotlib axis
+    :param maze: the maze graph
+    :param show_junctions: shade the junction cells (free cells with three or more free neighbours)
+    """
+    from matplotlib.patches import Rectangle
+
+    h = maze.cell_size / 2
+    for r in range(maze.height):
+        for c in range(maze.width):
+            x, y = maze.cell_to_xy((r, c))
+            if not maze.free_mask[r, c]:
+                ax.add_patch(Rectangle((x - h, y - h), 2 * h, 2 * h, color="0.25", zorder=0))
+            elif show_junctions and maze.is_junction((r, c)):
+                ax.add_patch(Rectangle((x - h, y - h), 2 * h, 2 * h, color="#f3e3a8", zorder=0))
+    ax.set_xlim(-maze.x_map_center, maze.width * maze.cell_size - maze.x_map_center)
+    ax.set_ylim(maze.y_map_center - maze.height * maze.cell_size, maze.y_map_center)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def plot_trajectories(
+    maze: MazeGraph,
+    trajectories: Sequence[np.ndarray],
+    path: str | Path,
+    title: str = "",
+    goals: Sequence[np.ndarray] | None = None,
+) -> Path:
+    """Save a picture of xy trajectories over the maze.
+
+    :param maze: the maze graph
+    :param trajectories: arrays ``[n, 2]`` of xy positions, one per episode
+    :param path: where to save the picture (PNG)
+    :param title: figure title
+    :param goals: optional goal positions, one per trajectory, drawn as stars
+    :return: the saved path
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    draw_maze(ax, maze)
+    cmap = plt.get_cmap("viridis")
+    for i, xy in enumerate(trajectories):
+        colour = cmap(i / max(len(trajectories) - 1, 1))
+        ax.plot(xy[:, 0], xy[:, 1], lw=0.8, alpha=0.7, color=colour)
+        if goals is not None:
+            ax.plot(*goals[i], marker="*", ms=9, color=colour, mec="k", mew=0.5)
+    ax.set_title(title)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_dataset(dataset: Any, path: str | Path, max_episodes: int = 40) -> Path:
+    """Save a picture of a maze dataset's first episodes over its maze (goal-to-goal trips, goals as stars).
+
+    :param dataset: a ``minari.MinariDataset`` of a maze env, or its id
+    :param path: where to save the picture (PNG)
+    :param max_episodes: how many episodes to draw
+    """
+    from sb3_mo2.data.datasets import load_minari_dataset
+
+    if isinstance(dataset, str):
+        dataset = load_minari_dataset(dataset)
+    env_id = dataset.spec.env_spec.id if dataset.spec.env_spec is not None else "PointMaze_Large-v3"
+    maze = MazeGraph.from_env_id(env_id)
+    xys, goals = [], []
+    for episode in dataset.iterate_episodes(dataset.episode_indices[:max_episodes]):
+        xys.append(np.asarray(episode.observations["achieved_goal"]))
+        goals.append(np.asarray(episode.observations["desired_goal"][0]))
+    steps = dataset.total_steps
+    return plot_trajectories(maze, xys, path, title=f"{dataset.id}: {len(xys)} of {dataset.total_episodes} episodes, "
+                             f"{steps} steps", goals=goals)
+

@@ -1,0 +1,207 @@
+"""Uniform sampling of fixed-length snippets from a Minari dataset, as batches of torch tensors.
+
+Snippets never cross episode boundaries. Episodes shorter than ``seq_len`` yield no snippet: HO2/MO2 need every
+snippet to have the same length (the posterior runs over a full [B, T] batch), and padding would put steps with no data
+into the recursion. How many steps that leaves out is reported as :attr:`SequenceDataset.dropped_fraction` and warned
+about when above 10 %. The train/validation split is by episode, among the episodes long enough to sample from.
+
+Memory: states and actions are stored once as flat float32 arrays (a 4M-step Maze2D dataset is about 100 MB); a batch
+is gathered by index, never copied per snippet ahead of time.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+
+from sb3_mo2.data.datasets import flatten_episodes, load_minari_dataset
+
+
+class SnippetBatch(NamedTuple):
+    """A batch of B snippets of T steps.
+
+    :param states: float32 [B, T, D] option states (DESIGN.md; never the goal)
+    :param actions: float32 [B, T, A] dataset actions
+    :param episode_start: bool [B], the snippet starts at its episode's first step
+    :param episode_index: int64 [B], position of the snippet's episode in the dataset (``SequenceDataset.episode_ids``)
+    :param start_step: int64 [B], the snippet's first step within its episode
+    """
+
+    states: torch.Tensor
+    actions: torch.Tensor
+    episode_start: torch.Tensor
+    episode_index: torch.Tensor
+    start_step: torch.Tensor
+
+    def to(self, device: torch.device | str) -> SnippetBatch:
+        """The same batch on another device."""
+        return SnippetBatch(*(t.to(device) for t in self))
+
+
+class SequenceDataset:
+    """Samples B x T snippets of (state, action) from any Minari dataset of a maze env.
+
+    :param dataset: a Minari dataset id (loaded from ``MINARI_DATASETS_PATH``) or a ``minari.MinariDataset``
+    :param seq_len: snippet length T (paper: 100)
+    :param val_fraction: share of the (long enough) episodes held out for validation; at least one when there are two or more
+    :param seed: seeds the split and the sampling
+    :param state_layout: ``"point"`` or ``"ant"``; inferred from the dataset's env id when omitted
+    :param progress_bar: show a progress bar while reading the dataset
+    """
+
+    def __init__(
+        self,
+        dataset: str | Any,
+        seq_len: int = 100,
+        val_fraction: float = 0.05,
+        seed: int = 0,
+        state_layout: str | None = None,
+        progress_bar: bool = False,
+    ) -> None:
+        if int(seq_len) < 1:
+            raise ValueError(f"seq_len must be >= 1, got {seq_len}")
+        if not 0.0 <= val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+        self.minari_dataset = load_minari_dataset(dataset) if isinstance(dataset, str) else dataset
+        self.dataset_id: str = self.minari_dataset.id
+        self.seq_len = int(seq_len)
+        self.seed = int(seed)
+        flat = flatten_episodes(self.minari_dataset, state_layout=state_layout, progress_bar=progress_bar)
+        self._flat = flat
+        self.env_id: str | None = flat.env_id
+        self.state_layout: str = flat.state_layout
+        self.episode_ids = flat.episode_ids
+        self._states = torch.from_numpy(flat.states)
+        self._actions = torch.from_numpy(flat.actions)
+
+        long_enough = np.flatnonzero(flat.lengths >= self.seq_len)
+        if long_enough.size == 0:
+            raise ValueError(
+                f"seq_len={self.seq_len} is longer than every episode of {self.dataset_id!r} "
+                f"(longest: {int(flat.lengths.max())} steps); use seq_len <= {int(flat.lengths.max())}"
+            )
+        self.dropped_fraction = 1.0 - float(flat.lengths[long_enough].sum()) / float(flat.lengths.sum())
+        if self.dropped_fraction > 0.10:
+            warnings.warn(
+                f"{self.dropped_fraction:.1%} of the steps of {self.dataset_id!r} lie in episodes shorter than "
+                f"seq_len={self.seq_len} and are never sampled",
+                stacklevel=2,
+            )
+
+        split_rng = np.random.default_rng(self.seed)
+        order = split_rng.permutation(long_enough)
+        n_val = int(round(val_fraction * order.size))
+        if val_fraction > 0 and order.size >= 2:
+            n_val = min(max(n_val, 1), order.size - 1)
+        self.val_episodes = np.sort(order[:n_val])
+        self.train_episodes = np.sort(order[n_val:])
+        self._starts = {"train": self._valid_starts(self.train_episodes), "val": self._valid_starts(self.val_episodes)}
+        self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, 1]))
+
+        in_train = np.repeat(np.isin(np.arange(flat.lengths.size), self.train_episodes), flat.lengths)
+        train_states = flat.states[in_train].astype(np.float64)
+        self.state_mean = train_states.mean(axis=0).astype(np.float32)
+        self.state_std = (train_states.std(axis=0) + 1e-6).astype(np.float32)
+        space = self.minari_dataset.action_space
+        self.action_low = np.asarray(space.low, dtype=np.float32)
+        self.action_high = np.asarray(space.high, dtype=np.float32)
+
+    def _valid_starts(self, episodes: np.ndarray) -> np.ndarray:
+        """Flat row indices at which a full snippet of ``seq_len`` steps fits inside one episode."""
+        if episodes.size == 0:
+            return np.empty(0, dtype=np.int64)
+        parts = [
+            np.arange(self._flat.offsets[e], self._flat.offsets[e] + self._flat.lengths[e] - self.seq_len + 1)
+            for e in episodes
+        ]
+        return np.concatenate(parts).astype(np.int64)
+
+    # ------------------------------------------------------------------------------------------------ info
+    @property
+    def state_dim(self) -> int:
+        """Dimension of the option state."""
+        return int(self._states.shape[1])
+
+    @property
+    def action_dim(self) -> int:
+        """Dimension of the action."""
+        return int(self._actions.shape[1])
+
+    @property
+    def total_steps(self) -> int:
+        """Steps (state-action pairs) in the dataset."""
+        return int(self._states.shape[0])
+
+    @property
+    def num_episodes(self) -> int:
+        """Non-empty episodes in the dataset."""
+        return int(self._flat.lengths.size)
+
+    def num_snippets(self, split: str = "train") -> int:
+        """Number of distinct snippet start positions in a split."""
+        return int(self._split_starts(split).size)
+
+    def _split_starts(self, split: str) -> np.ndarray:
+        if split not in self._starts:
+            raise ValueError(f"split must be 'train' or 'val', got {split!r}")
+        starts = self._starts[split]
+        if starts.size == 0:
+            raise ValueError(f"the {split!r} split of {self.dataset_id!r} is empty (val_fraction=0, or too few episodes)")
+        return starts
+
+    def episode(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """States and actions of the dataset's ``index``-th episode (as in :attr:`episode_ids`)."""
+        o, n = int(self._flat.offsets[index]), int(self._flat.lengths[index])
+        return self._flat.states[o : o + n], self._flat.actions[o : o + n]
+
+    # -------------------------------------------------------------------------------------------- sampling
+    def sample(self, batch_size: int, split: str = "train", generator: np.random.Generator | None = None) -> SnippetBatch:
+        """B snippets drawn uniformly over the valid start positions of a split (with replacement).
+
+        :param batch_size: number of snippets B
+        :param split: ``"train"`` or ``"val"``
+        :param generator: a numpy generator to draw with (default: the dataset's own, seeded by ``seed``)
+        """
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        starts = self._split_starts(split)
+        rng = self.rng if generator is None else generator
+        rows = starts[rng.integers(starts.size, size=batch_size)]
+        return self._gather(rows)
+
+    def _gather(self, rows: np.ndarray) -> SnippetBatch:
+        index = torch.from_numpy(rows)[:, None] + torch.arange(self.seq_len)
+        episode = np.searchsorted(self._flat.offsets, rows, side="right") - 1
+        start_step = rows - self._flat.offsets[episode]
+        return SnippetBatch(
+            states=self._states[index],
+            actions=self._actions[index],
+            episode_start=torch.from_numpy(start_step == 0),
+            episode_index=torch.from_numpy(episode.astype(np.int64)),
+            start_step=torch.from_numpy(start_step.astype(np.int64)),
+        )
+
+    def validation_batches(self, batch_size: int, n_batches: int, seed: int = 0) -> list[SnippetBatch]:
+        """A fixed list of validation batches (the same for the same seed), for comparable metrics across runs."""
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 2, seed]))
+        return [self.sample(batch_size, "val", generator=rng) for _ in range(n_batches)]
+
+    # ---------------------------------------------------------------------------------- reproducibility
+    def get_rng_state(self) -> dict[str, Any]:
+        """State of the sampling generator (for checkpoints)."""
+        return self.rng.bit_generator.state
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        """Restore the sampling generator from :meth:`get_rng_state`."""
+        self.rng.bit_generator.state = state
+
+    def __repr__(self) -> str:
+        return (
+            f"SequenceDataset({self.dataset_id!r}, env={self.env_id}, layout={self.state_layout}, steps={self.total_steps}, "
+            f"episodes={self.num_episodes}, seq_len={self.seq_len}, train/val episodes="
+            f"{self.train_episodes.size}/{self.val_episodes.size})"
+        )
+

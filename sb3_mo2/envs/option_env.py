@@ -1,0 +1,273 @@
+"""``OptionEnv``: run frozen options call-and-return so that an agent acts at the option level (the semi-MDP).
+
+The wrapper turns an environment with primitive actions into one whose action is an option index. One
+``step(o)`` executes option ``o`` until it terminates (paper section 3.3, appendix B.2 "Semi-MDP learning"):
+
+    repeat { a = act(s, o); env.step(a); G += gamma^k r; k += 1; s = state(obs) }
+    until the inner episode terminates or truncates, or a termination drawn with probability
+    termination_prob(s, o) at the new state fires, or k reaches max_option_steps.
+
+and returns ``(s, G, terminated, truncated, info)`` with ``info["option_duration"] = k`` and
+``info["discount"] = gamma^k``, which is what a semi-MDP TD(0) target ``G + gamma^k V(s')`` needs.
+With ``record_transitions=True`` it also returns the per-timestep transitions of the execution and the
+termination probabilities beta(s_{t+1}, o) along the way, which MDP (intra-option) value learning needs.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Protocol, SupportsFloat, runtime_checkable
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+
+#: Default cap on the primitive steps of one option execution. The options are trained offline on snippets
+#: of 100 steps (paper appendix B.1), so 100 is the longest duration the offline objective has ever scored;
+#: the cap also guarantees the controller a decision at least every 100 steps when beta is close to 0.
+DEFAULT_MAX_OPTION_STEPS = 100
+
+_REQUIRED_METHODS = ("state", "act", "termination_prob")
+
+
+@runtime_checkable
+class OptionSet(Protocol):
+    """What ``OptionEnv`` needs from a set of options (DESIGN.md, "OptionEnv: the public contract").
+
+    Trained options (``sb3_mo2.options.policy.OptionPolicy``) implement it, and so can a hand-written double.
+    An object may also define ``seed(seed: int)``: ``OptionEnv.reset(seed=...)`` then calls it so that the
+    sampling inside ``act`` is reproducible too.
+    """
+
+    num_options: int
+    observation_space: spaces.Box
+
+    def state(self, obs: Any) -> np.ndarray: ...
+
+    def act(self, state: np.ndarray, option: int, deterministic: bool = False) -> np.ndarray: ...
+
+    def termination_prob(self, state: np.ndarray, option: int) -> float: ...
+
+
+def _load_options(path: str | os.PathLike[str]) -> Any:
+    from sb3_mo2.options.policy import OptionPolicy
+
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"OptionEnv: options file {os.fspath(path)!r} does not exist")
+    return OptionPolicy.load(path)
+
+
+class OptionEnv(gym.Wrapper):
+    """Act with options instead of primitive actions: ``action_space = Discrete(num_options)``.
+
+    :param env: the environment with primitive actions (wrap it in ``Monitor`` *before* this wrapper to log
+        undiscounted per-timestep episode returns: Monitor's ``info["episode"]`` is passed through).
+    :param options: an object with ``num_options``, ``observation_space``, ``state(obs)``,
+        ``act(state, option, deterministic=False)`` and ``termination_prob(state, option)``, or the path of an
+        options file saved by ``OptionPolicy.save`` (loaded with ``OptionPolicy.load``).
+    :param gamma: discount used inside an option: the option reward is ``G = sum_i gamma^i r_i`` and
+        ``info["discount"] = gamma^k``. Use the same value as the learning algorithm.
+    :param max_option_steps: at most this many primitive steps per option execution
+        (default ``DEFAULT_MAX_OPTION_STEPS`` = 100, the offline snippet length).
+    :param deterministic_actions: passed to ``options.act`` as ``deterministic``.
+    :param record_transitions: if True, ``info["primitive_transitions"]`` holds the per-timestep execution:
+        ``states`` [k+1, D] (s_t, ..., s_{t+k}), ``actions`` [k, A], ``rewards`` [k] and ``betas`` [k] with
+        ``betas[i] = beta(s_{t+i+1}, o)``, the termination probability at each state reached (also at the last
+        one, where a truncated episode still bootstraps). Off by default (it costs one extra
+        ``termination_prob`` call at episode ends and the copies). MPO with ``value_learning="mdp"`` turns it on.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        options: Any,
+        gamma: float = 0.99,
+        max_option_steps: int = DEFAULT_MAX_OPTION_STEPS,
+        deterministic_actions: bool = False,
+        record_transitions: bool = False,
+    ) -> None:
+        super().__init__(env)
+        if isinstance(options, (str, os.PathLike)):
+            options = _load_options(options)
+        self._check_options(options)
+        if not 0.0 < float(gamma) <= 1.0:
+            raise ValueError(f"OptionEnv: gamma must be in (0, 1], got {gamma}")
+        if isinstance(max_option_steps, bool) or not isinstance(max_option_steps, (int, np.integer)) or max_option_steps < 1:
+            raise ValueError(f"OptionEnv: max_option_steps must be an int >= 1, got {max_option_steps!r}")
+
+        self.options = options
+        self.gamma = float(gamma)
+        self.max_option_steps = int(max_option_steps)
+        self.deterministic_actions = bool(deterministic_actions)
+        self.record_transitions = bool(record_transitions)
+        self.num_options = int(options.num_options)
+
+        self.action_space = spaces.Discrete(self.num_options)
+        self.observation_space = options.observation_space
+        self._state_dtype = self.observation_space.dtype
+        self._check_state_fits(env)
+
+        # The wrapper's own generator (gym.Wrapper.np_random would forward to the inner env's).
+        self._option_np_random: np.random.Generator | None = None
+        self._option_np_random_seed: int | None = None
+        self._state: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ validation
+
+    @staticmethod
+    def _check_options(options: Any) -> None:
+        missing = [name for name in ("num_options", "observation_space") if not hasattr(options, name)]
+        missing += [name for name in _REQUIRED_METHODS if not callable(getattr(options, name, None))]
+        if missing:
+            raise TypeError(
+                f"OptionEnv: options object {type(options).__name__} lacks {', '.join(missing)}; it needs num_options, "
+                "observation_space, state(obs), act(state, option, deterministic=False), termination_prob(state, option)"
+            )
+        n = options.num_options
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"OptionEnv: options.num_options must be an int >= 1, got {n!r}")
+        if not isinstance(options.observation_space, spaces.Box):
+            raise TypeError(
+                f"OptionEnv: options.observation_space must be a gymnasium.spaces.Box, got {options.observation_space!r}"
+            )
+
+    def _check_state_fits(self, env: gym.Env) -> None:
+        check_env = getattr(self.options, "check_env", None)
+        if callable(check_env):
+            check_env(env)
+        sample_obs = env.observation_space.sample()
+        try:
+            state = np.asarray(self.options.state(sample_obs))
+        except Exception as error:  # the options cannot read this env's observations at all
+            raise ValueError(
+                f"OptionEnv: options.state(obs) fails on an observation of this env "
+                f"(observation_space={env.observation_space}): {error!r}"
+            ) from error
+        expected = self.observation_space.shape
+        if state.shape != expected:
+            raise ValueError(
+                f"OptionEnv: the options do not fit this env: options.state(env obs) has shape {state.shape} but "
+                f"options.observation_space has shape {expected} (env observation_space={env.observation_space})"
+            )
+
+    def _option_index(self, action: Any) -> int:
+        if isinstance(action, np.ndarray) and action.size == 1 and np.issubdtype(action.dtype, np.integer):
+            action = action.reshape(()).item()
+        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+            raise TypeError(
+                f"OptionEnv.step expects an integer option index in [0, {self.num_options}), got {action!r} "
+                f"of type {type(action).__name__}"
+            )
+        option = int(action)
+        if not 0 <= option < self.num_options:
+            raise ValueError(f"OptionEnv.step: option {option} is out of range [0, {self.num_options})")
+        return option
+
+    # ------------------------------------------------------------------ randomness
+
+    @property
+    def np_random(self) -> np.random.Generator:  # type: ignore[override]
+        """The wrapper's own generator for termination draws (seeded by ``reset(seed=...)``)."""
+        if self._option_np_random is None:
+            self._option_np_random, self._option_np_random_seed = seeding.np_random()
+        return self._option_np_random
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._option_np_random = value
+        self._option_np_random_seed = -1
+
+    @property
+    def np_random_seed(self) -> int:  # type: ignore[override]
+        """The seed of the wrapper's own generator (-1 if it was set directly)."""
+        if self._option_np_random_seed is None:
+            self._option_np_random, self._option_np_random_seed = seeding.np_random()
+        return self._option_np_random_seed
+
+    # ------------------------------------------------------------------ gym API
+
+    def _to_state(self, obs: Any) -> np.ndarray:
+        # Always a fresh array: the inner env may reuse its observation buffer.
+        return np.array(self.options.state(obs), dtype=self._state_dtype)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the inner env; with ``seed``, also seed the wrapper's generator (and ``options.seed`` if defined).
+
+        :param seed: seed for the inner env, the wrapper's ``np_random`` and, if it has ``seed()``, the options
+        :param options: the inner env's reset options (a gymnasium reset argument, not the option set)
+        :return: the option state of the first observation and the inner env's info
+        """
+        if seed is not None:
+            self._option_np_random, self._option_np_random_seed = seeding.np_random(seed)
+            seed_options = getattr(self.options, "seed", None)
+            if callable(seed_options):
+                seed_options(seed)
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._state = self._to_state(obs)
+        return self._state.copy(), info
+
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Execute one option until it terminates (see the module docstring).
+
+        :param action: the option index, an int in ``[0, num_options)``
+        :return: (state, G, terminated, truncated, info) with ``info["option_duration"]``, ``info["discount"]``,
+            ``info["option_terminated"]`` (the termination draw fired) and the last inner info's keys
+        """
+        option = self._option_index(action)
+        if self._state is None:
+            raise gym.error.ResetNeeded("OptionEnv: call reset() before step()")
+        state = self._state
+        options = self.options
+        act, termination_prob, to_state = options.act, options.termination_prob, self._to_state
+        env_step = self.env.step
+        rng = self.np_random
+        gamma, max_steps, deterministic = self.gamma, self.max_option_steps, self.deterministic_actions
+        record = self.record_transitions
+        if record:
+            states, actions, rewards, betas = [state], [], [], []
+
+        option_return = 0.0
+        k = 0
+        fired = False
+        while True:
+            primitive_action = act(state, option, deterministic=deterministic)
+            obs, reward, terminated, truncated, info = env_step(primitive_action)
+            option_return += gamma**k * float(reward)
+            k += 1
+            state = to_state(obs)
+            ended = terminated or truncated
+            if record:
+                beta = float(termination_prob(state, option))
+                states.append(state)
+                actions.append(np.array(primitive_action, copy=True))
+                rewards.append(float(reward))
+                betas.append(beta)
+            if ended or k >= max_steps:
+                break
+            if not record:
+                beta = float(termination_prob(state, option))
+            if rng.random() < beta:
+                fired = True
+                break
+
+        self._state = state
+        info = dict(info)
+        info["option_duration"] = k
+        info["discount"] = gamma**k
+        info["option_terminated"] = fired
+        if record:
+            info["primitive_transitions"] = {
+                "states": np.stack(states),
+                "actions": np.stack(actions),
+                "rewards": np.asarray(rewards, dtype=np.float32),
+                "betas": np.asarray(betas, dtype=np.float32),
+            }
+        return state.copy(), option_return, bool(terminated), bool(truncated), info
+
+    def set_record_transitions(self, enabled: bool = True) -> None:
+        """Turn ``info["primitive_transitions"]`` on or off (callable through ``VecEnv.env_method``).
+
+        :param enabled: record the per-timestep transitions of each option execution
+        """
+        self.record_transitions = bool(enabled)

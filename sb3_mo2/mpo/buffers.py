@@ -1,0 +1,248 @@
+"""Replay buffers that store per-sample discounts (semi-MDP) or per-timestep option transitions (MDP).
+
+``value_learning="smdp"``: one row per option execution (s_t, o_t, G_t, s_{t+k}) with discount gamma^k read from
+``OptionEnv``'s ``info["discount"]`` (``gamma`` when the info has none, so plain environments work too).
+
+``value_learning="mdp"``: one row per primitive timestep (s_t, o_t, r_t, s_{t+1}) of each option execution,
+read from ``info["primitive_transitions"]``, with discount gamma and the termination probability
+beta(s_{t+1}, o_t) needed by the intra-option target
+r_t + gamma [(1 - beta) Q(s_{t+1}, o_t) + beta V(s_{t+1})] (paper appendix B.2, "MDP learning").
+
+Samples carry ``discounts`` (like SB3's n-step buffer) and ``betas``; ``betas = 1`` turns the intra-option
+target into the plain TD(0) target r + discount V(s').
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.type_aliases import TensorDict
+from stable_baselines3.common.vec_env import VecNormalize
+
+VALUE_LEARNING_MODES = ("smdp", "mdp")
+
+
+class OptionReplayBufferSamples(NamedTuple):
+    """``ReplayBufferSamples`` plus ``betas`` (the field order of SB3's first six fields is kept)."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor
+    betas: th.Tensor
+
+
+class OptionDictReplayBufferSamples(NamedTuple):
+    """``DictReplayBufferSamples`` plus ``betas``."""
+
+    observations: TensorDict
+    actions: th.Tensor
+    next_observations: TensorDict
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor
+    betas: th.Tensor
+
+
+def _check_mode(value_learning: str) -> str:
+    if value_learning not in VALUE_LEARNING_MODES:
+        raise ValueError(f"value_learning must be one of {VALUE_LEARNING_MODES}, got {value_learning!r}")
+    return value_learning
+
+
+def _info_discounts(infos: list[dict[str, Any]], gamma: float) -> np.ndarray:
+    return np.array([info.get("discount", gamma) for info in infos], dtype=np.float32)
+
+
+class OptionReplayBuffer(ReplayBuffer):
+    """Replay buffer for Box observations with per-sample discounts and termination probabilities.
+
+    :param buffer_size: max number of stored transitions (primitive transitions in ``"mdp"`` mode)
+    :param observation_space: observation space
+    :param action_space: action space
+    :param device: PyTorch device
+    :param n_envs: number of parallel environments
+    :param optimize_memory_usage: not supported (must be False)
+    :param handle_timeout_termination: bootstrap through time-limit truncations
+    :param gamma: per-step discount; used when an info has no ``"discount"`` and for primitive transitions
+    :param value_learning: ``"smdp"`` (one row per option step) or ``"mdp"`` (one row per primitive step)
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        gamma: float = 0.99,
+        value_learning: str = "smdp",
+    ) -> None:
+        if optimize_memory_usage:
+            raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
+        self.value_learning = _check_mode(value_learning)
+        self.gamma = float(gamma)
+        self.num_source_envs = n_envs
+        # In "mdp" mode each option step adds a variable number of rows per env, so rows are stored flat.
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=1 if self.value_learning == "mdp" else n_envs,
+            optimize_memory_usage=False,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        self.discounts = np.full((self.buffer_size, self.n_envs), self.gamma, dtype=np.float32)
+        self.betas = np.ones((self.buffer_size, self.n_envs), dtype=np.float32)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Store one (vectorised) env step: one row per env (``"smdp"``) or one row per primitive step (``"mdp"``)."""
+        if self.value_learning == "mdp":
+            self._add_primitive(action, done, infos)
+            return
+        pos = self.pos
+        super().add(obs, next_obs, action, reward, done, infos)
+        self.discounts[pos] = _info_discounts(infos, self.gamma)
+        self.betas[pos] = 1.0
+
+    def _add_primitive(self, action: np.ndarray, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        action = np.asarray(action).reshape((self.num_source_envs, self.action_dim))
+        for env_idx, info in enumerate(infos):
+            transitions = info.get("primitive_transitions")
+            if transitions is None:
+                raise KeyError(
+                    "value_learning='mdp' needs info['primitive_transitions'] from OptionEnv(record_transitions=True)"
+                )
+            states = transitions["states"]
+            k = len(transitions["rewards"])
+            if states.shape[1:] != self.obs_shape:
+                raise ValueError(
+                    f"primitive_transitions states have shape {states.shape[1:]} but the observations have shape "
+                    f"{self.obs_shape}: MDP value learning needs the agent to observe OptionEnv's option states unchanged"
+                )
+            rows = (self.pos + np.arange(k)) % self.buffer_size
+            self.observations[rows, 0] = states[:-1]
+            self.next_observations[rows, 0] = states[1:]
+            self.actions[rows, 0] = action[env_idx]
+            self.rewards[rows, 0] = transitions["rewards"]
+            self.discounts[rows, 0] = self.gamma
+            self.betas[rows, 0] = transitions["betas"]
+            self.dones[rows, 0] = 0.0
+            self.timeouts[rows, 0] = 0.0
+            self.dones[rows[-1], 0] = float(done[env_idx])
+            if self.handle_timeout_termination:
+                self.timeouts[rows[-1], 0] = float(info.get("TimeLimit.truncated", False))
+            if self.pos + k >= self.buffer_size:
+                self.full = True
+            self.pos = int((self.pos + k) % self.buffer_size)
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> OptionReplayBufferSamples:
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
+            self.actions[batch_inds, env_indices, :],
+            self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env),
+            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+            self.discounts[batch_inds, env_indices].reshape(-1, 1),
+            self.betas[batch_inds, env_indices].reshape(-1, 1),
+        )
+        return OptionReplayBufferSamples(*tuple(map(self.to_torch, data)))
+
+
+class OptionDictReplayBuffer(DictReplayBuffer):
+    """Dict-observation replay buffer with per-sample discounts (``"smdp"`` only: OptionEnv states are Boxes).
+
+    :param buffer_size: max number of stored transitions
+    :param observation_space: Dict observation space
+    :param action_space: action space
+    :param device: PyTorch device
+    :param n_envs: number of parallel environments
+    :param optimize_memory_usage: not supported (must be False)
+    :param handle_timeout_termination: bootstrap through time-limit truncations
+    :param gamma: discount used when an info has no ``"discount"``
+    :param value_learning: must be ``"smdp"``
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        gamma: float = 0.99,
+        value_learning: str = "smdp",
+    ) -> None:
+        if _check_mode(value_learning) == "mdp":
+            raise ValueError(
+                "value_learning='mdp' needs the agent to observe OptionEnv's option states (a Box), not a Dict observation"
+            )
+        if optimize_memory_usage:
+            raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=False,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        self.value_learning = value_learning
+        self.gamma = float(gamma)
+        self.discounts = np.full((self.buffer_size, self.n_envs), self.gamma, dtype=np.float32)
+
+    def add(  # type: ignore[override]
+        self,
+        obs: dict[str, np.ndarray],
+        next_obs: dict[str, np.ndarray],
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Store one (vectorised) env step with its discounts."""
+        pos = self.pos
+        super().add(obs, next_obs, action, reward, done, infos)
+        self.discounts[pos] = _info_discounts(infos, self.gamma)
+
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> OptionDictReplayBufferSamples:
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        obs = self._normalize_obs({key: obs[batch_inds, env_indices, :] for key, obs in self.observations.items()}, env)
+        next_obs = self._normalize_obs(
+            {key: obs[batch_inds, env_indices, :] for key, obs in self.next_observations.items()}, env
+        )
+        assert isinstance(obs, dict) and isinstance(next_obs, dict)
+        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
+        rewards = self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)
+        return OptionDictReplayBufferSamples(
+            observations={key: self.to_torch(value) for key, value in obs.items()},
+            actions=self.to_torch(self.actions[batch_inds, env_indices]),
+            next_observations={key: self.to_torch(value) for key, value in next_obs.items()},
+            dones=self.to_torch(dones.reshape(-1, 1)),
+            rewards=self.to_torch(rewards),
+            discounts=self.to_torch(self.discounts[batch_inds, env_indices].reshape(-1, 1)),
+            betas=self.to_torch(np.ones((len(batch_inds), 1), dtype=np.float32)),
+        )

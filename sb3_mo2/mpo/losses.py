@@ -1,0 +1,209 @@
+"""Categorical MPO losses (Abdolmaleki et al. 2018; discrete-action form as in acme's ``categorical_mpo.py``).
+
+For a discrete action space the E-step needs no sampling: the non-parametric policy is computed exactly over
+all actions,
+
+    q(a|s) = pi_target(a|s) exp(Q(s,a) / eta) / Z(s),   Z(s) = sum_a pi_target(a|s) exp(Q(s,a) / eta),
+
+and the temperature eta is the Lagrange multiplier of KL(q || pi_target) <= epsilon, learnt by minimising the
+dual g(eta) = eta * epsilon + eta * mean_s log Z(s), whose derivative is epsilon - mean_s KL(q || pi_target).
+The M-step fits pi to q by cross-entropy under the trust region KL(pi_target || pi) <= epsilon_kl with a
+Lagrange multiplier alpha; alpha minimises alpha * (epsilon_kl - KL), so its gradient is epsilon_kl - KL.
+Each dual only receives gradient from its own loss, and the dual losses give no gradient to any network.
+
+``categorical_mpo_loss`` is the loss as written (autograd through every term). Training uses
+``categorical_mpo_update``, which gives the same gradients with far fewer autograd nodes (the small networks of
+MPO are overhead-bound on CPU): the policy terms fold into one soft-target cross-entropy, because
+-sum_a q log pi + alpha sum_a pi' (log pi' - log pi) = -sum_a (q + alpha pi') log pi + const, and the duals'
+gradients are the closed forms above, eps - KL(q || pi') and eps_kl - KL(pi' || pi).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch as th
+import torch.nn.functional as F
+
+#: Added to softplus(.) so that the duals never reach 0 (acme uses the same value).
+MPO_FLOAT_EPSILON = 1e-8
+#: Lower clip of the duals' raw (pre-softplus) parameters after each step: softplus(-18) ~ 1.5e-8.
+MIN_LOG_DUAL = -18.0
+
+
+class CategoricalMPOLoss(NamedTuple):
+    """The terms of the categorical MPO loss (scalars) and diagnostics (detached)."""
+
+    loss_policy: th.Tensor  #: M-step cross-entropy, mean_s sum_a -q(a|s) log pi(a|s) (grad into pi only)
+    loss_kl: th.Tensor  #: stop_grad(alpha) * KL(pi_target || pi) (grad into pi only)
+    loss_temperature: th.Tensor  #: temperature dual (grad into eta only)
+    loss_alpha: th.Tensor  #: alpha * (epsilon_kl - stop_grad(KL)) (grad into alpha only)
+    kl: th.Tensor  #: mean KL(pi_target || pi)
+    kl_q: th.Tensor  #: mean KL(q || pi_target), the E-step's realised KL
+    entropy_q: th.Tensor  #: mean entropy of q
+    entropy_pi: th.Tensor  #: mean entropy of the online policy pi
+    log_q: th.Tensor  #: log q(a|s), [B, A] (detached)
+
+    @property
+    def total(self) -> th.Tensor:
+        """Sum of the four losses: one backward pass gives every parameter its own gradient."""
+        return self.loss_policy + self.loss_kl + self.loss_temperature + self.loss_alpha
+
+
+def dual_value(raw: th.Tensor) -> th.Tensor:
+    """softplus(raw) + MPO_FLOAT_EPSILON: the positive dual variable (eta or alpha) from its raw parameter.
+
+    :param raw: the unconstrained parameter
+    :return: the dual variable, > 0
+    """
+    return F.softplus(raw) + MPO_FLOAT_EPSILON
+
+
+def inverse_dual_value(value: float) -> float:
+    """The raw parameter whose ``dual_value`` is ``value`` (inverse softplus).
+
+    :param value: the wanted dual value, > 0
+    :return: raw parameter
+    """
+    if value <= MPO_FLOAT_EPSILON:
+        raise ValueError(f"a dual variable must be > {MPO_FLOAT_EPSILON}, got {value}")
+    x = th.tensor(float(value) - MPO_FLOAT_EPSILON, dtype=th.float64)
+    return float(x + th.log(-th.expm1(-x)))
+
+
+def e_step(
+    q_values: th.Tensor, target_log_probs: th.Tensor, temperature: th.Tensor, epsilon: float
+) -> tuple[th.Tensor, th.Tensor]:
+    """Exact E-step over all actions and the temperature dual loss.
+
+    :param q_values: Q(s, a) for every action, [B, A] (treated as constants)
+    :param target_log_probs: log pi_target(a|s), [B, A] (treated as constants)
+    :param temperature: eta > 0, a scalar tensor (the only input that gets gradient, from the dual loss)
+    :param epsilon: bound on KL(q || pi_target)
+    :return: log q(a|s) [B, A] (no gradient) and the dual loss eta * (epsilon + mean_s log Z(s))
+    """
+    unnormalised = target_log_probs.detach() + q_values.detach() / temperature
+    log_normaliser = th.logsumexp(unnormalised, dim=-1)  # log Z(s)
+    loss_temperature = temperature * (epsilon + log_normaliser.mean())
+    log_q = (unnormalised - log_normaliser.unsqueeze(-1)).detach()
+    return log_q, loss_temperature
+
+
+def categorical_mpo_loss(
+    online_logits: th.Tensor,
+    target_logits: th.Tensor,
+    q_values: th.Tensor,
+    temperature: th.Tensor,
+    alpha: th.Tensor,
+    epsilon: float,
+    epsilon_kl: float,
+) -> CategoricalMPOLoss:
+    """The categorical MPO policy and dual losses.
+
+    :param online_logits: logits of the online policy pi(.|s), [B, A]
+    :param target_logits: logits of the target policy pi_target(.|s), [B, A] (constants)
+    :param q_values: Q(s, .), [B, A] (constants; MPO uses the target critic)
+    :param temperature: eta > 0 (scalar tensor with grad)
+    :param alpha: KL multiplier > 0 (scalar tensor with grad)
+    :param epsilon: E-step bound on KL(q || pi_target)
+    :param epsilon_kl: M-step trust region bound on KL(pi_target || pi)
+    :return: the loss terms and diagnostics
+    """
+    target_log_probs = F.log_softmax(target_logits.detach(), dim=-1)
+    log_q, loss_temperature = e_step(q_values, target_log_probs, temperature, epsilon)
+    q_probs = log_q.exp()
+
+    online_log_probs = F.log_softmax(online_logits, dim=-1)
+    loss_policy = -(q_probs * online_log_probs).sum(-1).mean()
+
+    target_probs = target_log_probs.exp()
+    kl = (target_probs * (target_log_probs - online_log_probs)).sum(-1).mean()
+    loss_kl = alpha.detach() * kl
+    loss_alpha = alpha * (epsilon_kl - kl.detach())
+
+    with th.no_grad():
+        kl_q = (q_probs * (log_q - target_log_probs)).sum(-1).mean()
+        entropy_q = -(q_probs * log_q).sum(-1).mean()
+        entropy_pi = -(online_log_probs.exp() * online_log_probs).sum(-1).mean()
+    return CategoricalMPOLoss(
+        loss_policy=loss_policy,
+        loss_kl=loss_kl,
+        loss_temperature=loss_temperature,
+        loss_alpha=loss_alpha,
+        kl=kl.detach(),
+        kl_q=kl_q,
+        entropy_q=entropy_q,
+        entropy_pi=entropy_pi,
+        log_q=log_q,
+    )
+
+
+class CategoricalMPOUpdate(NamedTuple):
+    """What one MPO policy/dual update needs: a surrogate for the policy and the duals' exact gradients."""
+
+    policy_surrogate: th.Tensor  #: has the gradient of loss_policy + loss_kl wrt the online logits
+    grad_temperature: th.Tensor  #: d loss_temperature / d eta = epsilon - KL(q || pi_target)
+    grad_alpha: th.Tensor  #: d loss_alpha / d alpha = epsilon_kl - KL(pi_target || pi)
+    loss_policy: th.Tensor  #: M-step cross-entropy (detached, for logging)
+    loss_temperature: th.Tensor  #: temperature dual value (detached)
+    loss_alpha: th.Tensor  #: alpha dual value (detached)
+    kl: th.Tensor  #: mean KL(pi_target || pi)
+    kl_q: th.Tensor  #: mean KL(q || pi_target)
+    entropy_q: th.Tensor  #: mean entropy of q
+    entropy_pi: th.Tensor  #: mean entropy of pi
+
+
+def categorical_mpo_update(
+    online_logits: th.Tensor,
+    target_logits: th.Tensor,
+    q_values: th.Tensor,
+    temperature: th.Tensor,
+    alpha: th.Tensor,
+    epsilon: float,
+    epsilon_kl: float,
+) -> CategoricalMPOUpdate:
+    """The categorical MPO update with the same gradients as ``categorical_mpo_loss`` but fewer autograd nodes.
+
+    :param online_logits: logits of pi(.|s), [B, A] (the only input with gradient)
+    :param target_logits: logits of pi_target(.|s), [B, A]
+    :param q_values: Q(s, .), [B, A]
+    :param temperature: eta > 0 (its value is used; gradients are returned in closed form)
+    :param alpha: alpha > 0
+    :param epsilon: E-step KL bound
+    :param epsilon_kl: M-step trust region bound
+    :return: the policy surrogate, the duals' gradients and diagnostics
+    """
+    with th.no_grad():
+        eta = temperature.detach()
+        alpha_value = alpha.detach()
+        q_detached = q_values.detach()
+        target_log_probs = F.log_softmax(target_logits.detach(), dim=-1)
+        target_probs = target_log_probs.exp()
+        unnormalised = target_log_probs + q_detached / eta
+        log_normaliser = th.logsumexp(unnormalised, dim=-1, keepdim=True)
+        log_q = unnormalised - log_normaliser
+        q_probs = log_q.exp()
+        # KL(q || pi') = E_q[Q] / eta - log Z.
+        kl_q = (q_probs * log_q).sum(-1).mean() - (q_probs * target_log_probs).sum(-1).mean()
+        weights = (q_probs + alpha_value * target_probs) / (1.0 + alpha_value)
+        online_log_probs = F.log_softmax(online_logits.detach(), dim=-1)
+        loss_policy = -(q_probs * online_log_probs).sum(-1).mean()
+        kl = (target_probs * (target_log_probs - online_log_probs)).sum(-1).mean()
+        entropy_q = -(q_probs * log_q).sum(-1).mean()
+        entropy_pi = -(online_log_probs.exp() * online_log_probs).sum(-1).mean()
+        loss_temperature = eta * (epsilon + log_normaliser.mean())
+        loss_alpha = alpha_value * (epsilon_kl - kl)
+    # (1 + alpha) * CE(logits, (q + alpha pi') / (1 + alpha)) = loss_policy + alpha * KL(pi' || pi) + const.
+    policy_surrogate = (1.0 + alpha_value) * F.cross_entropy(online_logits, weights)
+    return CategoricalMPOUpdate(
+        policy_surrogate=policy_surrogate,
+        grad_temperature=epsilon - kl_q,
+        grad_alpha=epsilon_kl - kl,
+        loss_policy=loss_policy,
+        loss_temperature=loss_temperature,
+        loss_alpha=loss_alpha,
+        kl=kl,
+        kl_q=kl_q,
+        entropy_q=entropy_q,
+        entropy_pi=entropy_pi,
+    )

@@ -1,0 +1,425 @@
+"""Categorical MPO (Maximum a posteriori Policy Optimisation) for discrete actions, as an SB3 OffPolicyAlgorithm.
+
+The online transfer learner of MO2 (paper section 3.3, appendix B.2: "The RL setup is akin to CMPO"): a new
+categorical controller over frozen options is trained with MPO on ``OptionEnv``. Per gradient step:
+
+- critic: TD(0) towards y = r + (1 - done) * discount * [(1 - beta) Q'(s', a) + beta V'(s')] with the exact
+  V'(s') = sum_a pi'(a|s') Q'(s', a) (primes: target networks). ``discount`` is the replay sample's own:
+  gamma^k for an option that ran k steps (semi-MDP), gamma for a primitive step. ``beta`` = 1 except in
+  ``value_learning="mdp"``, where it is beta(s_{t+1}, o_t) of the executing option (intra-option target).
+- E-step over all actions: q(a|s) proportional to pi'(a|s) exp(Q'(s,a) / eta), eta the dual of KL(q || pi') <= epsilon.
+- M-step: cross-entropy of pi to q plus alpha * KL(pi' || pi), alpha the dual of KL(pi' || pi) <= epsilon_kl.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import (
+    FloatSchedule,
+    get_parameters_by_name,
+    polyak_update,
+    safe_mean,
+)
+
+from sb3_mo2.mpo.buffers import VALUE_LEARNING_MODES, OptionDictReplayBuffer, OptionReplayBuffer
+from sb3_mo2.mpo.losses import MIN_LOG_DUAL, categorical_mpo_update, dual_value, inverse_dual_value
+from sb3_mo2.mpo.policies import CategoricalActor, DiscreteCritic, MlpPolicy, MPOPolicy, MultiInputPolicy
+
+SelfMPO = TypeVar("SelfMPO", bound="MPO")
+
+_STAT_NAMES = (
+    "critic_loss",
+    "q_mean",
+    "policy_loss",
+    "eta",
+    "alpha",
+    "kl",
+    "kl_q",
+    "entropy_q",
+    "entropy_pi",
+    "loss_temperature",
+    "loss_alpha",
+)
+
+
+class MPO(OffPolicyAlgorithm):
+    """Categorical MPO for Discrete action spaces, with semi-MDP or MDP (intra-option) value learning on OptionEnv.
+
+    :param policy: ``"MlpPolicy"``, ``"MultiInputPolicy"`` or an ``MPOPolicy`` subclass
+    :param env: the environment (an ``OptionEnv`` for option-level transfer; any Discrete-action env works)
+    :param learning_rate: policy (pi) learning rate, constant or schedule (paper: 1e-4)
+    :param critic_learning_rate: Q learning rate (None: same as ``learning_rate``; paper: 1e-4)
+    :param dual_learning_rate: Adam learning rate of the duals eta and alpha (acme: 1e-2)
+    :param buffer_size: replay buffer size (primitive transitions in ``"mdp"`` mode)
+    :param learning_starts: steps of uniformly random actions before learning starts
+    :param batch_size: minibatch size (paper: 256)
+    :param tau: target update coefficient applied every ``target_update_interval`` gradient steps
+        (1.0 with interval 100: acme's periodic copy, the default)
+    :param gamma: discount factor (per primitive step)
+    :param train_freq: update the model every ``train_freq`` steps (int or (int, "step"|"episode"))
+    :param gradient_steps: gradient steps per rollout (-1: as many as env steps collected)
+    :param replay_buffer_class: replay buffer class (None: ``OptionReplayBuffer`` / ``OptionDictReplayBuffer``)
+    :param replay_buffer_kwargs: keyword arguments for the replay buffer
+    :param target_update_interval: gradient steps between target updates
+    :param epsilon: E-step bound on KL(q || pi_target) (paper transfer: 1; acme default 0.1)
+    :param epsilon_kl: M-step trust region bound on KL(pi_target || pi) (paper transfer: 1)
+    :param init_temperature: initial eta
+    :param init_alpha: initial alpha
+    :param max_grad_norm: clip of the global gradient norm of actor and critic together (acme: 40)
+    :param critic_loss: ``"mse"`` (0.5 squared TD error) or ``"huber"`` (smooth L1)
+    :param value_learning: ``"smdp"`` (one TD(0) step per option execution with discount gamma^k) or ``"mdp"``
+        (per primitive step, intra-option target; needs an ``OptionEnv``)
+    :param stats_window_size: window for the rollout logging averages
+    :param tensorboard_log: tensorboard log folder
+    :param policy_kwargs: keyword arguments for the policy (``net_arch``, ``activation_fn``, ...)
+    :param verbose: verbosity (0, 1, 2)
+    :param seed: random seed
+    :param device: PyTorch device
+    :param _init_setup_model: build the networks at construction
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": MlpPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
+    policy: MPOPolicy
+    actor: CategoricalActor
+    actor_target: CategoricalActor
+    critic: DiscreteCritic
+    critic_target: DiscreteCritic
+
+    def __init__(
+        self,
+        policy: str | type[MPOPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-4,
+        critic_learning_rate: float | Schedule | None = None,
+        dual_learning_rate: float = 1e-2,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 256,
+        tau: float = 1.0,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        target_update_interval: int = 100,
+        epsilon: float = 0.1,
+        epsilon_kl: float = 0.01,
+        init_temperature: float = 1.0,
+        init_alpha: float = 1.0,
+        max_grad_norm: float = 40.0,
+        critic_loss: str = "mse",
+        value_learning: str = "smdp",
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise=None,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=False,
+            n_steps=1,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            supported_action_spaces=(spaces.Discrete,),
+            support_multi_env=True,
+        )
+        if value_learning not in VALUE_LEARNING_MODES:
+            raise ValueError(f"MPO: value_learning must be one of {VALUE_LEARNING_MODES}, got {value_learning!r}")
+        if critic_loss not in ("mse", "huber"):
+            raise ValueError(f"MPO: critic_loss must be 'mse' or 'huber', got {critic_loss!r}")
+        for name, value in (("epsilon", epsilon), ("epsilon_kl", epsilon_kl), ("init_temperature", init_temperature),
+                            ("init_alpha", init_alpha), ("dual_learning_rate", dual_learning_rate)):
+            if not value > 0:
+                raise ValueError(f"MPO: {name} must be > 0, got {value}")
+        if target_update_interval < 1:
+            raise ValueError(f"MPO: target_update_interval must be >= 1, got {target_update_interval}")
+        self.critic_learning_rate = critic_learning_rate
+        self.dual_learning_rate = float(dual_learning_rate)
+        self.target_update_interval = int(target_update_interval)
+        self.epsilon = float(epsilon)
+        self.epsilon_kl = float(epsilon_kl)
+        self.init_temperature = float(init_temperature)
+        self.init_alpha = float(init_alpha)
+        self.max_grad_norm = float(max_grad_norm)
+        self.critic_loss = critic_loss
+        self.value_learning = value_learning
+        self.primitive_steps = 0
+        self._option_durations: list[int] = []
+
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ setup
+
+    def _setup_model(self) -> None:
+        if self.replay_buffer_class is None:
+            is_dict = isinstance(self.observation_space, spaces.Dict)
+            self.replay_buffer_class = OptionDictReplayBuffer if is_dict else OptionReplayBuffer
+        if issubclass(self.replay_buffer_class, (OptionReplayBuffer, OptionDictReplayBuffer)):
+            self.replay_buffer_kwargs = {"gamma": self.gamma, "value_learning": self.value_learning, **self.replay_buffer_kwargs}
+        elif self.value_learning == "mdp":
+            raise ValueError("MPO: value_learning='mdp' needs OptionReplayBuffer (leave replay_buffer_class=None)")
+        if self.value_learning == "mdp" and isinstance(self.observation_space, spaces.Dict):
+            raise ValueError("MPO: value_learning='mdp' needs the agent to observe OptionEnv's option states (a Box)")
+        if self.env is not None:
+            self._check_option_env()
+
+        super()._setup_model()
+        self._create_aliases()
+        self.critic_lr_schedule = (
+            self.lr_schedule if self.critic_learning_rate is None else FloatSchedule(self.critic_learning_rate)
+        )
+        self.log_temperature = th.full((1,), inverse_dual_value(self.init_temperature), device=self.device).requires_grad_(True)
+        self.log_alpha = th.full((1,), inverse_dual_value(self.init_alpha), device=self.device).requires_grad_(True)
+        # The duals are the optimizer's third parameter group (saved and restored with it).
+        self.policy.optimizer.add_param_group(
+            {"params": [self.log_temperature, self.log_alpha], "lr": self.dual_learning_rate, "weight_decay": 0.0, "name": "duals"}
+        )
+        self._update_learning_rates(log=False)
+        self._batch_norm_stats = get_parameters_by_name(self.critic, ["running_"]) + get_parameters_by_name(
+            self.actor, ["running_"]
+        )
+        self._batch_norm_stats_target = get_parameters_by_name(self.critic_target, ["running_"]) + get_parameters_by_name(
+            self.actor_target, ["running_"]
+        )
+        self._critic_params = list(self.critic.parameters())
+        self._actor_params = list(self.actor.parameters())
+        self._online_params = [*self._critic_params, *self._actor_params]
+        self._target_params = [*self.critic_target.parameters(), *self.actor_target.parameters()]
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.actor_target = self.policy.actor_target
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+
+    def _check_option_env(self) -> None:
+        """Check the env for the chosen value learning; in "mdp" mode switch on OptionEnv's transition recording."""
+        from sb3_mo2.envs.option_env import OptionEnv
+
+        assert self.env is not None
+        wrapped = self.env.env_is_wrapped(OptionEnv)
+        if self.value_learning == "mdp":
+            if not all(wrapped):
+                raise ValueError(
+                    "MPO: value_learning='mdp' needs an OptionEnv (it learns from the per-timestep transitions of the "
+                    "option executions); this env is not wrapped in sb3_mo2.OptionEnv"
+                )
+            self.env.env_method("set_record_transitions", True)
+        if any(wrapped):
+            env_gammas = self.env.get_attr("gamma")
+            if any(abs(float(g) - self.gamma) > 1e-12 for g in env_gammas):
+                raise ValueError(
+                    f"MPO: gamma={self.gamma} differs from the OptionEnv's gamma={env_gammas[0]}; the option returns "
+                    "and the discounts gamma^k must use the learner's gamma"
+                )
+
+    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
+                     tb_log_name: str = "run", progress_bar: bool = False) -> tuple[int, Any]:
+        self._check_option_env()
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+
+    # ------------------------------------------------------------------ duals
+
+    @property
+    def temperature(self) -> float:
+        """Current eta (E-step temperature)."""
+        return float(dual_value(self.log_temperature.detach()))
+
+    @property
+    def alpha(self) -> float:
+        """Current alpha (M-step KL multiplier)."""
+        return float(dual_value(self.log_alpha.detach()))
+
+    # ------------------------------------------------------------------ training
+
+    def _update_learning_rates(self, log: bool = True) -> None:
+        progress = self._current_progress_remaining
+        actor_lr, critic_lr = self.lr_schedule(progress), self.critic_lr_schedule(progress)
+        for group in self.policy.optimizer.param_groups:
+            if group.get("name") == "actor":
+                group["lr"] = actor_lr
+            elif group.get("name") == "critic":
+                group["lr"] = critic_lr
+        if log:
+            self.logger.record("train/learning_rate", actor_lr)
+            self.logger.record("train/critic_learning_rate", critic_lr)
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """Run ``gradient_steps`` MPO updates (critic, policy and duals) on replay minibatches.
+
+        :param gradient_steps: number of updates
+        :param batch_size: minibatch size
+        """
+        assert self.replay_buffer is not None
+        self.policy.set_training_mode(True)
+        self._update_learning_rates()
+        optimizer = self.policy.optimizer
+        is_dict = isinstance(self.observation_space, spaces.Dict)
+        stats = []
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            actions = data.actions.long().reshape(-1, 1)
+            discounts = data.discounts if data.discounts is not None else self.gamma
+            betas = getattr(data, "betas", None)
+
+            with th.no_grad():
+                # One pass of each target network over [s, s'] (E-step at s, bootstrap at s').
+                if is_dict:
+                    both = {key: th.cat([data.observations[key], data.next_observations[key]]) for key in data.observations}
+                else:
+                    both = th.cat([data.observations, data.next_observations])
+                target_logits, next_target_logits = self.actor_target(both).chunk(2)
+                target_q, next_target_q = self.critic_target(both).chunk(2)
+                next_v = (F.softmax(next_target_logits, dim=-1) * next_target_q).sum(-1, keepdim=True)
+                if betas is None:
+                    continuation = next_v
+                else:  # intra-option: the option continues with prob 1 - beta, else the controller picks again
+                    continuation = (1.0 - betas) * next_target_q.gather(1, actions) + betas * next_v
+                td_target = data.rewards + (1.0 - data.dones) * discounts * continuation
+
+            q_values = self.critic(data.observations)
+            q_taken = q_values.gather(1, actions)
+            if self.critic_loss == "mse":
+                critic_loss = 0.5 * F.mse_loss(q_taken, td_target)
+            else:
+                critic_loss = F.smooth_l1_loss(q_taken, td_target)
+
+            with th.no_grad():
+                temperature = dual_value(self.log_temperature).squeeze()
+                alpha = dual_value(self.log_alpha).squeeze()
+            mpo = categorical_mpo_update(
+                self.actor(data.observations), target_logits, target_q, temperature, alpha, self.epsilon, self.epsilon_kl
+            )
+            # Critic and actor share no parameters: one backward pass gives each its own gradient.
+            loss = critic_loss + mpo.policy_surrogate
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self._online_params, self.max_grad_norm, foreach=True)
+            # Closed-form dual gradients (see losses.py), chained through softplus: d softplus(x) / dx = sigmoid(x).
+            self.log_temperature.grad = mpo.grad_temperature * th.sigmoid(self.log_temperature.detach())
+            self.log_alpha.grad = mpo.grad_alpha * th.sigmoid(self.log_alpha.detach())  # shape [1], like the params
+            optimizer.step()
+            with th.no_grad():
+                self.log_temperature.clamp_(min=MIN_LOG_DUAL)
+                self.log_alpha.clamp_(min=MIN_LOG_DUAL)
+
+            self._n_updates += 1
+            if self._n_updates % self.target_update_interval == 0:
+                polyak_update(self._online_params, self._target_params, self.tau)
+                polyak_update(self._batch_norm_stats, self._batch_norm_stats_target, 1.0)
+
+            stats.append(
+                th.stack(
+                    [
+                        critic_loss.detach(),
+                        q_values.detach().mean(),
+                        mpo.loss_policy.detach(),
+                        temperature,
+                        alpha,
+                        mpo.kl,
+                        mpo.kl_q,
+                        mpo.entropy_q,
+                        mpo.entropy_pi,
+                        mpo.loss_temperature,
+                        mpo.loss_alpha,
+                    ]
+                )
+            )
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if stats:
+            means = th.stack(stats).mean(0).tolist()
+            for name, value in zip(_STAT_NAMES, means, strict=True):
+                self.logger.record(f"train/{name}", value)
+
+    # ------------------------------------------------------------------ logging of option executions
+
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        super()._update_info_buffer(infos, dones)
+        for info in infos:
+            duration = info.get("option_duration")
+            if duration is not None:
+                self.primitive_steps += int(duration)
+                self._option_durations.append(int(duration))
+        if len(self._option_durations) > self._stats_window_size:
+            del self._option_durations[: -self._stats_window_size]
+
+    def dump_logs(self) -> None:
+        """Write the logs, with the option durations and primitive step count when acting on an OptionEnv."""
+        if self._option_durations:
+            self.logger.record("rollout/option_duration_mean", safe_mean(self._option_durations))
+            self.logger.record("time/primitive_steps", self.primitive_steps, exclude="tensorboard")
+        super().dump_logs()
+
+    # ------------------------------------------------------------------ save / load
+
+    def learn(
+        self: SelfMPO,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "MPO",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMPO:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "actor",
+            "actor_target",
+            "critic",
+            "critic_target",
+            "_online_params",
+            "_critic_params",
+            "_actor_params",
+            "_target_params",
+            "_batch_norm_stats",
+            "_batch_norm_stats_target",
+            "_option_durations",
+        ]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts = ["policy", "policy.optimizer"]
+        return state_dicts, ["log_temperature", "log_alpha"]

@@ -1,0 +1,325 @@
+"""MPO policies: a categorical actor pi(a|s) and a critic Q(s, .) with one output per action, each with a target copy."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    CombinedExtractor,
+    FlattenExtractor,
+    NatureCNN,
+    create_mlp,
+)
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+#: Paper appendix A: feed-forward modules (256, 256) with ELU for pi^C and Q.
+DEFAULT_NET_ARCH = [256, 256]
+
+
+class CategoricalActor(BasePolicy):
+    """pi(a|s) as logits over the discrete actions.
+
+    :param observation_space: observation space
+    :param action_space: Discrete action space
+    :param features_extractor: network that maps observations to features
+    :param features_dim: number of features
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation function
+    :param normalize_images: divide image observations by 255
+    """
+
+    action_space: spaces.Discrete
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ELU,
+        normalize_images: bool = True,
+    ) -> None:
+        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.features_dim = features_dim
+        self.logits_net = nn.Sequential(*create_mlp(features_dim, int(action_space.n), net_arch, activation_fn))
+
+    def forward(self, obs: PyTorchObs) -> th.Tensor:
+        """Logits of pi(.|s), [B, A].
+
+        :param obs: observations
+        :return: logits
+        """
+        return self.logits_net(self.extract_features(obs, self.features_extractor))
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        logits = self(observation)
+        if deterministic:
+            return logits.argmax(dim=-1)
+        return th.multinomial(th.softmax(logits, dim=-1), 1).squeeze(-1)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                features_dim=self.features_dim,
+                activation_fn=self.activation_fn,
+                features_extractor=self.features_extractor,
+            )
+        )
+        return data
+
+
+class DiscreteCritic(BasePolicy):
+    """Q(s, .): one output per action.
+
+    :param observation_space: observation space
+    :param action_space: Discrete action space
+    :param features_extractor: network that maps observations to features
+    :param features_dim: number of features
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation function
+    :param normalize_images: divide image observations by 255
+    """
+
+    action_space: spaces.Discrete
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ELU,
+        normalize_images: bool = True,
+    ) -> None:
+        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.features_dim = features_dim
+        self.q_net = nn.Sequential(*create_mlp(features_dim, int(action_space.n), net_arch, activation_fn))
+
+    def forward(self, obs: PyTorchObs) -> th.Tensor:
+        """Q(s, a) for every action, [B, A].
+
+        :param obs: observations
+        :return: Q-values
+        """
+        return self.q_net(self.extract_features(obs, self.features_extractor))
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return self(observation).argmax(dim=-1)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                features_dim=self.features_dim,
+                activation_fn=self.activation_fn,
+                features_extractor=self.features_extractor,
+            )
+        )
+        return data
+
+
+class MPOPolicy(BasePolicy):
+    """Actor, critic and their target networks for categorical MPO.
+
+    :param observation_space: observation space
+    :param action_space: Discrete action space
+    :param lr_schedule: learning-rate schedule; ``optimizer`` has the parameter groups "actor" and "critic", both
+        created with ``lr_schedule(1)`` (``MPO`` then applies its own ``critic_learning_rate`` to "critic")
+    :param net_arch: hidden sizes shared by actor and critic, or ``dict(pi=[...], qf=[...])``
+        (default (256, 256), the paper's)
+    :param activation_fn: activation (default ELU, the paper's)
+    :param features_extractor_class: features extractor (each network gets its own instance)
+    :param features_extractor_kwargs: its keyword arguments
+    :param normalize_images: divide image observations by 255
+    :param optimizer_class: optimizer class (Adam)
+    :param optimizer_kwargs: extra optimizer arguments
+    """
+
+    actor: CategoricalActor
+    actor_target: CategoricalActor
+    critic: DiscreteCritic
+    critic_target: DiscreteCritic
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ELU,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        if not isinstance(action_space, spaces.Discrete):
+            raise TypeError(f"MPOPolicy needs a Discrete action space, got {action_space}")
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            normalize_images=normalize_images,
+        )
+        if net_arch is None:
+            net_arch = [] if features_extractor_class == NatureCNN else list(DEFAULT_NET_ARCH)
+        if isinstance(net_arch, dict):
+            unknown = set(net_arch) - {"pi", "qf"}
+            if unknown:
+                raise ValueError(f"MPOPolicy net_arch dict accepts the keys 'pi' and 'qf', got {sorted(unknown)}")
+            actor_arch, critic_arch = list(net_arch.get("pi", DEFAULT_NET_ARCH)), list(net_arch.get("qf", DEFAULT_NET_ARCH))
+        else:
+            actor_arch, critic_arch = list(net_arch), list(net_arch)
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self._net_args = {
+            "observation_space": self.observation_space,
+            "action_space": self.action_space,
+            "activation_fn": self.activation_fn,
+            "normalize_images": normalize_images,
+        }
+        self._actor_arch, self._critic_arch = actor_arch, critic_arch
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.actor = self.make_actor()
+        self.actor_target = self.make_actor()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic = self.make_critic()
+        self.critic_target = self.make_critic()
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor_target.set_training_mode(False)
+        self.critic_target.set_training_mode(False)
+        self.actor_target.requires_grad_(False)
+        self.critic_target.requires_grad_(False)
+        # One optimizer, one parameter group per network (MPO adds the duals as a third group): a single step per
+        # update instead of one per network matters for these small, overhead-bound networks.
+        self.optimizer = self.optimizer_class(
+            [
+                {"params": list(self.actor.parameters()), "name": "actor"},
+                {"params": list(self.critic.parameters()), "name": "critic"},
+            ],
+            lr=lr_schedule(1),
+            **self._optimizer_kwargs(),
+        )
+
+    def _optimizer_kwargs(self) -> dict[str, Any]:
+        kwargs = dict(self.optimizer_kwargs)
+        # Fused Adam is several times faster than the per-tensor loop for these small networks (also on CPU).
+        if self.optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & set(kwargs):
+            kwargs["fused"] = True
+        return kwargs
+
+    def _make_args(self, net_arch: list[int]) -> dict[str, Any]:
+        args = self._update_features_extractor(self._net_args, features_extractor=None)
+        args["net_arch"] = net_arch
+        return args
+
+    def make_actor(self) -> CategoricalActor:
+        """A new actor with its own features extractor."""
+        return CategoricalActor(**self._make_args(self._actor_arch)).to(self.device)
+
+    def make_critic(self) -> DiscreteCritic:
+        """A new critic with its own features extractor."""
+        return DiscreteCritic(**self._make_args(self._critic_arch)).to(self.device)
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self._predict(obs, deterministic=deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self.actor._predict(observation, deterministic=deterministic)
+
+    def action_probabilities(self, observation: PyTorchObs) -> th.Tensor:
+        """pi(.|s) of the online actor, [B, A].
+
+        :param observation: observations (already on the policy's device)
+        :return: probabilities
+        """
+        return th.softmax(self.actor(observation), dim=-1)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                lr_schedule=self._dummy_schedule,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+                features_extractor_class=self.features_extractor_class,
+                features_extractor_kwargs=self.features_extractor_kwargs,
+                normalize_images=self.normalize_images,
+            )
+        )
+        return data
+
+    def set_training_mode(self, mode: bool) -> None:
+        """Put the online networks in training or evaluation mode (the targets stay in evaluation mode).
+
+        :param mode: training mode if True
+        """
+        self.actor.set_training_mode(mode)
+        self.critic.set_training_mode(mode)
+        self.training = mode
+
+
+MlpPolicy = MPOPolicy
+
+
+class MultiInputPolicy(MPOPolicy):
+    """MPO policy for Dict observations (``CombinedExtractor``).
+
+    :param observation_space: Dict observation space
+    :param action_space: Discrete action space
+    :param lr_schedule: learning-rate schedule
+    :param net_arch: hidden sizes (list, or ``dict(pi=..., qf=...)``)
+    :param activation_fn: activation
+    :param features_extractor_class: features extractor
+    :param features_extractor_kwargs: its keyword arguments
+    :param normalize_images: divide image observations by 255
+    :param optimizer_class: optimizer class
+    :param optimizer_kwargs: extra optimizer arguments
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Discrete,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ELU,
+        features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch,
+            activation_fn,
+            features_extractor_class,
+            features_extractor_kwargs,
+            normalize_images,
+            optimizer_class,
+            optimizer_kwargs,
+        )

@@ -1,0 +1,260 @@
+"""Metrics of learnt options (DESIGN.md "Metrics"): switch rate, BC, CE(p~T) and the junction (bottleneck) lift.
+
+All posterior-based metrics use the unconstrained posterior (``max_switches=None``) for every method: the switch
+limit of HO2-lim is a training-time device, the options run without a counter at transfer.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from sb3_mo2.offline.objectives import tran_objective
+from sb3_mo2.options.policy import OptionPolicy
+from sb3_mo2.options.transition_model import TransitionModel
+
+__all__ = ["evaluate_options", "format_metrics_table", "posterior_metrics", "rollout_metrics"]
+
+
+@torch.no_grad()
+def posterior_metrics(
+    options: OptionPolicy,
+    transition_model: TransitionModel | None,
+    batches: Iterable[Any],
+    maze: Any | None = None,
+    max_switches: int | None = None,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Metrics on held-out snippets.
+
+    - ``switch_rate``: mean ``init_prob`` over t >= 1 (paper Table 1a);
+    - ``bc``: mean ``log pi(a_t | h_t)`` (paper Table 1b);
+    - ``tran_nll``: p~T's negative O_tran on the snippets (terminations sampled, censored targets dropped);
+    - with a ``maze`` (:class:`~sb3_mo2.data.maze.MazeGraph`): ``junction_lift`` = (init_prob-weighted share of
+      states s_t, t >= 1, that lie in a junction cell) / (share of those states in a junction cell), plus both shares.
+
+    :param options: the options
+    :param transition_model: p~T, or ``None`` to skip ``tran_nll``
+    :param batches: snippet batches (``SnippetBatch`` or anything with ``states`` / ``actions``)
+    :param maze: the maze graph for the junction lift
+    :param max_switches: the posterior's switch cap (``None`` for the metrics of DESIGN.md)
+    :param seed: seeds the sampling inside ``tran_nll``
+    """
+    device = next(options.parameters()).device
+    generator = torch.Generator(device=device).manual_seed(seed)
+    sums = {"init": 0.0, "steps": 0, "bc": 0.0, "bc_steps": 0, "tran": 0.0, "tran_batches": 0}
+    junction_weight = junction_visits = total_weight = 0.0
+    visits = 0
+    for batch in batches:
+        states = batch.states.to(device)
+        actions = batch.actions.to(device)
+        posterior, outputs = options.posterior(states, actions, max_switches=max_switches)
+        sums["bc"] += float(posterior.log_likelihood.sum())
+        sums["bc_steps"] += posterior.log_likelihood.numel()
+        init = posterior.init_prob[:, 1:]
+        sums["init"] += float(init.sum())
+        sums["steps"] += init.numel()
+        if transition_model is not None:
+            o_tran, _ = tran_objective(posterior, outputs, states, actions, transition_model, "drop", generator)
+            sums["tran"] += float(o_tran)
+            sums["tran_batches"] += 1
+        if maze is not None and init.numel() > 0:
+            xy = states[:, 1:, :2].reshape(-1, 2).cpu().numpy()
+            in_junction = np.asarray(maze.in_junction(xy), dtype=np.float64)
+            weight = init.reshape(-1).double().cpu().numpy()
+            junction_weight += float((weight * in_junction).sum())
+            total_weight += float(weight.sum())
+            junction_visits += float(in_junction.sum())
+            visits += in_junction.size
+    if sums["bc_steps"] == 0:
+        raise ValueError("posterior_metrics needs at least one batch")
+    result = {
+        "switch_rate": sums["init"] / max(sums["steps"], 1),
+        "bc": sums["bc"] / sums["bc_steps"],
+    }
+    if sums["tran_batches"]:
+        result["tran_nll"] = -sums["tran"] / sums["tran_batches"]
+    if maze is not None and visits:
+        visit_share = junction_visits / visits
+        term_share = junction_weight / total_weight if total_weight > 0 else float("nan")
+        result["junction_visit_share"] = visit_share
+        result["junction_termination_share"] = term_share
+        result["junction_lift"] = term_share / visit_share if visit_share > 0 else float("nan")
+    return result
+
+
+def rollout_metrics(
+    options: OptionPolicy,
+    transition_model: TransitionModel,
+    env: Any,
+    n_episodes: int = 2,
+    max_steps: int | None = None,
+    seed: int = 0,
+    deterministic: bool = False,
+) -> dict[str, float]:
+    """CE(p~T) (paper eq. 8): call-and-return rollouts of the frozen options in the source env.
+
+    pi^C picks an option, which runs until a termination drawn with beta(s, o) fires at a new state; each such
+    option transition n (start state s_n, option o_n, its first action a_n, end state s_{n+1}) adds
+    ``-log p~T(s_{n+1} | s_n, o_n, a_n)``. The segment cut by the episode's end counts as a transition ending in
+    the last state (otherwise options that never terminate would score a perfect 0). CE is the mean per-episode sum.
+
+    :param options: the options
+    :param transition_model: p~T
+    :param env: the source maze env
+    :param n_episodes: rollouts
+    :param max_steps: cap on the steps of an episode (default: the env's own time limit)
+    :param seed: seeds the env resets, the option choices, the actions and the terminations
+    :param deterministic: use pi^L's mean actions
+    :return: ``ce``, ``transitions_per_episode``, ``episode_length``, ``rollout_switch_rate``
+    """
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    rng = np.random.default_rng(seed)
+    device = next(transition_model.parameters()).device
+    eye = torch.eye(options.num_options)
+    ce_per_episode, transitions, lengths = [], [], []
+    for episode in range(n_episodes):
+        obs, _ = env.reset(seed=int(seed) * 1000 + episode)
+        state = options.state(obs)
+        option = options.sample_option(state, rng)
+        starts: list[tuple[np.ndarray, int, np.ndarray | None]] = [(state, option, None)]
+        ends: list[np.ndarray] = []
+        steps = 0
+        while True:
+            action = options.act(state, option, deterministic=deterministic, rng=rng)
+            if starts[-1][2] is None:
+                starts[-1] = (starts[-1][0], option, action)
+            obs, _, terminated, truncated, _ = env.step(action)
+            state = options.state(obs)
+            steps += 1
+            done = terminated or truncated or (max_steps is not None and steps >= max_steps)
+            if done or rng.random() < options.termination_prob(state, option):
+                ends.append(state)
+                if done:
+                    break
+                option = options.sample_option(state, rng)
+                starts.append((state, option, None))
+        s_n = torch.as_tensor(np.stack([s for s, _, _ in starts]), device=device)
+        o_n = eye[[o for _, o, _ in starts]].to(device)
+        a_n = torch.as_tensor(np.stack([a for _, _, a in starts]), device=device)
+        s_next = torch.as_tensor(np.stack(ends), device=device)
+        with torch.no_grad():
+            log_p = transition_model.log_prob(s_next, s_n, o_n, a_n)
+        ce_per_episode.append(-float(log_p.sum()))
+        transitions.append(len(starts))
+        lengths.append(steps)
+    return {
+        "ce": float(np.mean(ce_per_episode)),
+        "transitions_per_episode": float(np.mean(transitions)),
+        "episode_length": float(np.mean(lengths)),
+        "rollout_switch_rate": float((np.sum(transitions) - n_episodes) / max(np.sum(lengths), 1)),
+    }
+
+
+def evaluate_options(
+    options: OptionPolicy,
+    transition_model: TransitionModel | None,
+    dataset: Any,
+    env_id: str | None = None,
+    n_val_batches: int = 8,
+    batch_size: int = 64,
+    n_rollout_episodes: int = 2,
+    rollout_max_steps: int | None = 400,
+    seed: int = 0,
+) -> dict[str, float]:
+    """All metrics of DESIGN.md for a set of options: switch rate, BC, p~T NLL, junction lift, and CE(p~T).
+
+    :param options: the (frozen) options
+    :param transition_model: p~T (``None``: no ``tran_nll`` and no CE)
+    :param dataset: a :class:`~sb3_mo2.data.sequences.SequenceDataset`, a Minari dataset id or a Minari dataset;
+        for the last two the split is rebuilt with the seq_len / val_fraction / seed saved in the options' metadata
+        (defaults 100 / 0.05 / 0), so that the held-out episodes are the ones the trainer held out
+    :param env_id: the source env for the maze graph and the rollouts (default: the dataset's env id)
+    :param n_val_batches: held-out batches for the posterior metrics
+    :param batch_size: snippets per held-out batch
+    :param n_rollout_episodes: CE rollouts (0 to skip)
+    :param rollout_max_steps: step cap per rollout episode (``None``: the env's time limit)
+    :param seed: seeds the held-out batches, the sampling and the rollouts
+    :return: a flat dict of floats
+    """
+    from sb3_mo2.data.maze import MazeGraph
+    from sb3_mo2.data.sequences import SequenceDataset
+    from sb3_mo2.envs.registration import make_maze_env
+
+    if not isinstance(dataset, SequenceDataset):
+        meta = options.metadata
+        dataset = SequenceDataset(
+            dataset,
+            seq_len=int(meta.get("seq_len", 100)),
+            val_fraction=float(meta.get("val_fraction", 0.05)),
+            seed=int(meta.get("seed", 0)),
+        )
+    split = "val" if _has_snippets(dataset, "val") else "train"
+    if split == "train":
+        warnings.warn(f"{dataset!r} has no held-out episodes: metrics are computed on training snippets", stacklevel=2)
+    env_id = env_id or dataset.env_id or options.env_id
+    if env_id is None:
+        raise ValueError("evaluate_options needs env_id: the dataset does not name its environment")
+    env = make_maze_env(env_id)
+    try:
+        maze = MazeGraph.from_env(env)
+        batches = _held_out_batches(dataset, batch_size, n_val_batches, seed, split)
+        was_training = options.training
+        options.eval()
+        result = posterior_metrics(options, transition_model, batches, maze=maze, seed=seed)
+        if transition_model is not None and n_rollout_episodes > 0:
+            result.update(
+                rollout_metrics(options, transition_model, env, n_rollout_episodes, max_steps=rollout_max_steps, seed=seed)
+            )
+        options.train(was_training)
+    finally:
+        env.close()
+    return result
+
+
+def _has_snippets(dataset: Any, split: str) -> bool:
+    try:
+        return dataset.num_snippets(split) > 0
+    except ValueError:  # an empty split
+        return False
+
+
+def _held_out_batches(dataset: Any, batch_size: int, n_batches: int, seed: int, split: str) -> list[Any]:
+    if split == "val":
+        return dataset.validation_batches(batch_size, n_batches, seed=seed)
+    rng = np.random.default_rng(seed)
+    return [dataset.sample(batch_size, "train", generator=rng) for _ in range(n_batches)]
+
+
+def format_metrics_table(rows: Mapping[str, Mapping[str, float]] | Sequence[Mapping[str, Any]], digits: int = 3) -> str:
+    """A plain-text table of metrics, one row per run.
+
+    :param rows: ``{run name: metrics dict}`` or a list of dicts that each have a ``"name"`` key
+    :param digits: decimals shown
+    :return: the table as a string (columns: the union of the metric names, in first-seen order)
+    """
+    if isinstance(rows, Mapping):
+        items = [(str(name), dict(metrics)) for name, metrics in rows.items()]
+    else:
+        items = [(str(row.get("name", i)), {k: v for k, v in row.items() if k != "name"}) for i, row in enumerate(rows)]
+    columns: list[str] = []
+    for _, metrics in items:
+        columns += [c for c in metrics if c not in columns]
+
+    def fmt(value: Any) -> str:
+        if isinstance(value, (float, np.floating)):
+            return "nan" if math.isnan(value) else f"{value:.{digits}f}"
+        return str(value)
+
+    header = ["run", *columns]
+    body = [[name, *(fmt(metrics.get(c, "")) for c in columns)] for name, metrics in items]
+    widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
+    lines = [" | ".join(h.ljust(w) for h, w in zip(header, widths)), "-+-".join("-" * w for w in widths)]
+    lines += [" | ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in body]
+    return "\n".join(lines)

@@ -1,0 +1,584 @@
+"""Offline option discovery: HO2, HO2-lim and MO2 trained on a Minari dataset (paper section 3, appendix B).
+
+``MO2(dataset)``, ``HO2(dataset)`` and ``HO2(dataset, max_switches=1)`` (HO2-lim) are thin presets of
+:class:`OfflineOptionTrainer`. One gradient step samples B snippets of T steps, runs the option networks once,
+the HO2 posterior once, and updates the options on ``-(O_bc + O_pred)`` and p~T on ``-O_tran`` with two Adam
+optimisers (see :mod:`sb3_mo2.offline.objectives`).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from collections import defaultdict
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3.common.logger import Logger, configure
+from stable_baselines3.common.utils import get_latest_run_id
+from tqdm.auto import tqdm
+
+from sb3_mo2.offline.metrics import posterior_metrics
+from sb3_mo2.offline.objectives import CENSORED_MODES, compute_losses
+from sb3_mo2.options.policy import CHECKPOINT_FORMAT, OptionPolicy, load_torch_file, to_safe_metadata
+from sb3_mo2.options.transition_model import TransitionModel
+from sb3_mo2.version import __version__
+
+__all__ = ["HO2", "METHODS", "MO2", "OfflineOptionTrainer"]
+
+METHODS = ("mo2", "ho2", "ho2-lim")
+CHECKPOINT_FORMAT_VERSION = 1
+
+# the constructor arguments saved in checkpoints (everything but the dataset object)
+_CONFIG_KEYS = (
+    "method",
+    "alpha",
+    "m",
+    "max_switches",
+    "num_options",
+    "batch_size",
+    "seq_len",
+    "learning_rate",
+    "transition_learning_rate",
+    "net_arch",
+    "controller_component_size",
+    "transition_net_arch",
+    "n_components",
+    "transition_dims",
+    "sigma_min",
+    "std_min",
+    "std_max",
+    "normalize_states",
+    "censored_targets",
+    "max_grad_norm",
+    "val_fraction",
+    "eval_interval",
+    "n_eval_batches",
+    "log_interval",
+    "checkpoint_interval",
+    "checkpoint_dir",
+    "tensorboard_log",
+    "tb_log_name",
+    "device",
+    "seed",
+    "verbose",
+)
+
+
+class OfflineOptionTrainer:
+    """Learn options offline with HO2 (``method="ho2"``), HO2-lim (``"ho2-lim"``) or MO2 (``"mo2"``).
+
+    :param dataset: a Minari dataset id, a ``minari.MinariDataset`` or a :class:`~sb3_mo2.data.sequences.SequenceDataset`
+    :param method: ``"mo2"`` (O_bc + alpha O_pred), ``"ho2"`` (O_bc) or ``"ho2-lim"`` (O_bc under a switch cap)
+    :param alpha: O_pred weight; default 1.0 for MO2 (paper, Maze2D); must be 0 (the default) for HO2 / HO2-lim
+    :param m: O_pred's log-density offset: a number (paper: 13 Maze2D, 103 AntMaze) or ``"auto"`` for p~T's
+        largest log-density ``-(d/2) log(2 pi sigma_min^2)`` (11.98 for d = 2), which keeps ``log p~T - m <= 0``
+    :param max_switches: switch cap N of HO2-lim (default 1 for ``"ho2-lim"``; ``None`` otherwise)
+    :param num_options: M (paper: 4)
+    :param batch_size: snippets per gradient step (paper: 256 Maze2D, 128 AntMaze)
+    :param seq_len: snippet length T (paper: 100); ``None`` takes a given SequenceDataset's own
+    :param learning_rate: Adam learning rate of pi^C, pi^L, beta (paper: 3e-4)
+    :param transition_learning_rate: Adam learning rate of p~T (paper: 3e-4)
+    :param net_arch: hidden layers of the option networks (paper: (256, 256))
+    :param controller_component_size: pi^C's per-option component layer (paper: 128)
+    :param transition_net_arch: hidden layers of p~T (default: ``net_arch``)
+    :param n_components: p~T mixture components (paper: 4)
+    :param transition_dims: state dims p~T predicts (default ``(0, 1)``: xy)
+    :param sigma_min: p~T's standard deviation floor (paper: 1e-3)
+    :param std_min: pi^L's standard deviation floor
+    :param std_max: pi^L's standard deviation ceiling
+    :param normalize_states: normalise network inputs with the training split's state mean / std
+    :param censored_targets: O_tran's treatment of options that do not terminate inside a snippet (``"drop"`` / ``"last"``)
+    :param max_grad_norm: clip each optimiser's gradient norm (``None``: no clipping; the paper does not clip)
+    :param val_fraction: share of episodes held out for validation
+    :param eval_interval: steps between validations (0 / ``None``: never)
+    :param n_eval_batches: held-out batches per validation
+    :param log_interval: steps between logger dumps (losses are averaged over the interval)
+    :param checkpoint_interval: steps between checkpoints (``None``: only when :meth:`save` is called)
+    :param checkpoint_dir: where checkpoints go (default ``"checkpoints"`` when ``checkpoint_interval`` is set)
+    :param tensorboard_log: tensorboard log root (``None``: no tensorboard)
+    :param tb_log_name: run name inside ``tensorboard_log`` (default: the method)
+    :param device: ``"auto"``, ``"cpu"``, ``"cuda"``, ...
+    :param seed: seeds the networks' initialisation, the data split, the batches and all sampling
+    :param verbose: 0 silent, 1 logger output to stdout, 2 also per-validation prints
+    """
+
+    def __init__(
+        self,
+        dataset: Any,
+        method: str = "mo2",
+        *,
+        alpha: float | None = None,
+        m: float | str = "auto",
+        max_switches: int | None = None,
+        num_options: int = 4,
+        batch_size: int = 256,
+        seq_len: int | None = 100,
+        learning_rate: float = 3e-4,
+        transition_learning_rate: float = 3e-4,
+        net_arch: tuple[int, ...] | list[int] = (256, 256),
+        controller_component_size: int = 128,
+        transition_net_arch: tuple[int, ...] | list[int] | None = None,
+        n_components: int = 4,
+        transition_dims: tuple[int, ...] | list[int] = (0, 1),
+        sigma_min: float = 1e-3,
+        std_min: float = 0.01,
+        std_max: float = 2.0,
+        normalize_states: bool = True,
+        censored_targets: str = "drop",
+        max_grad_norm: float | None = None,
+        val_fraction: float = 0.05,
+        eval_interval: int | None = 1000,
+        n_eval_batches: int = 4,
+        log_interval: int = 100,
+        checkpoint_interval: int | None = None,
+        checkpoint_dir: str | None = None,
+        tensorboard_log: str | None = None,
+        tb_log_name: str | None = None,
+        device: str | torch.device = "auto",
+        seed: int = 0,
+        verbose: int = 1,
+    ) -> None:
+        method = str(method).lower()
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if method == "mo2":
+            alpha = 1.0 if alpha is None else float(alpha)
+            if alpha < 0:
+                raise ValueError(f"alpha must be >= 0, got {alpha}")
+        else:
+            if alpha not in (None, 0, 0.0):
+                raise ValueError(f"method {method!r} trains on O_bc only (alpha = 0); use method='mo2' for alpha={alpha}")
+            alpha = 0.0
+        if method == "ho2-lim" and max_switches is None:
+            max_switches = 1
+        if method == "ho2" and max_switches is not None:
+            raise ValueError("method='ho2' has no switch cap; use method='ho2-lim' (or HO2(..., max_switches=N))")
+        if max_switches is not None and (isinstance(max_switches, bool) or not isinstance(max_switches, int) or max_switches < 0):
+            raise ValueError(f"max_switches must be None or an int >= 0, got {max_switches!r}")
+        if not (isinstance(m, str) and m == "auto") and not isinstance(m, (int, float)):
+            raise ValueError(f"m must be a number or 'auto', got {m!r}")
+        if censored_targets not in CENSORED_MODES:
+            raise ValueError(f"censored_targets must be one of {CENSORED_MODES}, got {censored_targets!r}")
+        for name, value in (("batch_size", batch_size), ("num_options", num_options), ("log_interval", log_interval)):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
+        if checkpoint_interval is not None and int(checkpoint_interval) < 1:
+            raise ValueError(f"checkpoint_interval must be >= 1 or None, got {checkpoint_interval}")
+
+        self.method = method
+        self.alpha = float(alpha)
+        self.max_switches = max_switches
+        self.num_options = int(num_options)
+        self.batch_size = int(batch_size)
+        self.learning_rate = float(learning_rate)
+        self.transition_learning_rate = float(transition_learning_rate)
+        self.net_arch = [int(w) for w in net_arch]
+        self.controller_component_size = int(controller_component_size)
+        self.transition_net_arch = [int(w) for w in (transition_net_arch if transition_net_arch is not None else net_arch)]
+        self.n_components = int(n_components)
+        self.transition_dims = [int(d) for d in transition_dims]
+        self.sigma_min = float(sigma_min)
+        self.std_min = float(std_min)
+        self.std_max = float(std_max)
+        self.normalize_states = bool(normalize_states)
+        self.censored_targets = censored_targets
+        self.max_grad_norm = None if max_grad_norm is None else float(max_grad_norm)
+        self.val_fraction = float(val_fraction)
+        self.eval_interval = int(eval_interval) if eval_interval else 0
+        self.n_eval_batches = int(n_eval_batches)
+        self.log_interval = int(log_interval)
+        self.checkpoint_interval = None if checkpoint_interval is None else int(checkpoint_interval)
+        self.checkpoint_dir = checkpoint_dir if checkpoint_dir is not None else ("checkpoints" if checkpoint_interval else None)
+        self.tensorboard_log = tensorboard_log
+        self.tb_log_name = tb_log_name or method
+        self.seed = int(seed)
+        self.verbose = int(verbose)
+        self._device_arg = str(device)
+        self.device = torch.device("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else torch.device(device)
+
+        self.dataset = self._make_dataset(dataset, seq_len)
+        self.seq_len = int(self.dataset.seq_len)
+        self.dataset_id: str | None = dataset if isinstance(dataset, str) else getattr(self.dataset, "dataset_id", None)
+
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.seed)
+            stats = {"state_mean": self.dataset.state_mean, "state_std": self.dataset.state_std} if normalize_states else {}
+            self.options = OptionPolicy(
+                state_dim=self.dataset.state_dim,
+                action_dim=self.dataset.action_dim,
+                action_low=self.dataset.action_low,
+                action_high=self.dataset.action_high,
+                num_options=self.num_options,
+                net_arch=self.net_arch,
+                controller_component_size=self.controller_component_size,
+                std_min=self.std_min,
+                std_max=self.std_max,
+                state_layout=self.dataset.state_layout,
+                env_id=self.dataset.env_id,
+                **stats,
+            ).to(self.device)
+            self.transition_model = TransitionModel(
+                state_dim=self.dataset.state_dim,
+                action_dim=self.dataset.action_dim,
+                num_options=self.num_options,
+                net_arch=self.transition_net_arch,
+                n_components=self.n_components,
+                target_dims=self.transition_dims,
+                sigma_min=self.sigma_min,
+                **stats,
+            ).to(self.device)
+        self.m = self.transition_model.max_log_prob if m == "auto" else float(m)
+        self._m_arg = m
+        self.options_optimizer = torch.optim.Adam(self.options.parameters(), lr=self.learning_rate)
+        self.transition_optimizer = torch.optim.Adam(self.transition_model.parameters(), lr=self.transition_learning_rate)
+
+        self._data_rng = np.random.default_rng(np.random.SeedSequence([self.seed, 11]))
+        self._torch_gen = torch.Generator(device=self.device).manual_seed(self.seed + 12345)
+        self.num_steps = 0
+        self.logger: Logger | None = None
+        self._val_batches: list[Any] | None = None
+        self._maze: Any = None
+        self._maze_loaded = False
+        self.last_validation: dict[str, float] = {}
+        self._update_metadata()
+
+    # ---------------------------------------------------------------------------------------------- setup
+    def _make_dataset(self, dataset: Any, seq_len: int | None) -> Any:
+        from sb3_mo2.data.sequences import SequenceDataset
+
+        if isinstance(dataset, SequenceDataset):
+            if seq_len is not None and int(seq_len) != dataset.seq_len:
+                raise ValueError(
+                    f"seq_len={seq_len} differs from the SequenceDataset's seq_len={dataset.seq_len}; "
+                    "pass seq_len=None to use the dataset's, or rebuild the dataset"
+                )
+            return dataset
+        if isinstance(dataset, (str, os.PathLike)) or hasattr(dataset, "iterate_episodes"):
+            return SequenceDataset(
+                os.fspath(dataset) if isinstance(dataset, os.PathLike) else dataset,
+                seq_len=100 if seq_len is None else int(seq_len),
+                val_fraction=self.val_fraction,
+                seed=self.seed,
+            )
+        raise TypeError(
+            f"dataset must be a Minari dataset id, a minari.MinariDataset or a SequenceDataset, got {type(dataset).__name__}"
+        )
+
+    @property
+    def num_timesteps(self) -> int:
+        """Gradient steps done so far (named like SB3's counter, for callbacks)."""
+        return self.num_steps
+
+    def get_env(self) -> None:
+        """Offline training has no environment (for SB3 callbacks)."""
+        return None
+
+    def config(self) -> dict[str, Any]:
+        """The constructor arguments of this trainer (without the dataset)."""
+        values = {key: getattr(self, key) for key in _CONFIG_KEYS if key not in ("m", "device", "seq_len")}
+        values.update(m=self._m_arg, device=self._device_arg, seq_len=self.seq_len)
+        return to_safe_metadata(values)
+
+    def _update_metadata(self) -> None:
+        self.options.metadata = to_safe_metadata(
+            {
+                "method": self.method,
+                "alpha": self.alpha,
+                "m": self.m,
+                "max_switches": self.max_switches,
+                "num_steps": self.num_steps,
+                "dataset_id": self.dataset_id,
+                "seed": self.seed,
+                "seq_len": self.seq_len,
+                "val_fraction": self.val_fraction,
+                "hyperparameters": self.config(),
+                "transition_model": self.transition_model.config(),
+            }
+        )
+
+    def _setup_logger(self, reset: bool) -> None:
+        if self.logger is not None and not reset:
+            return
+        formats: list[str] = ["stdout"] if self.verbose >= 1 else []
+        folder = None
+        if self.tensorboard_log is not None:
+            latest = get_latest_run_id(self.tensorboard_log, self.tb_log_name)
+            run_id = latest if (self.num_steps > 0 and latest > 0) else latest + 1  # continue a resumed run's folder
+            folder = os.path.join(self.tensorboard_log, f"{self.tb_log_name}_{run_id}")
+            formats.append("tensorboard")
+        self.logger = configure(folder, formats or [""])
+
+    # ------------------------------------------------------------------------------------------- training
+    def train_step(self) -> dict[str, float]:
+        """One gradient step on a fresh training batch; returns the step's losses and diagnostics."""
+        batch = self.dataset.sample(self.batch_size, "train", generator=self._data_rng).to(self.device)
+        self.options.train()
+        self.transition_model.train()
+        losses = compute_losses(
+            self.options,
+            self.transition_model,
+            batch.states,
+            batch.actions,
+            batch.episode_start,
+            alpha=self.alpha,
+            m=self.m,
+            max_switches=self.max_switches,
+            censored=self.censored_targets,
+            generator=self._torch_gen,
+        )
+        self.options_optimizer.zero_grad(set_to_none=True)
+        self.transition_optimizer.zero_grad(set_to_none=True)
+        # the two losses share no parameters (p~T is detached in O_pred, the options in O_tran): one backward
+        (losses.options_loss + losses.transition_loss).backward()
+        stats = dict(losses.stats)
+        if self.max_grad_norm is not None:
+            stats["options_grad_norm"] = float(torch.nn.utils.clip_grad_norm_(self.options.parameters(), self.max_grad_norm))
+            torch.nn.utils.clip_grad_norm_(self.transition_model.parameters(), self.max_grad_norm)
+        self.options_optimizer.step()
+        self.transition_optimizer.step()
+        return stats
+
+    def learn(
+        self,
+        total_steps: int,
+        progress_bar: bool = True,
+        callback: Callable[..., Any] | Any | None = None,
+        reset_logger: bool = False,
+    ) -> OfflineOptionTrainer:
+        """Train until ``total_steps`` gradient steps have been done in total (a resumed trainer continues its count).
+
+        :param total_steps: the target step count (paper: 1e6)
+        :param progress_bar: show a tqdm progress bar
+        :param callback: called after every step, either a callable ``callback(locals, globals)`` or an SB3
+            ``BaseCallback``; returning ``False`` stops training
+        :param reset_logger: start a new logger / tensorboard run even if one is configured
+        :return: self
+        """
+        total_steps = int(total_steps)
+        if total_steps <= self.num_steps:
+            warnings.warn(f"already trained for {self.num_steps} >= total_steps={total_steps} steps; nothing to do", stacklevel=2)
+            return self
+        self._setup_logger(reset_logger)
+        assert self.logger is not None
+        sb3_callback = _is_sb3_callback(callback)
+        if sb3_callback:
+            callback.init_callback(self)
+            callback.on_training_start(locals(), globals())
+        accumulated: dict[str, list[float]] = defaultdict(list)
+        start_time, start_steps = time.time(), self.num_steps
+        bar = tqdm(total=total_steps, initial=self.num_steps, disable=not progress_bar, desc=f"{self.method} offline")
+        try:
+            while self.num_steps < total_steps:
+                stats = self.train_step()
+                self.num_steps += 1
+                for key, value in stats.items():
+                    accumulated[key].append(value)
+                if self.num_steps % self.log_interval == 0 or self.num_steps == total_steps:
+                    self._dump_logs(accumulated, start_time, start_steps)
+                    accumulated = defaultdict(list)
+                if self.eval_interval and self.num_steps % self.eval_interval == 0:
+                    self.validate(log=True)
+                if self.checkpoint_interval and self.num_steps % self.checkpoint_interval == 0:
+                    self.save(self.checkpoint_path(self.num_steps))
+                bar.update(1)
+                bar.set_postfix(bc=f"{stats['bc']:.3f}", switch=f"{stats['switch_rate']:.3f}", refresh=False)
+                if callback is not None:
+                    if sb3_callback:
+                        callback.update_locals(locals())
+                        keep_going = callback.on_step()
+                    else:
+                        keep_going = callback(locals(), globals())
+                    if keep_going is False:
+                        break
+        finally:
+            bar.close()
+            if sb3_callback:
+                callback.on_training_end()
+        self._update_metadata()
+        return self
+
+    def _dump_logs(self, accumulated: Mapping[str, list[float]], start_time: float, start_steps: int) -> None:
+        assert self.logger is not None
+        for key, values in accumulated.items():
+            self.logger.record(f"train/{key}", float(np.mean(values)))
+        elapsed = max(time.time() - start_time, 1e-9)
+        self.logger.record("time/steps_per_second", (self.num_steps - start_steps) / elapsed)
+        self.logger.record("time/gradient_steps", self.num_steps)
+        self.logger.dump(step=self.num_steps)
+
+    # ------------------------------------------------------------------------------------------ validation
+    def _validation_batches(self) -> list[Any]:
+        if self._val_batches is None:
+            try:
+                self._val_batches = self.dataset.validation_batches(self.batch_size, self.n_eval_batches, seed=self.seed)
+            except ValueError:
+                warnings.warn("no validation episodes (val_fraction=0 or too few episodes): validating on training snippets", stacklevel=2)
+                rng = np.random.default_rng(np.random.SeedSequence([self.seed, 13]))
+                self._val_batches = [self.dataset.sample(self.batch_size, "train", generator=rng) for _ in range(self.n_eval_batches)]
+        return self._val_batches
+
+    def _maze_graph(self) -> Any:
+        if not self._maze_loaded:
+            self._maze_loaded = True
+            env_id = self.dataset.env_id
+            if env_id is not None:
+                try:
+                    from sb3_mo2.data.maze import MazeGraph
+                    from sb3_mo2.envs.registration import make_maze_env
+
+                    env = make_maze_env(env_id)
+                    self._maze = MazeGraph.from_env(env)
+                    env.close()
+                except Exception as exc:  # a dataset of an env that is not installed: no junction lift
+                    warnings.warn(f"no maze graph for {env_id!r} ({exc}); the junction lift is not computed", stacklevel=2)
+        return self._maze
+
+    def validate(self, log: bool = False) -> dict[str, float]:
+        """Validation metrics on fixed held-out snippets (unconstrained posterior, DESIGN.md "Metrics").
+
+        ``val/switch_rate``, ``val/bc``, ``val/tran_nll``, ``val/junction_lift``; for HO2-lim also ``val/bc_capped``,
+        the BC under the training switch cap. Uses its own randomness, so it does not change the training run.
+        """
+        batches = self._validation_batches()
+        self.options.eval()
+        self.transition_model.eval()
+        metrics = posterior_metrics(self.options, self.transition_model, batches, maze=self._maze_graph(), seed=self.seed)
+        if self.max_switches is not None:
+            capped = posterior_metrics(self.options, None, batches, max_switches=self.max_switches)
+            metrics["bc_capped"] = capped["bc"]
+            metrics["switch_rate_capped"] = capped["switch_rate"]
+        self.options.train()
+        self.transition_model.train()
+        self.last_validation = metrics
+        if log and self.logger is not None:
+            for key, value in metrics.items():
+                self.logger.record(f"val/{key}", value)
+            self.logger.dump(step=self.num_steps)
+        return metrics
+
+    # ---------------------------------------------------------------------------------------- checkpoints
+    def checkpoint_path(self, step: int) -> str:
+        """Where the checkpoint of ``step`` is written."""
+        directory = self.checkpoint_dir or "checkpoints"
+        return os.path.join(directory, f"{self.tb_log_name}_checkpoint_{step}_steps.pt")
+
+    def save(self, path: str | os.PathLike) -> str:
+        """Write a resumable checkpoint atomically (temporary file + ``os.replace``).
+
+        It holds the options (loadable with :meth:`OptionPolicy.load`), p~T, both optimisers, the RNG states,
+        the step count and the trainer's configuration.
+        """
+        self._update_metadata()
+        path = os.fspath(path)
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        payload = {
+            "format": CHECKPOINT_FORMAT,
+            "format_version": CHECKPOINT_FORMAT_VERSION,
+            "sb3_mo2_version": __version__,
+            "trainer_config": self.config(),
+            "dataset_id": self.dataset_id,
+            "num_steps": self.num_steps,
+            "options": self.options.to_payload(),
+            "transition_model": {
+                "config": self.transition_model.config(),
+                "state_dict": {k: v.detach().cpu().clone() for k, v in self.transition_model.state_dict().items()},
+            },
+            "options_optimizer": self.options_optimizer.state_dict(),
+            "transition_optimizer": self.transition_optimizer.state_dict(),
+            "rng": {
+                "data": to_safe_metadata(self._data_rng.bit_generator.state),
+                "torch": self._torch_gen.get_state().cpu(),
+            },
+        }
+        tmp = f"{path}.tmp{os.getpid()}"
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def resume(cls, checkpoint_path: str | os.PathLike, dataset: Any = None, **overrides: Any) -> OfflineOptionTrainer:
+        """Rebuild a trainer from a checkpoint so that further :meth:`learn` calls continue the run exactly.
+
+        :param checkpoint_path: a file written by :meth:`save` (or by ``checkpoint_interval``)
+        :param dataset: the dataset (default: the Minari id saved in the checkpoint)
+        :param overrides: constructor arguments to change (e.g. ``device``, ``tensorboard_log``, ``verbose``;
+            changing the math, e.g. ``alpha``, gives a different run)
+        """
+        payload = load_torch_file(checkpoint_path)
+        if payload.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(
+                f"{os.fspath(checkpoint_path)!r} is not an sb3-mo2 trainer checkpoint (format tag {payload.get('format')!r})"
+            )
+        config = dict(payload["trainer_config"])
+        unknown = set(overrides) - set(_CONFIG_KEYS)
+        if unknown:
+            raise TypeError(f"unknown trainer arguments {sorted(unknown)}")
+        config.update(overrides)
+        if dataset is None:
+            dataset = payload.get("dataset_id")
+            if dataset is None:
+                raise ValueError("the checkpoint was trained on a dataset object, not a Minari id: pass dataset=")
+        method = config.pop("method")
+        trainer = cls.__new__(cls)
+        OfflineOptionTrainer.__init__(trainer, dataset, method, **config)  # presets (MO2, HO2) share this constructor
+        trainer._load_payload(payload)
+        return trainer
+
+    load = resume
+
+    def _load_payload(self, payload: Mapping[str, Any]) -> None:
+        self.options.load_state_dict(payload["options"]["state_dict"])
+        self.transition_model.load_state_dict(payload["transition_model"]["state_dict"])
+        self.options_optimizer.load_state_dict(payload["options_optimizer"])
+        self.transition_optimizer.load_state_dict(payload["transition_optimizer"])
+        self._data_rng.bit_generator.state = payload["rng"]["data"]
+        self._torch_gen.set_state(payload["rng"]["torch"])
+        self.num_steps = int(payload["num_steps"])
+        self._update_metadata()
+
+    def __repr__(self) -> str:
+        extra = f", max_switches={self.max_switches}" if self.max_switches is not None else ""
+        return (
+            f"{type(self).__name__}(method={self.method!r}, alpha={self.alpha}, m={self.m:.3g}{extra}, "
+            f"options={self.num_options}, batch={self.batch_size}x{self.seq_len}, steps={self.num_steps}, dataset={self.dataset!r})"
+        )
+
+
+def _is_sb3_callback(callback: Any) -> bool:
+    if callback is None:
+        return False
+    try:
+        from stable_baselines3.common.callbacks import BaseCallback
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(callback, BaseCallback)
+
+
+class MO2(OfflineOptionTrainer):
+    """MO2: HO2 plus the predictability objective (``alpha`` O_pred with p~T), paper eq. 9.
+
+    :param dataset: a Minari dataset id, a Minari dataset or a SequenceDataset
+    :param alpha: predictability weight (paper: 1.0 Maze2D, 0.2 AntMaze)
+    :param kwargs: any other :class:`OfflineOptionTrainer` argument
+    """
+
+    def __init__(self, dataset: Any, alpha: float = 1.0, **kwargs: Any) -> None:
+        kwargs.pop("method", None)
+        super().__init__(dataset, "mo2", alpha=alpha, **kwargs)
+
+
+class HO2(OfflineOptionTrainer):
+    """HO2 (offline): options trained on O_bc only; with ``max_switches=N``, HO2-lim (at most N switches per snippet).
+
+    :param dataset: a Minari dataset id, a Minari dataset or a SequenceDataset
+    :param max_switches: ``None`` for HO2; ``N`` for HO2-lim (paper: N = 1, sweep 1, 5, 10)
+    :param kwargs: any other :class:`OfflineOptionTrainer` argument
+    """
+
+    def __init__(self, dataset: Any, max_switches: int | None = None, **kwargs: Any) -> None:
+        method = kwargs.pop("method", None) or ("ho2" if max_switches is None else "ho2-lim")
+        super().__init__(dataset, method, max_switches=max_switches, **kwargs)

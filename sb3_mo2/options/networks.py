@@ -1,0 +1,195 @@
+"""The option networks pi^C, pi^L and beta (paper appendix A), each evaluated for all options in one batched pass.
+
+Architecture (appendix A, Table 4: every module is a feed-forward torso with hidden layers (256, 256), ELU
+activations and a linear output; tanh / softmax are applied where an output range is needed):
+
+- pi^C (:class:`ControllerNetwork`): shared torso, then "a component layer of size 128 for each option": per option
+  a 128-unit ELU layer on the torso features followed by a linear unit giving that option's logit. The M component
+  layers are one ``[H, M * 128]`` matmul plus a per-option dot product; a softmax over the M logits gives pi^C.
+- pi^L (:class:`LowLevelNetwork`): one independent torso per option (the options share no weights), each giving a
+  diagonal Gaussian over actions: mean = tanh(.) scaled to the action bounds, std from a log-std head squashed
+  smoothly into ``[log std_min, log std_max]`` (the floor keeps the likelihood of clipped dataset actions finite).
+  The M torsos run as batched matrix products (weights ``[M, in, out]``), not as a Python loop.
+- beta (:class:`TerminationNetwork`): one torso with M outputs, the termination logits of the M options.
+
+All networks map states ``[..., D]`` to ``[..., M]`` (pi^L: mean and std ``[..., M, A]``). An optional input
+normalisation ``(s - mean) / std`` uses dataset statistics stored as buffers (so they are saved with the weights).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+__all__ = ["ControllerNetwork", "LowLevelNetwork", "StateNormalizer", "TerminationNetwork", "mlp"]
+
+
+def mlp(input_dim: int, net_arch: Sequence[int], output_dim: int | None = None) -> nn.Sequential:
+    """A feed-forward torso: Linear + ELU per hidden layer, optionally a final linear output layer."""
+    layers: list[nn.Module] = []
+    last = input_dim
+    for width in net_arch:
+        layers += [nn.Linear(last, width), nn.ELU()]
+        last = width
+    if output_dim is not None:
+        layers.append(nn.Linear(last, output_dim))
+    return nn.Sequential(*layers)
+
+
+class StateNormalizer(nn.Module):
+    """``(s - mean) / std`` with the statistics stored as buffers; the identity when no statistics are given.
+
+    :param state_dim: D
+    :param mean: per-dimension mean (e.g. of the training split); ``None`` for no normalisation
+    :param std: per-dimension standard deviation; values below ``1e-6`` are replaced by 1
+    """
+
+    def __init__(self, state_dim: int, mean: torch.Tensor | None = None, std: torch.Tensor | None = None) -> None:
+        super().__init__()
+        self.enabled = mean is not None or std is not None
+        mean_t = torch.zeros(state_dim) if mean is None else torch.as_tensor(mean, dtype=torch.float32).reshape(state_dim)
+        std_t = torch.ones(state_dim) if std is None else torch.as_tensor(std, dtype=torch.float32).reshape(state_dim)
+        std_t = torch.where(std_t < 1e-6, torch.ones_like(std_t), std_t)
+        self.register_buffer("mean", mean_t.clone())
+        self.register_buffer("std", std_t.clone())
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        if not self.enabled:
+            return states
+        return (states - self.mean) / self.std
+
+
+class ControllerNetwork(nn.Module):
+    """pi^C(o | s): torso, then a 128-unit ELU component layer per option and one logit per option.
+
+    :param state_dim: D
+    :param num_options: M
+    :param net_arch: hidden layers of the shared torso
+    :param component_size: width of each option's component layer (128 in the paper)
+    """
+
+    def __init__(self, state_dim: int, num_options: int, net_arch: Sequence[int], component_size: int = 128) -> None:
+        super().__init__()
+        self.num_options = num_options
+        self.component_size = component_size
+        self.torso = mlp(state_dim, net_arch)
+        last = net_arch[-1] if len(net_arch) else state_dim
+        self.components = nn.Linear(last, num_options * component_size)
+        self.head_weight = nn.Parameter(torch.empty(num_options, component_size))
+        self.head_bias = nn.Parameter(torch.zeros(num_options))
+        nn.init.uniform_(self.head_weight, -1 / math.sqrt(component_size), 1 / math.sqrt(component_size))
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        """:return: logits ``[..., M]``"""
+        h = F.elu(self.components(self.torso(states)))
+        h = h.unflatten(-1, (self.num_options, self.component_size))
+        return (h * self.head_weight).sum(-1) + self.head_bias
+
+
+class _BatchedLinear(nn.Module):
+    """M independent linear layers applied to M inputs ``[M, N, in] -> [M, N, out]`` (one bmm)."""
+
+    def __init__(self, num_options: int, in_features: int, out_features: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(num_options, in_features, out_features))
+        self.bias = nn.Parameter(torch.empty(num_options, 1, out_features))
+        bound = 1 / math.sqrt(in_features)  # nn.Linear's default init, per option
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class LowLevelNetwork(nn.Module):
+    """pi^L(a | s, o) for all M options at once: M independent torsos, each a diagonal Gaussian head.
+
+    :param state_dim: D
+    :param action_dim: A
+    :param num_options: M
+    :param net_arch: hidden layers of each option's torso
+    :param action_low: lower action bounds (the tanh mean is scaled into ``[low, high]``)
+    :param action_high: upper action bounds
+    :param std_min: floor of the standard deviation
+    :param std_max: ceiling of the standard deviation
+    """
+
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        num_options: int,
+        net_arch: Sequence[int],
+        action_low: Sequence[float] | torch.Tensor,
+        action_high: Sequence[float] | torch.Tensor,
+        std_min: float = 0.01,
+        std_max: float = 2.0,
+    ) -> None:
+        super().__init__()
+        if not 0 < std_min < std_max:
+            raise ValueError(f"need 0 < std_min < std_max, got std_min={std_min}, std_max={std_max}")
+        self.num_options = num_options
+        self.action_dim = action_dim
+        low = torch.as_tensor(action_low, dtype=torch.float32).reshape(action_dim)
+        high = torch.as_tensor(action_high, dtype=torch.float32).reshape(action_dim)
+        if not torch.isfinite(low).all() or not torch.isfinite(high).all() or (high <= low).any():
+            raise ValueError(f"action bounds must be finite with high > low, got low={low.tolist()}, high={high.tolist()}")
+        self.register_buffer("action_scale", (high - low) / 2)
+        self.register_buffer("action_bias", (high + low) / 2)
+        self.log_std_min = math.log(std_min)
+        self.log_std_max = math.log(std_max)
+        widths = list(net_arch)
+        if not widths:
+            raise ValueError("the low-level policy needs at least one hidden layer")
+        # first layer: one [D, M * H] matmul shared by the M options' inputs (they all see the same state)
+        self.first = nn.Linear(state_dim, num_options * widths[0])
+        nn.init.uniform_(self.first.weight, -1 / math.sqrt(state_dim), 1 / math.sqrt(state_dim))
+        self.hidden = nn.ModuleList(_BatchedLinear(num_options, a, b) for a, b in zip(widths[:-1], widths[1:]))
+        self.out = _BatchedLinear(num_options, widths[-1], 2 * action_dim)
+        self._first_width = widths[0]
+
+    def forward(self, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:return: mean and log-std, each ``[..., M, A]``"""
+        lead = states.shape[:-1]
+        x = states.reshape(-1, states.shape[-1])
+        h = F.elu(self.first(x)).reshape(x.shape[0], self.num_options, self._first_width).transpose(0, 1)  # [M, N, H]
+        for layer in self.hidden:
+            h = F.elu(layer(h))
+        out = self.out(h).transpose(0, 1)  # [N, M, 2A]
+        mean_raw, log_std_raw = out.chunk(2, dim=-1)
+        mean = torch.tanh(mean_raw) * self.action_scale + self.action_bias
+        log_std = self.log_std_min + (self.log_std_max - self.log_std_min) * torch.sigmoid(log_std_raw)
+        shape = (*lead, self.num_options, self.action_dim)
+        return mean.reshape(shape), log_std.reshape(shape)
+
+    def log_prob(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``log pi^L(a | s, o)`` for every option: states ``[..., D]``, actions ``[..., A]`` -> ``[..., M]``."""
+        mean, log_std = self(states)
+        return diag_gaussian_log_prob(actions.unsqueeze(-2), mean, log_std)
+
+
+def diag_gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """Log density of a diagonal Gaussian, summed over the last dim (cheaper than building a Distribution)."""
+    z = (x - mean) * torch.exp(-log_std)
+    return -0.5 * (z * z).sum(-1) - log_std.sum(-1) - 0.5 * x.shape[-1] * math.log(2 * math.pi)
+
+
+class TerminationNetwork(nn.Module):
+    """beta(s, o): a torso with M outputs, the termination logits.
+
+    :param state_dim: D
+    :param num_options: M
+    :param net_arch: hidden layers
+    """
+
+    def __init__(self, state_dim: int, num_options: int, net_arch: Sequence[int]) -> None:
+        super().__init__()
+        self.net = mlp(state_dim, net_arch, num_options)
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        """:return: termination logits ``[..., M]``"""
+        return self.net(states)

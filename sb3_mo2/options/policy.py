@@ -1,0 +1,450 @@
+"""OptionPolicy: the learnt options (pi^C, pi^L, beta) with save / load and the numpy options protocol of OptionEnv."""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from sb3_mo2.options.inference import PosteriorOutput, hindsight_option_posterior
+from sb3_mo2.options.networks import (
+    ControllerNetwork,
+    LowLevelNetwork,
+    StateNormalizer,
+    TerminationNetwork,
+    diag_gaussian_log_prob,
+)
+from sb3_mo2.version import __version__
+
+__all__ = ["OPTIONS_FORMAT", "OptionOutputs", "OptionPolicy", "load_torch_file", "to_safe_metadata"]
+
+OPTIONS_FORMAT = "sb3_mo2.options"
+OPTIONS_FORMAT_VERSION = 1
+# trainer checkpoints hold an options payload under "options"; OptionPolicy.load accepts them too
+CHECKPOINT_FORMAT = "sb3_mo2.offline_checkpoint"
+
+
+class OptionOutputs(NamedTuple):
+    """All network outputs for a batch of states and dataset actions.
+
+    :param log_pi_low: ``[..., M]`` ``log pi^L(a | s, o)`` of the given actions
+    :param controller_logits: ``[..., M]`` logits of ``pi^C(o | s)``
+    :param termination_logits: ``[..., M]`` logits of ``beta(s, o)``
+    :param action_mean: ``[..., M, A]`` mean of each option's Gaussian
+    :param action_log_std: ``[..., M, A]`` its log standard deviation
+    """
+
+    log_pi_low: torch.Tensor
+    controller_logits: torch.Tensor
+    termination_logits: torch.Tensor
+    action_mean: torch.Tensor
+    action_log_std: torch.Tensor
+
+
+def to_safe_metadata(value: Any) -> Any:
+    """Turn a value into plain Python types that ``torch.load(weights_only=True)`` accepts (numpy -> lists/floats)."""
+    if isinstance(value, Mapping):
+        return {str(k): to_safe_metadata(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_safe_metadata(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu().tolist()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return str(value)
+
+
+def load_torch_file(path: str | os.PathLike, device: str | torch.device = "cpu") -> dict[str, Any]:
+    """``torch.load`` with ``weights_only=True`` and a clear error for files that are not torch files."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no such file: {path!r}")
+    try:
+        payload = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:  # pickle errors, zip errors, unsupported globals
+        raise ValueError(f"{path!r} is not an sb3-mo2 file (torch.load failed: {exc.__class__.__name__}: {exc})") from exc
+    if not isinstance(payload, dict):
+        raise ValueError(f"{path!r} is not an sb3-mo2 file (it holds a {type(payload).__name__}, not a dict)")
+    return payload
+
+
+class OptionPolicy(nn.Module):
+    """Options for call-and-return control: controller pi^C, low-level policies pi^L and terminations beta.
+
+    The networks follow the paper's appendix A (see :mod:`sb3_mo2.options.networks`). Torch methods
+    (:meth:`evaluate`, :meth:`posterior`) serve training; numpy methods (:meth:`state`, :meth:`act`,
+    :meth:`termination_prob`, :meth:`controller_probs`) implement the options protocol used by ``OptionEnv``.
+
+    :param state_dim: D, the option state dimension (4 for the point maze, 29 for the ant maze)
+    :param action_dim: A
+    :param action_low: lower action bounds (length A)
+    :param action_high: upper action bounds (length A)
+    :param num_options: M
+    :param net_arch: hidden layers of every torso (paper: (256, 256))
+    :param controller_component_size: width of pi^C's per-option component layer (paper: 128)
+    :param std_min: floor of pi^L's standard deviation
+    :param std_max: ceiling of pi^L's standard deviation
+    :param state_mean: per-dimension state mean for input normalisation (``None``: no normalisation)
+    :param state_std: per-dimension state std for input normalisation
+    :param state_layout: ``"point"`` or ``"ant"``: how :meth:`state` turns an env observation into an option state
+    :param env_id: the source env id the options were trained on (e.g. ``"PointMaze_Large-v3"``)
+    :param metadata: free-form information saved with the weights (method, hyperparameters, ...)
+    """
+
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        action_low: Sequence[float] | np.ndarray,
+        action_high: Sequence[float] | np.ndarray,
+        num_options: int = 4,
+        net_arch: Sequence[int] = (256, 256),
+        controller_component_size: int = 128,
+        std_min: float = 0.01,
+        std_max: float = 2.0,
+        state_mean: Sequence[float] | np.ndarray | None = None,
+        state_std: Sequence[float] | np.ndarray | None = None,
+        state_layout: str = "point",
+        env_id: str | None = None,
+        metadata: Mapping[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        if num_options < 1:
+            raise ValueError(f"num_options must be >= 1, got {num_options}")
+        if state_dim < 1 or action_dim < 1:
+            raise ValueError(f"state_dim and action_dim must be >= 1, got {state_dim} and {action_dim}")
+        self.state_dim = int(state_dim)
+        self.action_dim = int(action_dim)
+        self._num_options = int(num_options)
+        self.net_arch = [int(w) for w in net_arch]
+        self.controller_component_size = int(controller_component_size)
+        self.std_min = float(std_min)
+        self.std_max = float(std_max)
+        self.state_layout = state_layout
+        self.env_id = env_id
+        self.metadata: dict[str, Any] = to_safe_metadata(dict(metadata or {}))
+        self.action_low = np.asarray(action_low, dtype=np.float32).reshape(self.action_dim)
+        self.action_high = np.asarray(action_high, dtype=np.float32).reshape(self.action_dim)
+
+        mean = None if state_mean is None else torch.as_tensor(np.asarray(state_mean, dtype=np.float32))
+        std = None if state_std is None else torch.as_tensor(np.asarray(state_std, dtype=np.float32))
+        self.normalizer = StateNormalizer(self.state_dim, mean, std)
+        self.controller = ControllerNetwork(self.state_dim, self._num_options, self.net_arch, self.controller_component_size)
+        self.low_level = LowLevelNetwork(
+            self.state_dim, self.action_dim, self._num_options, self.net_arch, self.action_low, self.action_high, std_min, std_max
+        )
+        self.termination = TerminationNetwork(self.state_dim, self._num_options, self.net_arch)
+
+        self._observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.state_dim,), dtype=np.float32)
+        self._rng = np.random.default_rng()
+        self._np_cache: dict[str, Any] | None = None
+        self._np_cache_key: tuple[int, ...] | None = None
+        self._cached_tensors: list[torch.Tensor] | None = None
+
+    # ------------------------------------------------------------------------------------------ protocol
+    @property
+    def num_options(self) -> int:
+        """M, the number of options."""
+        return self._num_options
+
+    @property
+    def observation_space(self) -> gym.spaces.Box:
+        """The Box of option states (what ``OptionEnv`` exposes as its observation space)."""
+        return self._observation_space
+
+    def seed(self, seed: int | None = None) -> None:
+        """Seed the generator used by :meth:`act` for its Gaussian noise."""
+        self._rng = np.random.default_rng(seed)
+
+    def state(self, obs: Any) -> np.ndarray:
+        """The option state of an env observation (the goal is dropped), via ``sb3_mo2.data.states.state_from_obs``.
+
+        :param obs: a maze observation dict (single or batched) or an already extracted state array
+        """
+        if isinstance(obs, Mapping):
+            from sb3_mo2.data.states import state_from_obs
+
+            return state_from_obs(obs, self.state_layout)
+        state = np.asarray(obs, dtype=np.float32)
+        if state.shape[-1] != self.state_dim:
+            raise ValueError(f"expected an observation dict or a state with {self.state_dim} dims, got shape {state.shape}")
+        return state
+
+    def act(
+        self, state: np.ndarray, option: int, deterministic: bool = False, rng: np.random.Generator | None = None
+    ) -> np.ndarray:
+        """A primitive action of option ``option`` at ``state`` (a ~ pi^L(. | s, o), clipped to the action bounds).
+
+        :param state: option state ``[D]``
+        :param option: option index in ``[0, M)``
+        :param deterministic: return the Gaussian's mean instead of a sample
+        :param rng: generator for the noise (default: the policy's own, see :meth:`seed`)
+        """
+        option = self._check_option(option)
+        cache = self._numpy_weights()
+        x = self._normalise_np(state, cache)
+        first_w, first_b = cache["low_first"]
+        h = _elu(first_w[option] @ x + first_b[option])
+        for weight, bias in cache["low_hidden"]:
+            h = _elu(h @ weight[option] + bias[option])
+        out_w, out_b = cache["low_out"]
+        out = h @ out_w[option] + out_b[option]
+        a_dim = self.action_dim
+        mean = np.tanh(out[:a_dim]) * cache["action_scale"] + cache["action_bias"]
+        if deterministic:
+            action = mean
+        else:
+            log_std = cache["log_std_min"] + cache["log_std_range"] / (1.0 + np.exp(-out[a_dim:]))
+            noise = (rng if rng is not None else self._rng).standard_normal(a_dim).astype(np.float32)
+            action = mean + np.exp(log_std) * noise
+        return np.clip(action, self.action_low, self.action_high).astype(np.float32)
+
+    def termination_prob(self, state: np.ndarray, option: int) -> float:
+        """beta(state, option): the probability that ``option`` terminates on reaching ``state``."""
+        option = self._check_option(option)
+        cache = self._numpy_weights()
+        logits = self._mlp_np(self._normalise_np(state, cache), cache["termination"])
+        return float(1.0 / (1.0 + np.exp(-logits[option])))
+
+    def controller_probs(self, state: np.ndarray) -> np.ndarray:
+        """pi^C(. | state) as a probability vector ``[M]``."""
+        cache = self._numpy_weights()
+        x = self._normalise_np(state, cache)
+        h = self._mlp_np(x, cache["controller_torso"], final_activation=True)
+        comp_w, comp_b = cache["controller_components"]
+        h = _elu(h @ comp_w + comp_b).reshape(self.num_options, self.controller_component_size)
+        logits = (h * cache["controller_head_w"]).sum(-1) + cache["controller_head_b"]
+        logits = logits - logits.max()
+        probs = np.exp(logits)
+        return (probs / probs.sum()).astype(np.float64)
+
+    def sample_option(self, state: np.ndarray, rng: np.random.Generator | None = None) -> int:
+        """An option drawn from pi^C(. | state)."""
+        probs = self.controller_probs(state)
+        return int((rng if rng is not None else self._rng).choice(self.num_options, p=probs))
+
+    def check_env(self, env: gym.Env, strict_env_id: bool = False) -> None:
+        """Raise a clear error if these options cannot drive ``env`` (state dim, action dim / bounds, maze family).
+
+        The transfer envs (``sb3_mo2/PointMazeTransfer-v0``) differ in id from the source env the options were trained
+        on, so by default ids only need to name the same maze family (point / ant); ``strict_env_id=True`` demands
+        the same id.
+
+        :param env: a (possibly wrapped) maze env
+        :param strict_env_id: require ``env.spec.id == self.env_id``
+        """
+        from sb3_mo2.data.states import layout_for_env_id
+
+        spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", env), "spec", None)
+        env_id = getattr(spec, "id", None)
+        if env_id is not None:
+            if strict_env_id and self.env_id is not None and env_id != self.env_id:
+                raise ValueError(f"options were trained on {self.env_id!r} but the env is {env_id!r}")
+            try:
+                env_layout = layout_for_env_id(env_id)
+            except ValueError:
+                env_layout = None
+            if env_layout is not None and env_layout != self.state_layout:
+                raise ValueError(
+                    f"options use the {self.state_layout!r} state layout (trained on {self.env_id!r}) "
+                    f"but env {env_id!r} is a {env_layout!r} maze"
+                )
+        action_space = env.action_space
+        if not isinstance(action_space, gym.spaces.Box) or action_space.shape != (self.action_dim,):
+            raise ValueError(
+                f"options produce {self.action_dim}-dim Box actions, the env's action space is {action_space}"
+            )
+        if not (np.allclose(action_space.low, self.action_low) and np.allclose(action_space.high, self.action_high)):
+            raise ValueError(
+                f"options were trained with action bounds [{self.action_low.tolist()}, {self.action_high.tolist()}], "
+                f"the env's are [{action_space.low.tolist()}, {action_space.high.tolist()}]"
+            )
+        obs_space = env.observation_space
+        try:
+            state = self.state(obs_space.sample())
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ValueError(f"the env's observations do not give a {self.state_layout!r} option state: {exc}") from exc
+        if state.shape[-1] != self.state_dim:
+            raise ValueError(f"options expect {self.state_dim}-dim states, the env gives {state.shape[-1]}-dim ones")
+
+    # ------------------------------------------------------------------------------------------- torch side
+    def evaluate(self, states: torch.Tensor, actions: torch.Tensor) -> OptionOutputs:
+        """All network outputs for states ``[..., D]`` and dataset actions ``[..., A]`` in one batched pass."""
+        if states.shape[-1] != self.state_dim:
+            raise ValueError(f"states must have {self.state_dim} dims in the last axis, got shape {tuple(states.shape)}")
+        if actions.shape[-1] != self.action_dim:
+            raise ValueError(f"actions must have {self.action_dim} dims in the last axis, got shape {tuple(actions.shape)}")
+        x = self.normalizer(states)
+        mean, log_std = self.low_level(x)
+        log_pi_low = diag_gaussian_log_prob(actions.unsqueeze(-2), mean, log_std)
+        return OptionOutputs(log_pi_low, self.controller(x), self.termination(x), mean, log_std)
+
+    def posterior(
+        self, states: torch.Tensor, actions: torch.Tensor, max_switches: int | None = None
+    ) -> tuple[PosteriorOutput, OptionOutputs]:
+        """HO2 inference on snippets ``[B, T, D]`` / ``[B, T, A]``: the posterior and the network outputs."""
+        outputs = self.evaluate(states, actions)
+        post = hindsight_option_posterior(
+            outputs.log_pi_low, outputs.controller_logits, outputs.termination_logits, max_switches=max_switches
+        )
+        return post, outputs
+
+    # -------------------------------------------------------------------------------------------- save / load
+    def config(self) -> dict[str, Any]:
+        """The constructor arguments (without weights) as plain Python values."""
+        return {
+            "state_dim": self.state_dim,
+            "action_dim": self.action_dim,
+            "action_low": self.action_low.tolist(),
+            "action_high": self.action_high.tolist(),
+            "num_options": self.num_options,
+            "net_arch": list(self.net_arch),
+            "controller_component_size": self.controller_component_size,
+            "std_min": self.std_min,
+            "std_max": self.std_max,
+            "normalize_states": self.normalizer.enabled,
+            "state_layout": self.state_layout,
+            "env_id": self.env_id,
+        }
+
+    def to_payload(self) -> dict[str, Any]:
+        """What :meth:`save` writes: format tag, package version, config, metadata and CPU weights."""
+        return {
+            "format": OPTIONS_FORMAT,
+            "format_version": OPTIONS_FORMAT_VERSION,
+            "sb3_mo2_version": __version__,
+            "config": self.config(),
+            "metadata": dict(self.metadata),
+            "state_dict": {k: v.detach().cpu().clone() for k, v in self.state_dict().items()},
+        }
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the options to ONE file (a dict saved with ``torch.save``), atomically.
+
+        :param path: destination, conventionally ``*.pt``
+        """
+        path = os.fspath(path)
+        directory = os.path.dirname(os.path.abspath(path))
+        os.makedirs(directory, exist_ok=True)
+        tmp = f"{path}.tmp{os.getpid()}"
+        torch.save(self.to_payload(), tmp)
+        os.replace(tmp, path)
+
+    @classmethod
+    def from_payload(cls, payload: Mapping[str, Any], device: str | torch.device = "cpu", source: str = "payload") -> OptionPolicy:
+        """Rebuild options from :meth:`to_payload`'s dict (also accepts a trainer checkpoint's dict)."""
+        if payload.get("format") == CHECKPOINT_FORMAT and isinstance(payload.get("options"), Mapping):
+            payload = payload["options"]
+        if payload.get("format") != OPTIONS_FORMAT:
+            raise ValueError(
+                f"{source} is not an sb3-mo2 options file (format tag {payload.get('format')!r}, expected {OPTIONS_FORMAT!r})"
+            )
+        if int(payload.get("format_version", 0)) > OPTIONS_FORMAT_VERSION:
+            raise ValueError(
+                f"{source} uses options format version {payload['format_version']}, newer than this sb3-mo2 "
+                f"({__version__}) supports ({OPTIONS_FORMAT_VERSION}); upgrade sb3-mo2"
+            )
+        config = dict(payload["config"])
+        normalize = config.pop("normalize_states", False)
+        state_dict = payload["state_dict"]
+        if normalize:
+            config["state_mean"] = state_dict["normalizer.mean"].cpu().numpy()
+            config["state_std"] = state_dict["normalizer.std"].cpu().numpy()
+        policy = cls(**config, metadata=payload.get("metadata"))
+        policy.load_state_dict(state_dict)
+        return policy.to(device)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> OptionPolicy:
+        """Load options saved with :meth:`save` (or from a trainer checkpoint).
+
+        :param path: the file
+        :param device: where to put the weights
+        """
+        payload = load_torch_file(path, device="cpu")
+        saved_version = payload.get("sb3_mo2_version")
+        if saved_version is not None and saved_version != __version__:
+            warnings.warn(f"{os.fspath(path)!r} was saved by sb3-mo2 {saved_version}, this is {__version__}", stacklevel=2)
+        policy = cls.from_payload(payload, device=device, source=repr(os.fspath(path)))
+        policy.eval()
+        return policy
+
+    # --------------------------------------------------------------------------------------- numpy internals
+    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> OptionPolicy:
+        # .to() / .cpu() / .double() may swap tensors without bumping their versions: drop the numpy cache.
+        self._np_cache = None
+        self._cached_tensors = None
+        return super()._apply(fn, *args, **kwargs)
+
+    def _check_option(self, option: Any) -> int:
+        index = int(option)
+        if index != option or not 0 <= index < self.num_options:
+            raise ValueError(f"option must be an integer in [0, {self.num_options}), got {option!r}")
+        return index
+
+    def _normalise_np(self, state: np.ndarray, cache: dict[str, Any]) -> np.ndarray:
+        x = np.asarray(state, dtype=np.float32)
+        if x.shape != (self.state_dim,):
+            raise ValueError(f"expected a single option state of shape ({self.state_dim},), got {x.shape}")
+        return (x - cache["mean"]) * cache["inv_std"]
+
+    @staticmethod
+    def _mlp_np(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], final_activation: bool = False) -> np.ndarray:
+        for i, (weight, bias) in enumerate(layers):
+            x = x @ weight + bias
+            if final_activation or i < len(layers) - 1:
+                x = _elu(x)
+        return x
+
+    def _numpy_weights(self) -> dict[str, Any]:
+        # Cached float32 numpy copies of the weights; rebuilt whenever a parameter or buffer changes in place
+        # (optimiser steps and load_state_dict bump the tensors' version counters).
+        tensors = self._cached_tensors
+        if tensors is None:
+            tensors = self._cached_tensors = [*self.parameters(), *self.buffers()]
+        key = tuple(t._version for t in tensors)
+        if self._np_cache is not None and key == self._np_cache_key:
+            return self._np_cache
+
+        def arr(t: torch.Tensor) -> np.ndarray:
+            return t.detach().cpu().float().numpy().copy()
+
+        def linears(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
+            return [(arr(m.weight).T.copy(), arr(m.bias)) for m in seq if isinstance(m, nn.Linear)]
+
+        low = self.low_level
+        hidden_width = low._first_width
+        first_w = arr(low.first.weight).reshape(self.num_options, hidden_width, self.state_dim)  # per option [H, D]
+        first_b = arr(low.first.bias).reshape(self.num_options, hidden_width)
+        cache = {
+            "mean": arr(self.normalizer.mean) if self.normalizer.enabled else np.zeros(self.state_dim, np.float32),
+            "inv_std": 1.0 / arr(self.normalizer.std) if self.normalizer.enabled else np.ones(self.state_dim, np.float32),
+            "low_first": (first_w, first_b),
+            "low_hidden": [(arr(layer.weight), arr(layer.bias)[:, 0]) for layer in low.hidden],
+            "low_out": (arr(low.out.weight), arr(low.out.bias)[:, 0]),
+            "action_scale": arr(low.action_scale),
+            "action_bias": arr(low.action_bias),
+            "log_std_min": np.float32(low.log_std_min),
+            "log_std_range": np.float32(low.log_std_max - low.log_std_min),
+            "termination": linears(self.termination.net),
+            "controller_torso": linears(self.controller.torso),
+            "controller_components": (arr(self.controller.components.weight).T.copy(), arr(self.controller.components.bias)),
+            "controller_head_w": arr(self.controller.head_weight),
+            "controller_head_b": arr(self.controller.head_bias),
+        }
+        self._np_cache, self._np_cache_key = cache, key
+        return cache
+
+
+def _elu(x: np.ndarray) -> np.ndarray:
+    return np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))).astype(np.float32, copy=False)

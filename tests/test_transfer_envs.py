@@ -1,0 +1,55 @@
+"""The transfer mazes of appendix C: registered on import, fixed spawn and goal, sparse +1 and termination at the goal."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sb3_mo2  # noqa: F401  (registers the ids)
+from sb3_mo2.data.controllers import WaypointController
+from sb3_mo2.data.maze import MazeGraph
+
+
+def test_point_transfer_spawn_goal_and_sparse_terminal_reward():
+    env = gym.make("sb3_mo2/PointMazeTransfer-v0")
+    maze = MazeGraph.from_env(env)
+    assert env.spec.max_episode_steps == 800
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        assert maze.xy_to_cell(obs["achieved_goal"]) == (7, 1)
+        assert maze.xy_to_cell(obs["desired_goal"]) == (7, 10)
+    controller = WaypointController(maze, noise_std=0.0)
+    controller.set_goal(obs["desired_goal"], obs["achieved_goal"])
+    rewards = []
+    for _ in range(800):
+        obs, reward, terminated, truncated, _ = env.step(controller.act(obs["observation"][:2], obs["observation"][2:]))
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    assert terminated and not truncated
+    assert rewards[-1] == 1.0 and sum(rewards[:-1]) == 0.0
+    assert np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]) <= 0.45
+
+
+def test_ant_transfer_spawn_goal_and_terminal_reward():
+    env = gym.make("sb3_mo2/AntMazeTransfer-v0")
+    maze = MazeGraph.from_env(env)
+    assert maze.cell_size == 4.0
+    obs, _ = env.reset(seed=0)
+    assert obs["observation"].shape == (27,)  # v5 ant without contact forces, as DESIGN.md
+    assert maze.xy_to_cell(obs["achieved_goal"]) == (1, 1)
+    assert maze.xy_to_cell(obs["desired_goal"]) == (7, 6)
+    _, reward, terminated, _, _ = env.step(np.zeros(8))
+    assert reward == 0.0 and not terminated
+    core = env.unwrapped
+    qpos, qvel = core.data.qpos.copy(), core.data.qvel.copy()
+    qpos[:2] = core.goal
+    core.ant_env.set_state(qpos, qvel)
+    _, reward, terminated, _, _ = env.step(np.zeros(8))
+    assert reward == 1.0 and terminated
+
+
+def test_transfer_layout_cannot_be_overridden():
+    with pytest.raises(TypeError, match="fixed by the transfer task"):
+        gym.make("sb3_mo2/PointMazeTransfer-v0", maze_map=[[1]])
