@@ -58,8 +58,9 @@ def main() -> None:
     print(f"PointMaze_Large-v3, {args.steps} steps, best of {args.repeats} interleaved repeats")
     for name, rate in best.items():
         print(f"  {name:<24} {rate:>10,.0f} steps/s")
-    print(f"  ratio collector / bare env (gym.make, random actions):  {best['collector (end to end)'] / best['bare env (gym.make)']:.2f}x")
-    print(f"  ratio collector / bare env (unwrapped, random actions): {best['collector (end to end)'] / best['bare env (unwrapped)']:.2f}x")
+    collector = best["collector (end to end)"]
+    print(f"  ratio collector / bare env (gym.make, random actions):  {collector / best['bare env (gym.make)']:.2f}x")
+    print(f"  ratio collector / bare env (unwrapped, random actions): {collector / best['bare env (unwrapped)']:.2f}x")
 
 
 if __name__ == "__main__":

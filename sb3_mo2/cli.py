@@ -15,7 +15,7 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     p.add_argument("env", help="which collector: pointmaze-large (or antmaze-large-diverse, with the ant walker)")
     p.add_argument("--steps", type=int, default=1_000_000, help="environment steps to collect (D4RL Maze2D: 4000000)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
-    p.add_argument("--dataset-id", default=None, help=f"Minari dataset id (default for pointmaze: {DEFAULT_POINTMAZE_DATASET_ID})")
+    p.add_argument("--dataset-id", default=None, help=f"Minari dataset id (pointmaze default: {DEFAULT_POINTMAZE_DATASET_ID})")
     p.add_argument("--noise", type=float, default=0.5, help="std of the Gaussian action noise (D4RL noisy datasets: 0.5)")
     p.add_argument("--max-episode-steps", type=int, default=1000, help="truncate a goal-to-goal trip after this many steps")
     p.add_argument("--overwrite", action="store_true", help="replace an existing local dataset with the same id")

@@ -39,12 +39,14 @@ def pointmaze_dataset_id(minari_root: str) -> str:
     return TINY_DATASET_ID
 
 
-def write_minari_dataset(dataset_id: str, episodes: list[dict], obs_dims: tuple[int, int] = (4, 2), act_dim: int = 2) -> None:
+def write_minari_dataset(
+    dataset_id: str, episodes: list[dict], obs_dims: tuple[int, int] = (4, 2), act_dim: int = 2
+) -> None:
     """Write hand-made episodes as a Minari dataset of maze-shaped dict observations.
 
     :param dataset_id: the Minari id
-    :param episodes: dicts with ``observation`` [n+1, obs_dims[0]], ``achieved_goal`` [n+1, obs_dims[1]] and ``actions`` [n, act_dim]
-        (``desired_goal`` defaults to zeros)
+    :param episodes: dicts with ``observation`` [n+1, obs_dims[0]], ``achieved_goal`` [n+1, obs_dims[1]] and
+        ``actions`` [n, act_dim] (``desired_goal`` defaults to zeros)
     """
     import gymnasium as gym
     import minari
@@ -83,7 +85,12 @@ def write_minari_dataset(dataset_id: str, episodes: list[dict], obs_dims: tuple[
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         minari.create_dataset_from_buffers(
-            dataset_id, buffers, observation_space=obs_space, action_space=act_space, algorithm_name="hand-made", data_format="hdf5"
+            dataset_id,
+            buffers,
+            observation_space=obs_space,
+            action_space=act_space,
+            algorithm_name="hand-made",
+            data_format="hdf5",
         )
 
 

@@ -51,7 +51,7 @@ def test_free_cells_and_junctions_of_large_maze(env_and_graph):
 
 def _brute_force_distances(free: set[tuple[int, int]], start: tuple[int, int]) -> dict[tuple[int, int], int]:
     """Independent reference: Bellman-Ford style relaxation until nothing changes (no queue, no shared code)."""
-    dist = {cell: np.inf for cell in free}
+    dist = dict.fromkeys(free, np.inf)
     dist[start] = 0
     changed = True
     while changed:
@@ -73,7 +73,7 @@ def test_planner_is_optimal_on_large_maze(env_and_graph):
             path = graph.shortest_path(start, goal)
             assert path[0] == start and path[-1] == goal
             assert len(path) - 1 == reference[goal] == graph.distance(start, goal)
-            for a, b in zip(path, path[1:]):
+            for a, b in itertools.pairwise(path):
                 assert abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 and b in free
 
 

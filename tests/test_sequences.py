@@ -34,7 +34,8 @@ def test_snippets_are_exact_contiguous_slices(pointmaze_dataset_id):
             episode = raw[int(ds.episode_ids[int(batch.episode_index[b])])]
             k = int(batch.start_step[b])
             assert k + 50 <= len(episode)  # never crosses the episode's end
-            np.testing.assert_array_equal(batch.states[b].numpy(), episode.observations["observation"][k : k + 50].astype(np.float32))
+            expected = episode.observations["observation"][k : k + 50].astype(np.float32)
+            np.testing.assert_array_equal(batch.states[b].numpy(), expected)
             np.testing.assert_array_equal(batch.actions[b].numpy(), episode.actions[k : k + 50])
             assert bool(batch.episode_start[b]) == (k == 0)
 
@@ -79,7 +80,8 @@ def test_split_is_by_episode_and_sampling_is_seeded(pointmaze_dataset_id):
 
 
 def test_ant_layout_is_xy_then_proprioception(minari_writer):
-    minari_writer("sb3_mo2_test/ant-v0", [_episode(20, 0, obs_dim=27), _episode(20, 100, obs_dim=27)], obs_dims=(27, 2), act_dim=2)
+    episodes = [_episode(20, 0, obs_dim=27), _episode(20, 100, obs_dim=27)]
+    minari_writer("sb3_mo2_test/ant-v0", episodes, obs_dims=(27, 2), act_dim=2)
     ds = SequenceDataset("sb3_mo2_test/ant-v0", seq_len=10, val_fraction=0.0)
     assert ds.state_layout == "ant" and ds.state_dim == 29
     batch = ds.sample(4)

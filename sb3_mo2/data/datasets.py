@@ -81,7 +81,10 @@ def _check_finite(episode_id: int, dataset_id: str, **arrays: np.ndarray) -> Non
             )
 
 
-def _raw_episodes(dataset: Any) -> Any:
+_LAYOUT_KEYS = {"point": ("observation",), "ant": ("achieved_goal", "observation")}
+
+
+def _raw_episodes(dataset: Any, layout: str) -> Any:
     """Yield (id, observation dict, actions) per episode, reading HDF5 directly where possible (much faster)."""
     storage = dataset.storage
     path = getattr(storage, "_file_path", None)
@@ -92,7 +95,7 @@ def _raw_episodes(dataset: Any) -> Any:
             for episode_id in dataset.episode_indices:
                 group = f[f"episode_{int(episode_id)}"]
                 obs_group = group["observations"]
-                obs = {k: obs_group[k][()] for k in ("observation", "achieved_goal", "desired_goal") if k in obs_group}
+                obs = {k: obs_group[k][()] for k in _LAYOUT_KEYS[layout]}
                 yield int(episode_id), obs, group["actions"][()]
         return
     for episode in dataset.iterate_episodes():
@@ -112,7 +115,7 @@ def flatten_episodes(dataset: Any, state_layout: str | None = None, progress_bar
     layout = _layout_of(dataset, env_id, state_layout)
     states, actions, lengths, ids = [], [], [], []
     for episode_id, obs, act in tqdm(
-        _raw_episodes(dataset), total=dataset.total_episodes, desc=f"load {dataset.id}", disable=not progress_bar
+        _raw_episodes(dataset, layout), total=dataset.total_episodes, desc=f"load {dataset.id}", disable=not progress_bar
     ):
         act = np.asarray(act, dtype=np.float32)
         if act.ndim == 1:

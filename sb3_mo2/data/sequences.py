@@ -61,7 +61,7 @@ class SequenceDataset:
         state_layout: str | None = None,
         progress_bar: bool = False,
     ) -> None:
-        if int(seq_len) < 1:
+        if seq_len < 1:
             raise ValueError(f"seq_len must be >= 1, got {seq_len}")
         if not 0.0 <= val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
@@ -93,7 +93,7 @@ class SequenceDataset:
 
         split_rng = np.random.default_rng(self.seed)
         order = split_rng.permutation(long_enough)
-        n_val = int(round(val_fraction * order.size))
+        n_val = round(val_fraction * order.size)
         if val_fraction > 0 and order.size >= 2:
             n_val = min(max(n_val, 1), order.size - 1)
         self.val_episodes = np.sort(order[:n_val])

@@ -30,7 +30,7 @@ def ensure_robotics_registered() -> None:
 
 
 def register_envs() -> None:
-    """Register ``sb3_mo2/PointMazeTransfer-v0`` and ``sb3_mo2/AntMazeTransfer-v0`` (idempotent; called on ``import sb3_mo2``)."""
+    """Register ``sb3_mo2/PointMazeTransfer-v0`` and ``sb3_mo2/AntMazeTransfer-v0``; idempotent, run by ``import sb3_mo2``."""
     if POINT_MAZE_TRANSFER_ID not in gym.registry:
         gym.register(
             id=POINT_MAZE_TRANSFER_ID,
