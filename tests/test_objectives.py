@@ -66,7 +66,9 @@ def test_pred_objective_matches_loop_reference():
         torch.eye(num_options).expand(batch, seq_len, -1, -1),
         acts,
     )
-    component = torch.multinomial(torch.softmax(logits, -1).reshape(-1, 2), 1, generator=gen).reshape(batch, seq_len, num_options)
+    component = torch.multinomial(torch.softmax(logits, -1).reshape(-1, 2), 1, generator=gen).reshape(
+        batch, seq_len, num_options
+    )
     gauss = torch.randn(batch, seq_len, num_options, 2, generator=gen)
     total, count = 0.0, 0
     for b in range(batch):
@@ -112,7 +114,9 @@ def test_gradient_flow_between_options_and_transition_model():
     options, model = make_models()
     states, actions, episode_start = make_batch()
     post, out = options.posterior(states, actions)
-    o_pred, _ = pred_objective(post, out, states, episode_start, model, 1.0, model.max_log_prob, torch.Generator().manual_seed(0))
+    o_pred, _ = pred_objective(
+        post, out, states, episode_start, model, 1.0, model.max_log_prob, torch.Generator().manual_seed(0)
+    )
     o_pred.backward()
     assert all(p.grad is None for p in model.parameters()), "p~T must get no gradient from O_pred"
     for name in ("controller", "low_level", "termination"):
@@ -174,14 +178,27 @@ def test_tran_objective_censoring_modes():
 def test_compute_losses_methods():
     options, model = make_models()
     states, actions, episode_start = make_batch()
-    ho2 = compute_losses(options, model, states, actions, episode_start, alpha=0.0, m=12.0, generator=torch.Generator().manual_seed(0))
+    ho2 = compute_losses(
+        options, model, states, actions, episode_start, alpha=0.0, m=12.0, generator=torch.Generator().manual_seed(0)
+    )
     post, _ = options.posterior(states, actions)
     torch.testing.assert_close(ho2.options_loss, -post.log_likelihood.mean())
     assert "pred" not in ho2.stats
-    lim = compute_losses(options, model, states, actions, episode_start, alpha=0.0, m=12.0, max_switches=1,
-                         generator=torch.Generator().manual_seed(0))
+    lim = compute_losses(
+        options,
+        model,
+        states,
+        actions,
+        episode_start,
+        alpha=0.0,
+        m=12.0,
+        max_switches=1,
+        generator=torch.Generator().manual_seed(0),
+    )
     post1, _ = options.posterior(states, actions, max_switches=1)
     torch.testing.assert_close(lim.options_loss, -post1.log_likelihood.mean())
-    mo2 = compute_losses(options, model, states, actions, episode_start, alpha=1.0, m=12.0, generator=torch.Generator().manual_seed(0))
+    mo2 = compute_losses(
+        options, model, states, actions, episode_start, alpha=1.0, m=12.0, generator=torch.Generator().manual_seed(0)
+    )
     assert mo2.stats["pred"] < 0 and mo2.options_loss.item() == pytest.approx(-(mo2.stats["bc"] + mo2.stats["pred"]), rel=1e-5)
     assert 0 <= mo2.stats["switch_rate"] <= 1 and 0 <= mo2.stats["censored_frac"] <= 1

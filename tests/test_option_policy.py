@@ -17,8 +17,18 @@ STATE_STD = np.array([2.0, 1.5, 0.5, 0.5], dtype=np.float32)
 
 def make_policy(**kwargs) -> OptionPolicy:
     torch.manual_seed(0)
-    defaults = dict(state_dim=4, action_dim=2, action_low=[-1, -1], action_high=[1, 1], num_options=3, net_arch=(32, 32),
-                    controller_component_size=8, state_mean=STATE_MEAN, state_std=STATE_STD, env_id="PointMaze_Large-v3")
+    defaults = {
+        "state_dim": 4,
+        "action_dim": 2,
+        "action_low": [-1, -1],
+        "action_high": [1, 1],
+        "num_options": 3,
+        "net_arch": (32, 32),
+        "controller_component_size": 8,
+        "state_mean": STATE_MEAN,
+        "state_std": STATE_STD,
+        "env_id": "PointMaze_Large-v3",
+    }
     defaults.update(kwargs)
     return OptionPolicy(**defaults)
 
@@ -68,8 +78,12 @@ def test_numpy_protocol_matches_torch():
             out = policy.evaluate(torch.as_tensor(state)[None], torch.zeros(1, 2))
         for o in range(3):
             np.testing.assert_allclose(policy.act(state, o, deterministic=True), out.action_mean[0, o].numpy(), atol=1e-5)
-            assert policy.termination_prob(state, o) == pytest.approx(torch.sigmoid(out.termination_logits[0, o]).item(), abs=1e-5)
-        np.testing.assert_allclose(policy.controller_probs(state), torch.softmax(out.controller_logits[0], -1).numpy(), atol=1e-5)
+            assert policy.termination_prob(state, o) == pytest.approx(
+                torch.sigmoid(out.termination_logits[0, o]).item(), abs=1e-5
+            )
+        np.testing.assert_allclose(
+            policy.controller_probs(state), torch.softmax(out.controller_logits[0], -1).numpy(), atol=1e-5
+        )
         assert policy.controller_probs(state).sum() == pytest.approx(1.0)
 
 
@@ -100,7 +114,10 @@ def test_numpy_cache_follows_parameter_updates():
     after = policy.termination_prob(state, 0)
     assert after > before
     with torch.no_grad():
-        assert after == pytest.approx(torch.sigmoid(policy.evaluate(torch.as_tensor(state)[None], torch.zeros(1, 2)).termination_logits[0, 0]).item(), abs=1e-5)
+        assert after == pytest.approx(
+            torch.sigmoid(policy.evaluate(torch.as_tensor(state)[None], torch.zeros(1, 2)).termination_logits[0, 0]).item(),
+            abs=1e-5,
+        )
 
 
 def test_protocol_attributes_and_state():
@@ -198,3 +215,11 @@ def test_std_floor_keeps_likelihood_finite():
     out = policy.evaluate(torch.zeros(1, 1, 4), torch.ones(1, 1, 2))
     assert torch.isfinite(out.log_pi_low).all()
     assert out.action_log_std.min().item() == pytest.approx(math.log(0.01), abs=1e-5)
+
+
+def test_sample_option_follows_the_controller():
+    policy = make_policy()
+    state = np.array([0.3, -0.2, 0.0, 0.1], dtype=np.float32)
+    rng = np.random.default_rng(0)
+    draws = np.bincount([policy.sample_option(state, rng) for _ in range(6000)], minlength=3) / 6000
+    np.testing.assert_allclose(draws, policy.controller_probs(state), atol=0.02)

@@ -66,9 +66,7 @@ def _random_inputs(rng: np.random.Generator, batch: int, seq_len: int, num_optio
 def test_matches_brute_force_enumeration(max_switches, seq_len, num_options):
     rng = np.random.default_rng(seq_len * 10 + num_options + (max_switches or 7))
     lp, cl, tl = _random_inputs(rng, 2, seq_len, num_options)
-    out = hindsight_option_posterior(
-        torch.tensor(lp), torch.tensor(cl), torch.tensor(tl), max_switches=max_switches
-    )
+    out = hindsight_option_posterior(torch.tensor(lp), torch.tensor(cl), torch.tensor(tl), max_switches=max_switches)
     assert isinstance(out, PosteriorOutput)
     assert out.log_prior.shape == (2, seq_len, num_options)
     assert out.log_likelihood.shape == (2, seq_len)
@@ -84,7 +82,9 @@ def test_switch_counts_reselection_of_same_option():
     # One option: every "switch" re-picks it, so the prior is trivially 1, yet init_prob must equal beta.
     tl = torch.tensor([[[0.0], [1.5], [-2.0]]], dtype=torch.float64)
     out = hindsight_option_posterior(torch.zeros_like(tl), torch.zeros_like(tl), tl)
-    np.testing.assert_allclose(out.init_prob[0].numpy(), [1.0, torch.sigmoid(tl[0, 1, 0]).item(), torch.sigmoid(tl[0, 2, 0]).item()])
+    np.testing.assert_allclose(
+        out.init_prob[0].numpy(), [1.0, torch.sigmoid(tl[0, 1, 0]).item(), torch.sigmoid(tl[0, 2, 0]).item()]
+    )
     np.testing.assert_allclose(out.log_prior.numpy(), 0.0, atol=1e-12)
 
 
@@ -121,10 +121,10 @@ def test_stable_long_snippets_with_extreme_logits(max_switches):
         assert torch.isfinite(tensor.grad).all()
 
 
-@pytest.mark.parametrize("max_switches", [None, 0, 1, 2])
-def test_gradcheck(max_switches):
+@pytest.mark.parametrize(("max_switches", "seq_len"), [(None, 5), (None, 12), (0, 5), (1, 5), (2, 5), (3, 12)])
+def test_gradcheck(max_switches, seq_len):
     gen = torch.Generator().manual_seed(1)
-    inputs = tuple(torch.randn(2, 5, 3, dtype=torch.float64, generator=gen, requires_grad=True) for _ in range(3))
+    inputs = tuple(torch.randn(2, seq_len, 3, dtype=torch.float64, generator=gen, requires_grad=True) for _ in range(3))
 
     def fn(lp, cl, tl):
         out = hindsight_option_posterior(lp, cl, tl, max_switches=max_switches)
@@ -134,7 +134,8 @@ def test_gradcheck(max_switches):
 
 
 def test_gradient_of_likelihood_is_posterior_expectation():
-    # d/d log_pi_low[t, o] of sum_t log pi(a_t | h_t) = p(o_t = o | a_{0:T-1}) (smoothing posterior), which must sum to 1 over o.
+    # d/d log_pi_low[t, o] of sum_t log pi(a_t | h_t) = p(o_t = o | a_{0:T-1}), the smoothing posterior:
+    # non-negative and summing to 1 over o.
     gen = torch.Generator().manual_seed(2)
     lp = torch.randn(3, 7, 4, dtype=torch.float64, generator=gen, requires_grad=True)
     cl, tl = torch.randn(2, 3, 7, 4, dtype=torch.float64, generator=gen)
@@ -157,7 +158,7 @@ def test_input_validation():
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match="max_switches"):
             hindsight_option_posterior(x, x, x, max_switches=bad)
-    with pytest.raises(TypeError, match="torch.Tensor"):
+    with pytest.raises(TypeError, match=r"torch\.Tensor"):
         hindsight_option_posterior(np.zeros((2, 3, 4)), x, x)
     with pytest.raises(TypeError, match="dtype"):
         hindsight_option_posterior(x.double(), x, x)

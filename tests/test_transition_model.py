@@ -13,8 +13,15 @@ from sb3_mo2.options.transition_model import TransitionModel
 
 def make_model(**kwargs) -> TransitionModel:
     torch.manual_seed(0)
-    defaults = dict(state_dim=4, action_dim=2, num_options=3, net_arch=(16, 16), n_components=4,
-                    state_mean=[1.0, 2.0, 0.0, 0.0], state_std=[2.0, 3.0, 1.0, 1.0])
+    defaults = {
+        "state_dim": 4,
+        "action_dim": 2,
+        "num_options": 3,
+        "net_arch": (16, 16),
+        "n_components": 4,
+        "state_mean": [1.0, 2.0, 0.0, 0.0],
+        "state_std": [2.0, 3.0, 1.0, 1.0],
+    }
     defaults.update(kwargs)
     return TransitionModel(**defaults)
 
@@ -107,7 +114,9 @@ def test_config_round_trip_and_validation():
     model = make_model(target_dims=(1, 0))
     clone = TransitionModel.from_config(model.config(), model.state_dict())
     states, onehot, actions = inputs()
-    torch.testing.assert_close(clone.log_prob(states, states, onehot, actions), model.log_prob(states, states, onehot, actions))
+    torch.testing.assert_close(
+        clone.log_prob(states, states, onehot, actions), model.log_prob(states, states, onehot, actions)
+    )
     with pytest.raises(ValueError, match="target_dims"):
         make_model(target_dims=(0, 7))
     with pytest.raises(ValueError, match="sigma_min"):

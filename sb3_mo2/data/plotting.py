@@ -100,3 +100,49 @@ def plot_dataset(dataset: Any, path: str | Path, max_episodes: int = 40) -> Path
     return plot_trajectories(maze, xys, path, title=f"{dataset.id}: {len(xys)} of {dataset.total_episodes} episodes, "
                              f"{steps} steps", goals=goals)
 
+
+
+def plot_option_rollout(
+    maze: MazeGraph,
+    xy: np.ndarray,
+    termination_xy: np.ndarray,
+    next_options: Sequence[int],
+    num_options: int,
+    path: str | Path,
+    title: str = "",
+    goal_xy: np.ndarray | None = None,
+) -> Path:
+    """The paper's Figure 3: a rollout over the maze with option terminations as dots coloured by the next option.
+
+    :param maze: the maze graph
+    :param xy: ``[n, 2]`` positions of the rollout
+    :param termination_xy: ``[k, 2]`` positions where an option terminated
+    :param next_options: the option chosen after each termination (``k`` entries)
+    :param num_options: number of options (fixes the colours)
+    :param path: where to save the picture (PNG)
+    :param title: figure title
+    :param goal_xy: optional goal, drawn as a star
+    :return: the saved path
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    draw_maze(ax, maze)
+    ax.plot(xy[:, 0], xy[:, 1], lw=1.0, color="0.45", zorder=1)
+    colours = plt.get_cmap("tab10")
+    termination_xy = np.asarray(termination_xy).reshape(-1, 2)
+    next_options = np.asarray(next_options, dtype=int)
+    for o in range(num_options):
+        mask = next_options == o
+        ax.scatter(*termination_xy[mask].T, s=28, color=colours(o % 10), edgecolor="k", linewidth=0.4, zorder=3,
+                   label=f"next option {o}")
+    ax.plot(*xy[0], marker="o", ms=7, color="w", mec="k", zorder=4)
+    if goal_xy is not None:
+        ax.plot(*goal_xy, marker="*", ms=12, color="gold", mec="k", zorder=4)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=min(num_options, 4), fontsize=8, frameon=False)
+    ax.set_title(title)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

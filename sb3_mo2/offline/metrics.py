@@ -16,6 +16,7 @@ import torch
 
 from sb3_mo2.offline.objectives import tran_objective
 from sb3_mo2.options.policy import OptionPolicy
+from sb3_mo2.options.rollout import rollout_options
 from sb3_mo2.options.transition_model import TransitionModel
 
 __all__ = ["evaluate_options", "format_metrics_table", "posterior_metrics", "rollout_metrics"]
@@ -120,35 +121,19 @@ def rollout_metrics(
     eye = torch.eye(options.num_options)
     ce_per_episode, transitions, lengths = [], [], []
     for episode in range(n_episodes):
-        obs, _ = env.reset(seed=int(seed) * 1000 + episode)
-        state = options.state(obs)
-        option = options.sample_option(state, rng)
-        starts: list[tuple[np.ndarray, int, np.ndarray | None]] = [(state, option, None)]
-        ends: list[np.ndarray] = []
-        steps = 0
-        while True:
-            action = options.act(state, option, deterministic=deterministic, rng=rng)
-            if starts[-1][2] is None:
-                starts[-1] = (starts[-1][0], option, action)
-            obs, _, terminated, truncated, _ = env.step(action)
-            state = options.state(obs)
-            steps += 1
-            done = terminated or truncated or (max_steps is not None and steps >= max_steps)
-            if done or rng.random() < options.termination_prob(state, option):
-                ends.append(state)
-                if done:
-                    break
-                option = options.sample_option(state, rng)
-                starts.append((state, option, None))
-        s_n = torch.as_tensor(np.stack([s for s, _, _ in starts]), device=device)
-        o_n = eye[[o for _, o, _ in starts]].to(device)
-        a_n = torch.as_tensor(np.stack([a for _, _, a in starts]), device=device)
-        s_next = torch.as_tensor(np.stack(ends), device=device)
+        rollout = rollout_options(
+            options, env, rng, seed=int(seed) * 1000 + episode, max_steps=max_steps, deterministic=deterministic
+        )
+        starts, ends = rollout.start_steps, rollout.end_steps
+        s_n = torch.as_tensor(rollout.states[starts], device=device)
+        o_n = eye[rollout.options[starts]].to(device)
+        a_n = torch.as_tensor(rollout.actions[starts], device=device)
+        s_next = torch.as_tensor(rollout.states[ends], device=device)
         with torch.no_grad():
             log_p = transition_model.log_prob(s_next, s_n, o_n, a_n)
         ce_per_episode.append(-float(log_p.sum()))
         transitions.append(len(starts))
-        lengths.append(steps)
+        lengths.append(len(rollout.actions))
     return {
         "ce": float(np.mean(ce_per_episode)),
         "transitions_per_episode": float(np.mean(transitions)),

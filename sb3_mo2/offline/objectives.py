@@ -126,7 +126,7 @@ def sample_termination_times(
     :param options: ``[B, T]`` long, the option executing at each t
     :return: ``[B, T]`` long termination times; ``T`` where no termination fires before the snippet ends
     """
-    batch, seq_len, _ = termination_logits.shape
+    _batch, seq_len, _ = termination_logits.shape
     with torch.no_grad():
         uniform = torch.rand(termination_logits.shape, generator=generator, device=termination_logits.device)
         fired = uniform < torch.sigmoid(termination_logits.float())
@@ -172,9 +172,7 @@ def tran_objective(
             valid = torch.ones_like(fired)
             valid[:, -1] = False  # no state after the last one to end in
         index = term_time.clamp(max=seq_len - 1)
-        targets = transition_model.project(states).gather(
-            1, index.unsqueeze(-1).expand(-1, -1, transition_model.target_dim)
-        )
+        targets = transition_model.project(states).gather(1, index.unsqueeze(-1).expand(-1, -1, transition_model.target_dim))
         onehot = F.one_hot(options, num_options).to(states.dtype)
         weight = valid.to(states.dtype)
         censored_frac = 1.0 - fired[:, :-1].float().mean() if seq_len > 1 else torch.ones(())
@@ -222,6 +220,7 @@ def compute_losses(
         o_pred = o_bc.new_zeros(())
     o_tran, censored_frac = tran_objective(posterior, outputs, states, actions, transition_model, censored, generator)
     stats["tran_log_prob"] = o_tran.item()
+    stats["transition_loss"] = -stats["tran_log_prob"]
     stats["censored_frac"] = float(censored_frac)
     options_loss = -(o_bc + o_pred)
     stats["options_loss"] = options_loss.item()

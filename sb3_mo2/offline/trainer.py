@@ -157,7 +157,9 @@ class OfflineOptionTrainer:
             max_switches = 1
         if method == "ho2" and max_switches is not None:
             raise ValueError("method='ho2' has no switch cap; use method='ho2-lim' (or HO2(..., max_switches=N))")
-        if max_switches is not None and (isinstance(max_switches, bool) or not isinstance(max_switches, int) or max_switches < 0):
+        if max_switches is not None and (
+            isinstance(max_switches, bool) or not isinstance(max_switches, int) or max_switches < 0
+        ):
             raise ValueError(f"max_switches must be None or an int >= 0, got {max_switches!r}")
         if not (isinstance(m, str) and m == "auto") and not isinstance(m, (int, float)):
             raise ValueError(f"m must be a number or 'auto', got {m!r}")
@@ -192,13 +194,17 @@ class OfflineOptionTrainer:
         self.n_eval_batches = int(n_eval_batches)
         self.log_interval = int(log_interval)
         self.checkpoint_interval = None if checkpoint_interval is None else int(checkpoint_interval)
-        self.checkpoint_dir = checkpoint_dir if checkpoint_dir is not None else ("checkpoints" if checkpoint_interval else None)
+        self.checkpoint_dir = (
+            checkpoint_dir if checkpoint_dir is not None else ("checkpoints" if checkpoint_interval else None)
+        )
         self.tensorboard_log = tensorboard_log
         self.tb_log_name = tb_log_name or method
         self.seed = int(seed)
         self.verbose = int(verbose)
         self._device_arg = str(device)
-        self.device = torch.device("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else torch.device(device)
+        self.device = (
+            torch.device("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else torch.device(device)
+        )
 
         self.dataset = self._make_dataset(dataset, seq_len)
         self.seq_len = int(self.dataset.seq_len)
@@ -314,7 +320,14 @@ class OfflineOptionTrainer:
 
     # ------------------------------------------------------------------------------------------- training
     def train_step(self) -> dict[str, float]:
-        """One gradient step on a fresh training batch; returns the step's losses and diagnostics."""
+        """One gradient step on a fresh training batch; returns the step's losses and diagnostics.
+
+        On CPU this turns on ``torch.set_flush_denormal(True)`` (process-wide): the posterior's gradients reach
+        option probabilities far below 1e-38, and subnormal floats make the backward pass up to 4x slower
+        while carrying nothing the loss could see.
+        """
+        if self.device.type == "cpu":
+            torch.set_flush_denormal(True)
         batch = self.dataset.sample(self.batch_size, "train", generator=self._data_rng).to(self.device)
         self.options.train()
         self.transition_model.train()
@@ -360,7 +373,9 @@ class OfflineOptionTrainer:
         """
         total_steps = int(total_steps)
         if total_steps <= self.num_steps:
-            warnings.warn(f"already trained for {self.num_steps} >= total_steps={total_steps} steps; nothing to do", stacklevel=2)
+            warnings.warn(
+                f"already trained for {self.num_steps} >= total_steps={total_steps} steps; nothing to do", stacklevel=2
+            )
             return self
         self._setup_logger(reset_logger)
         assert self.logger is not None
@@ -416,9 +431,14 @@ class OfflineOptionTrainer:
             try:
                 self._val_batches = self.dataset.validation_batches(self.batch_size, self.n_eval_batches, seed=self.seed)
             except ValueError:
-                warnings.warn("no validation episodes (val_fraction=0 or too few episodes): validating on training snippets", stacklevel=2)
+                warnings.warn(
+                    "no validation episodes (val_fraction=0 or too few episodes): validating on training snippets",
+                    stacklevel=2,
+                )
                 rng = np.random.default_rng(np.random.SeedSequence([self.seed, 13]))
-                self._val_batches = [self.dataset.sample(self.batch_size, "train", generator=rng) for _ in range(self.n_eval_batches)]
+                self._val_batches = [
+                    self.dataset.sample(self.batch_size, "train", generator=rng) for _ in range(self.n_eval_batches)
+                ]
         return self._val_batches
 
     def _maze_graph(self) -> Any:
@@ -544,7 +564,8 @@ class OfflineOptionTrainer:
         extra = f", max_switches={self.max_switches}" if self.max_switches is not None else ""
         return (
             f"{type(self).__name__}(method={self.method!r}, alpha={self.alpha}, m={self.m:.3g}{extra}, "
-            f"options={self.num_options}, batch={self.batch_size}x{self.seq_len}, steps={self.num_steps}, dataset={self.dataset!r})"
+            f"options={self.num_options}, batch={self.batch_size}x{self.seq_len}, steps={self.num_steps}, "
+            f"dataset={self.dataset!r})"
         )
 
 

@@ -12,6 +12,12 @@ outputs are marginalised over the count.
 
 Because the termination branch is shared by all next options, one step costs O(M) (O(M N) with the counter)
 instead of the generic O(M^2) of an HMM: ``sum_{o'} beta(o') q(o') pi^C(o)`` factorises into a scalar times pi^C.
+
+Speed: the sequential core runs as a custom autograd Function. Its forward pass builds no graph (a handful of
+fused ops per step) and its backward pass is the hand-derived adjoint recursion, which is linear in the incoming
+gradient (one batched matrix-vector product per step); everything that is not sequential (normalisers, switch
+masses, likelihoods) is vectorised over time with ordinary autograd. The adjoints are checked against brute force
+and ``torch.autograd.gradcheck`` in the tests. Double backward is not supported.
 """
 
 from __future__ import annotations
@@ -64,9 +70,7 @@ def _validate(
         raise ValueError("the snippet length T must be at least 1")
     if num_options < 1:
         raise ValueError("the number of options M must be at least 1")
-    if max_switches is not None and (
-        isinstance(max_switches, bool) or not isinstance(max_switches, int) or max_switches < 0
-    ):
+    if max_switches is not None and (isinstance(max_switches, bool) or not isinstance(max_switches, int) or max_switches < 0):
         raise ValueError(f"max_switches must be None or an int >= 0, got {max_switches!r}")
 
 
@@ -79,8 +83,8 @@ def hindsight_option_posterior(
 ) -> PosteriorOutput:
     """Marginalise over all option / termination sequences of a batch of snippets (HO2 inference, eqs. 1-2).
 
-    Pure, batched and differentiable; computed in log space with one Python loop over time,
-    O(T M) per snippet (O(T M N) with ``max_switches=N``).
+    Pure, batched and differentiable; computed in log space with one Python loop over time (forward and
+    backward), O(T M) per snippet (O(T M N) with ``max_switches=N``).
 
     :param log_pi_low: ``[B, T, M]`` ``log pi^L(a_t | s_t, o)`` of the dataset actions
     :param controller_logits: ``[B, T, M]`` unnormalised logits of ``pi^C(o | s_t)``
@@ -95,73 +99,204 @@ def hindsight_option_posterior(
     return _posterior_limited(log_pi_low, controller_logits, termination_logits, max_switches)
 
 
-def _posterior_unlimited(lp: torch.Tensor, controller_logits: torch.Tensor, termination_logits: torch.Tensor) -> PosteriorOutput:
+def _posterior_unlimited(
+    lp: torch.Tensor, controller_logits: torch.Tensor, termination_logits: torch.Tensor
+) -> PosteriorOutput:
     batch, seq_len, _ = lp.shape
     log_pi_c = F.log_softmax(controller_logits, dim=-1)
-    # Everything that does not depend on the running posterior is computed for all t at once:
-    # stay[t] = log pi^L(a_{t-1}|o) + log(1 - beta(s_t, o)), leave[t] = log pi^L(a_{t-1}|o) + log beta(s_t, o).
-    stay = lp[:, :-1] + F.logsigmoid(-termination_logits[:, 1:])
-    leave = lp[:, :-1] + F.logsigmoid(termination_logits[:, 1:])
-
-    prior = log_pi_c[:, 0]
-    priors = [prior]
-    log_norms = []  # log pi(a_{t-1} | h_{t-1})
-    log_switch = []  # log of the unnormalised switch mass at t
-    for t in range(1, seq_len):
-        log_norm = torch.logsumexp(prior + lp[:, t - 1], dim=-1, keepdim=True)
-        switch = torch.logsumexp(prior + leave[:, t - 1], dim=-1, keepdim=True)
-        prior = torch.logaddexp(prior + stay[:, t - 1], switch + log_pi_c[:, t]) - log_norm
-        priors.append(prior)
-        log_norms.append(log_norm)
-        log_switch.append(switch)
-
-    log_prior = torch.stack(priors, dim=1)
-    log_likelihood = torch.logsumexp(log_prior + lp, dim=-1)
-    ones = lp.new_ones(batch, 1)
     if seq_len == 1:
-        return PosteriorOutput(log_prior, log_likelihood, ones)
+        log_prior = log_pi_c
+        return PosteriorOutput(log_prior, torch.logsumexp(log_prior + lp, dim=-1), lp.new_ones(batch, 1))
+    # Everything that does not depend on the running posterior is computed for all t at once:
+    # stay[t-1] = log pi^L(a_{t-1}|o) + log(1 - beta(s_t, o)), leave[t-1] = log pi^L(a_{t-1}|o) + log beta(s_t, o).
+    lp_prev = lp[:, :-1]
+    stay = lp_prev + F.logsigmoid(-termination_logits[:, 1:])
+    leave = lp_prev + F.logsigmoid(termination_logits[:, 1:])
+    log_prior = _HO2Recursion.apply(lp_prev, stay, leave, log_pi_c)
+    # With the priors known, the normaliser and the switch mass of every step are one vectorised expression.
+    prev = log_prior[:, :-1]
+    log_norm = torch.logsumexp(prev + lp_prev, dim=-1)  # log pi(a_{t-1} | h_{t-1})
+    log_switch = torch.logsumexp(prev + leave, dim=-1)
     # clamp: the switch mass is part of the normaliser, so the ratio can exceed 1 only by rounding
-    init = torch.exp(torch.clamp(torch.cat(log_switch, dim=1) - torch.cat(log_norms, dim=1), max=0.0))
-    return PosteriorOutput(log_prior, log_likelihood, torch.cat([ones, init], dim=1))
+    init = torch.exp(torch.clamp(log_switch - log_norm, max=0.0))
+    log_likelihood = torch.logsumexp(log_prior + lp, dim=-1)
+    return PosteriorOutput(log_prior, log_likelihood, torch.cat([lp.new_ones(batch, 1), init], dim=1))
+
+
+class _HO2Recursion(torch.autograd.Function):
+    """The sequential core of eqs. 1-2: the normalised log-priors ``log pi^H(o_t | h_t)`` for all t.
+
+    Forward (no autograd graph, a few fused ops per step):
+    ``P_t = logaddexp(P_{t-1} + stay_{t-1}, LSE(P_{t-1} + leave_{t-1}) + log pi^C_t) - LSE(P_{t-1} + lp_{t-1})``.
+
+    Backward: the adjoint of that step is linear, ``G_{t-1} = g_{t-1} + K_t G_t`` with
+    ``K_t[i, j] = rA_t[i] [i = j] + sL_t[i] rB_t[j] - sJ_t[i]``, where rA / rB are the shares of the stay / switch
+    branch in P_t, and sL / sJ the softmaxes inside the switch mass / the normaliser. All K_t are built in one
+    vectorised pass; the loop is one batched matrix-vector product per step.
+    """
+
+    @staticmethod
+    def forward(ctx, lp_prev, stay, leave, log_pi_c):  # type: ignore[override]
+        batch, steps, num_options = stay.shape
+        # time-major, contiguous: each step reads one [B, 3, M] block
+        terms = torch.stack([lp_prev, leave, stay], dim=2).transpose(0, 1).contiguous()  # [T-1, B, 3, M]
+        pi_c = log_pi_c.transpose(0, 1).contiguous()  # [T, B, M]
+        out = torch.empty(steps + 1, batch, num_options, dtype=stay.dtype, device=stay.device)
+        prior = pi_c[0]
+        out[0] = prior
+        for t in range(steps):
+            z = terms[t] + prior.unsqueeze(1)  # [B, 3, M]: joint, switch, stay
+            norm_switch = torch.logsumexp(z[:, :2], dim=-1)  # [B, 2]
+            prior = torch.logaddexp(z[:, 2], norm_switch[:, 1:] + pi_c[t + 1]) - norm_switch[:, :1]
+            out[t + 1] = prior
+        log_prior = out.transpose(0, 1)
+        ctx.save_for_backward(lp_prev, stay, leave, log_pi_c, log_prior)
+        return log_prior
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_prior):  # type: ignore[override]
+        lp_prev, stay, leave, log_pi_c, log_prior = ctx.saved_tensors
+        prev = log_prior[:, :-1]
+        joint = prev + lp_prev
+        s_joint = torch.softmax(joint, dim=-1)
+        switch_terms = prev + leave
+        log_switch = torch.logsumexp(switch_terms, dim=-1, keepdim=True)
+        s_leave = torch.exp(switch_terms - log_switch)
+        stay_branch = prev + stay
+        switch_branch = log_switch + log_pi_c[:, 1:]
+        both = torch.logaddexp(stay_branch, switch_branch)
+        r_stay = torch.exp(stay_branch - both)
+        r_switch = torch.exp(switch_branch - both)
+        # K[b, t, i, j], time-major for the loop
+        kernel = torch.diag_embed(r_stay) + s_leave.unsqueeze(-1) * r_switch.unsqueeze(-2) - s_joint.unsqueeze(-1)
+        kernel = kernel.transpose(0, 1).contiguous()  # [T-1, B, M, M]
+        grad_out = grad_prior.transpose(0, 1).unsqueeze(-1).contiguous()  # [T, B, M, 1]
+        steps = kernel.shape[0]
+        total = torch.empty_like(grad_out)
+        g = grad_out[steps]
+        total[steps] = g
+        for t in range(steps - 1, -1, -1):
+            g = torch.baddbmm(grad_out[t], kernel[t], g)
+            total[t] = g
+        total = total.squeeze(-1).transpose(0, 1)  # [B, T, M]: d loss / d P_t, all paths
+        g_next = total[:, 1:]
+        grad_stay = g_next * r_stay
+        grad_switch_branch = g_next * r_switch
+        grad_leave = grad_switch_branch.sum(-1, keepdim=True) * s_leave
+        grad_lp_prev = -g_next.sum(-1, keepdim=True) * s_joint
+        grad_pi_c = torch.cat([total[:, :1], grad_switch_branch], dim=1)
+        return grad_lp_prev, grad_stay, grad_leave, grad_pi_c
 
 
 def _posterior_limited(
     lp: torch.Tensor, controller_logits: torch.Tensor, termination_logits: torch.Tensor, max_switches: int
 ) -> PosteriorOutput:
-    batch, seq_len, num_options = lp.shape
-    n_counts = max_switches + 1
+    batch, seq_len, _ = lp.shape
     log_pi_c = F.log_softmax(controller_logits, dim=-1)
-    log_beta = F.logsigmoid(termination_logits)
-    log_keep = F.logsigmoid(-termination_logits)
-
-    # alpha[b, o, c] = log p(o_t = o, c_t = c | h_t); counts above t are unreachable.
-    alpha = lp.new_full((batch, num_options, n_counts), _UNREACHABLE)
-    alpha = torch.cat([log_pi_c[:, 0, :, None], alpha[:, :, 1:]], dim=-1)
-    priors = [torch.logsumexp(alpha, dim=-1)]
-    log_inits = []
-    zero_col = lp.new_zeros(batch, num_options, 1)
-    for t in range(1, seq_len):
-        joint = alpha + lp[:, t - 1, :, None]
-        q = joint - torch.logsumexp(joint, dim=(1, 2), keepdim=True)  # posterior of (o_{t-1}, c) after a_{t-1}
-        if max_switches == 0:
-            alpha = q
-            priors.append(torch.logsumexp(alpha, dim=-1))
-            continue
-        # beta is 0 at the cap: the last count column keeps all of its mass.
-        keep = torch.cat([log_keep[:, t, :, None].expand(-1, -1, max_switches), zero_col], dim=-1)
-        leave = torch.logsumexp(q[:, :, :-1] + log_beta[:, t, :, None], dim=1)  # [B, N]: switch mass from count c
-        stay = q + keep
-        arrive = leave[:, None, :] + log_pi_c[:, t, :, None]  # [B, M, N]: mass entering count c + 1
-        alpha = torch.cat([stay[:, :, :1], torch.logaddexp(stay[:, :, 1:], arrive)], dim=-1)
-        priors.append(torch.logsumexp(alpha, dim=-1))
-        log_inits.append(torch.logsumexp(leave, dim=-1, keepdim=True))
-
-    log_prior = torch.stack(priors, dim=1)
+    if seq_len == 1:
+        log_prior = log_pi_c
+        return PosteriorOutput(log_prior, torch.logsumexp(log_prior + lp, dim=-1), lp.new_ones(batch, 1))
+    lp_prev = lp[:, :-1]
+    stay = lp_prev + F.logsigmoid(-termination_logits[:, 1:])
+    leave = lp_prev + F.logsigmoid(termination_logits[:, 1:])
+    # alpha[b, t, o, c] = log p(o_t = o, c_t = c | h_t), c = switches so far (unreachable counts: _UNREACHABLE)
+    alpha = _CappedHO2Recursion.apply(lp_prev, stay, leave, log_pi_c, max_switches)
+    log_prior = torch.logsumexp(alpha, dim=-1)
     log_likelihood = torch.logsumexp(log_prior + lp, dim=-1)
     ones = lp.new_ones(batch, 1)
-    if seq_len == 1:
-        return PosteriorOutput(log_prior, log_likelihood, ones)
     if max_switches == 0:
         return PosteriorOutput(log_prior, log_likelihood, torch.cat([ones, lp.new_zeros(batch, seq_len - 1)], dim=1))
-    init = torch.exp(torch.clamp(torch.cat(log_inits, dim=1), max=0.0))
+    prev = alpha[:, :-1]
+    log_norm = torch.logsumexp((prev + lp_prev.unsqueeze(-1)).flatten(-2), dim=-1)
+    # beta is 0 at the cap: only counts below max_switches can switch
+    log_switch = torch.logsumexp((prev[..., :-1] + leave.unsqueeze(-1)).flatten(-2), dim=-1)
+    init = torch.exp(torch.clamp(log_switch - log_norm, max=0.0))
     return PosteriorOutput(log_prior, log_likelihood, torch.cat([ones, init], dim=1))
+
+
+class _CappedHO2Recursion(torch.autograd.Function):
+    """HO2-lim's recursion over (option, switch count): ``alpha_t[o, c]`` for all t (normalised log-probabilities).
+
+    One step: ``y = alpha + lp``; ``n = LSE_{o,c} y``; switch mass per count ``w_c = LSE_o(alpha[:, c] + leave)`` for
+    c < N; ``alpha'[o, 0] = alpha[o, 0] + stay - n``; ``alpha'[o, c] = logaddexp(alpha[o, c] + stay_c, w_{c-1} +
+    log pi^C(o)) - n`` with ``stay_N = lp`` (beta = 0 at the cap). The backward pass runs the linear adjoint
+    ``G_{t-1} = g_{t-1} + rA G_t + sL (sum_o rB G_t)_{c+1} - sJ sum(G_t)`` in O(M N) per step.
+    """
+
+    @staticmethod
+    def forward(ctx, lp_prev, stay, leave, log_pi_c, max_switches):  # type: ignore[override]
+        batch, steps, num_options = stay.shape
+        cap = int(max_switches)
+        counts = cap + 1
+        lp_t = lp_prev.transpose(0, 1).contiguous()  # [T-1, B, M]
+        leave_t = leave.transpose(0, 1).contiguous()
+        pi_c = log_pi_c.transpose(0, 1).contiguous()  # [T, B, M]
+        # stay term per count: log(1 - beta) below the cap, nothing (beta = 0) at the cap
+        stay_k = torch.cat([stay.unsqueeze(-1).expand(-1, -1, -1, cap), lp_prev.unsqueeze(-1)], dim=-1)
+        stay_k = stay_k.transpose(0, 1).contiguous()  # [T-1, B, M, C]
+        out = torch.full((steps + 1, batch, num_options, counts), _UNREACHABLE, dtype=stay.dtype, device=stay.device)
+        out[0, :, :, 0] = pi_c[0]
+        alpha = out[0]
+        for t in range(steps):
+            norm = torch.logsumexp((alpha + lp_t[t].unsqueeze(-1)).flatten(1), dim=-1).view(batch, 1, 1)
+            new = alpha + stay_k[t]
+            if cap > 0:
+                switch = torch.logsumexp(alpha[:, :, :cap] + leave_t[t].unsqueeze(-1), dim=1)  # [B, N]
+                new[:, :, 1:] = torch.logaddexp(new[:, :, 1:], switch.unsqueeze(1) + pi_c[t + 1].unsqueeze(-1))
+            alpha = new - norm
+            out[t + 1] = alpha
+        alphas = out.transpose(0, 1)
+        ctx.cap = cap
+        ctx.save_for_backward(lp_prev, stay, leave, log_pi_c, alphas)
+        return alphas
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_alpha):  # type: ignore[override]
+        lp_prev, stay, leave, log_pi_c, alphas = ctx.saved_tensors
+        cap = ctx.cap
+        _batch, steps, _num_options = stay.shape
+        prev = alphas[:, :-1]  # [B, T-1, M, C]
+        joint = (prev + lp_prev.unsqueeze(-1)).flatten(-2)
+        s_joint = torch.softmax(joint, dim=-1).view_as(prev)
+        stay_k = torch.cat([stay.unsqueeze(-1).expand(-1, -1, -1, cap), lp_prev.unsqueeze(-1)], dim=-1)
+        stay_branch = prev + stay_k
+        r_stay = torch.ones_like(prev)
+        if cap > 0:
+            switch_terms = prev[..., :cap] + leave.unsqueeze(-1)  # [B, T-1, M, N]
+            log_switch = torch.logsumexp(switch_terms, dim=-2, keepdim=True)
+            s_leave = torch.exp(switch_terms - log_switch)
+            arrive = log_switch + log_pi_c[:, 1:].unsqueeze(-1)  # [B, T-1, M, N]
+            both = torch.logaddexp(stay_branch[..., 1:], arrive)
+            r_stay[..., 1:] = torch.exp(stay_branch[..., 1:] - both)
+            r_arrive = torch.exp(arrive - both)
+            s_leave_t = s_leave.transpose(0, 1).contiguous()
+            r_arrive_t = r_arrive.transpose(0, 1).contiguous()
+        r_stay_t = r_stay.transpose(0, 1).contiguous()
+        s_joint_t = s_joint.transpose(0, 1).contiguous()
+        grad_out = grad_alpha.transpose(0, 1).contiguous()  # [T, B, M, C]
+        total = torch.empty_like(grad_out)
+        g = grad_out[steps]
+        total[steps] = g
+        for t in range(steps - 1, -1, -1):
+            x = g * r_stay_t[t]
+            if cap > 0:
+                gw = (g[:, :, 1:] * r_arrive_t[t]).sum(1, keepdim=True)  # [B, 1, N]
+                x[:, :, :cap] += s_leave_t[t] * gw
+            g = grad_out[t] + x - s_joint_t[t] * g.sum((1, 2), keepdim=True)
+            total[t] = g
+        total = total.transpose(0, 1)  # [B, T, M, C]
+        g_next = total[:, 1:]
+        grad_stay_k = g_next * r_stay
+        grad_stay = grad_stay_k[..., :cap].sum(-1)
+        grad_lp_prev = grad_stay_k[..., cap] - g_next.sum((-1, -2)).unsqueeze(-1) * s_joint.sum(-1)
+        grad_pi_c = torch.zeros_like(log_pi_c)
+        grad_pi_c[:, 0] = total[:, 0, :, 0]
+        if cap > 0:
+            grad_arrive = g_next[..., 1:] * r_arrive
+            grad_pi_c[:, 1:] = grad_arrive.sum(-1)
+            grad_leave = (grad_arrive.sum(-2, keepdim=True) * s_leave).sum(-1)
+        else:
+            grad_leave = torch.zeros_like(leave)
+        return grad_lp_prev, grad_stay, grad_leave, grad_pi_c, None

@@ -18,6 +18,7 @@ normalisation ``(s - mean) / std`` uses dataset statistics stored as buffers (so
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -148,7 +149,7 @@ class LowLevelNetwork(nn.Module):
         # first layer: one [D, M * H] matmul shared by the M options' inputs (they all see the same state)
         self.first = nn.Linear(state_dim, num_options * widths[0])
         nn.init.uniform_(self.first.weight, -1 / math.sqrt(state_dim), 1 / math.sqrt(state_dim))
-        self.hidden = nn.ModuleList(_BatchedLinear(num_options, a, b) for a, b in zip(widths[:-1], widths[1:]))
+        self.hidden = nn.ModuleList(_BatchedLinear(num_options, a, b) for a, b in itertools.pairwise(widths))
         self.out = _BatchedLinear(num_options, widths[-1], 2 * action_dim)
         self._first_width = widths[0]
 

@@ -141,7 +141,14 @@ class OptionPolicy(nn.Module):
         self.normalizer = StateNormalizer(self.state_dim, mean, std)
         self.controller = ControllerNetwork(self.state_dim, self._num_options, self.net_arch, self.controller_component_size)
         self.low_level = LowLevelNetwork(
-            self.state_dim, self.action_dim, self._num_options, self.net_arch, self.action_low, self.action_high, std_min, std_max
+            self.state_dim,
+            self.action_dim,
+            self._num_options,
+            self.net_arch,
+            self.action_low,
+            self.action_high,
+            std_min,
+            std_max,
         )
         self.termination = TerminationNetwork(self.state_dim, self._num_options, self.net_arch)
 
@@ -223,15 +230,15 @@ class OptionPolicy(nn.Module):
         h = self._mlp_np(x, cache["controller_torso"], final_activation=True)
         comp_w, comp_b = cache["controller_components"]
         h = _elu(h @ comp_w + comp_b).reshape(self.num_options, self.controller_component_size)
-        logits = (h * cache["controller_head_w"]).sum(-1) + cache["controller_head_b"]
-        logits = logits - logits.max()
-        probs = np.exp(logits)
-        return (probs / probs.sum()).astype(np.float64)
+        logits = ((h * cache["controller_head_w"]).sum(-1) + cache["controller_head_b"]).astype(np.float64)
+        probs = np.exp(logits - logits.max())
+        return probs / probs.sum()
 
     def sample_option(self, state: np.ndarray, rng: np.random.Generator | None = None) -> int:
         """An option drawn from pi^C(. | state)."""
-        probs = self.controller_probs(state)
-        return int((rng if rng is not None else self._rng).choice(self.num_options, p=probs))
+        cumulative = np.cumsum(self.controller_probs(state))
+        draw = (rng if rng is not None else self._rng).random() * cumulative[-1]
+        return min(int(np.searchsorted(cumulative, draw, side="right")), self.num_options - 1)
 
     def check_env(self, env: gym.Env, strict_env_id: bool = False) -> None:
         """Raise a clear error if these options cannot drive ``env`` (state dim, action dim / bounds, maze family).
@@ -261,9 +268,7 @@ class OptionPolicy(nn.Module):
                 )
         action_space = env.action_space
         if not isinstance(action_space, gym.spaces.Box) or action_space.shape != (self.action_dim,):
-            raise ValueError(
-                f"options produce {self.action_dim}-dim Box actions, the env's action space is {action_space}"
-            )
+            raise ValueError(f"options produce {self.action_dim}-dim Box actions, the env's action space is {action_space}")
         if not (np.allclose(action_space.low, self.action_low) and np.allclose(action_space.high, self.action_high)):
             raise ValueError(
                 f"options were trained with action bounds [{self.action_low.tolist()}, {self.action_high.tolist()}], "
@@ -341,7 +346,9 @@ class OptionPolicy(nn.Module):
         os.replace(tmp, path)
 
     @classmethod
-    def from_payload(cls, payload: Mapping[str, Any], device: str | torch.device = "cpu", source: str = "payload") -> OptionPolicy:
+    def from_payload(
+        cls, payload: Mapping[str, Any], device: str | torch.device = "cpu", source: str = "payload"
+    ) -> OptionPolicy:
         """Rebuild options from :meth:`to_payload`'s dict (also accepts a trainer checkpoint's dict)."""
         if payload.get("format") == CHECKPOINT_FORMAT and isinstance(payload.get("options"), Mapping):
             payload = payload["options"]
@@ -447,4 +454,6 @@ class OptionPolicy(nn.Module):
 
 
 def _elu(x: np.ndarray) -> np.ndarray:
-    return np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))).astype(np.float32, copy=False)
+    negative = np.minimum(x, 0.0)
+    np.expm1(negative, out=negative)
+    return np.maximum(x, 0.0) + negative

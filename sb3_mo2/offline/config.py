@@ -1,0 +1,114 @@
+"""YAML configurations of offline option training (``zoo_configs/options_*.yml``).
+
+A config is one flat mapping: ``dataset`` (a Minari id), ``method`` (``mo2`` / ``ho2`` / ``ho2-lim``),
+``total_steps`` (gradient steps), and any :class:`~sb3_mo2.offline.trainer.OfflineOptionTrainer` argument::
+
+    dataset: sb3_mo2/pointmaze-large-v0
+    method: mo2
+    total_steps: 1000000
+    alpha: 1.0
+    m: 13
+    batch_size: 256
+
+Unknown keys are an error (a typo would otherwise silently fall back to a default).
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+from collections.abc import Mapping
+from typing import Any
+
+import yaml
+
+__all__ = ["CONFIG_KEYS", "build_trainer", "load_trainer_config", "validate_trainer_config"]
+
+_RUN_KEYS = ("dataset", "method", "total_steps")
+
+
+def _trainer_keys() -> tuple[str, ...]:
+    from sb3_mo2.offline.trainer import OfflineOptionTrainer
+
+    params = inspect.signature(OfflineOptionTrainer.__init__).parameters
+    return tuple(name for name in params if name not in ("self", "dataset", "method"))
+
+
+CONFIG_KEYS: tuple[str, ...] = (*_RUN_KEYS, *_trainer_keys())
+
+_INT_KEYS = {
+    "total_steps",
+    "num_options",
+    "batch_size",
+    "seq_len",
+    "controller_component_size",
+    "n_components",
+    "n_eval_batches",
+    "log_interval",
+    "seed",
+    "verbose",
+}
+_FLOAT_KEYS = {"learning_rate", "transition_learning_rate", "sigma_min", "std_min", "std_max", "val_fraction"}
+_LIST_KEYS = {"net_arch", "transition_net_arch", "transition_dims"}
+
+
+def validate_trainer_config(config: Mapping[str, Any], source: str = "config") -> dict[str, Any]:
+    """Check a config mapping: known keys and basic types. Returns a plain dict (lists for the layer tuples).
+
+    :param config: the mapping
+    :param source: what to call it in error messages (e.g. the file name)
+    """
+    if not isinstance(config, Mapping):
+        raise ValueError(f"{source} must be a mapping of option-training settings, got {type(config).__name__}")
+    unknown = sorted(set(config) - set(CONFIG_KEYS))
+    if unknown:
+        raise ValueError(f"{source}: unknown key(s) {unknown}; allowed keys: {', '.join(CONFIG_KEYS)}")
+    result = dict(config)
+    for key, value in result.items():
+        if value is None:
+            continue
+        if key in _INT_KEYS and (isinstance(value, bool) or not isinstance(value, int)):
+            raise ValueError(f"{source}: {key} must be an integer, got {value!r}")
+        if key in _FLOAT_KEYS and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise ValueError(f"{source}: {key} must be a number, got {value!r}")
+        if key in _LIST_KEYS:
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+                raise ValueError(f"{source}: {key} must be a list of integers, got {value!r}")
+            result[key] = list(value)
+    if "alpha" in result and result["alpha"] is not None and not isinstance(result["alpha"], (int, float)):
+        raise ValueError(f"{source}: alpha must be a number, got {result['alpha']!r}")
+    if "m" in result and not (result["m"] == "auto" or isinstance(result["m"], (int, float))):
+        raise ValueError(f"{source}: m must be a number or 'auto', got {result['m']!r}")
+    if "method" in result and result["method"] not in ("mo2", "ho2", "ho2-lim"):
+        raise ValueError(f"{source}: method must be one of mo2, ho2, ho2-lim, got {result['method']!r}")
+    return result
+
+
+def load_trainer_config(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and validate a YAML option-training config.
+
+    :param path: the YAML file
+    :return: the settings as a dict (``dataset``, ``method``, ``total_steps`` and trainer arguments)
+    """
+    path = os.fspath(path)
+    with open(path, encoding="utf-8") as handle:
+        config = yaml.safe_load(handle)
+    if config is None:
+        raise ValueError(f"{path!r} is empty")
+    return validate_trainer_config(config, source=repr(path))
+
+
+def build_trainer(config: Mapping[str, Any], **overrides: Any) -> tuple[Any, int | None]:
+    """A trainer from a config (e.g. :func:`load_trainer_config`'s result), with keyword overrides.
+
+    :return: ``(trainer, total_steps)`` (``total_steps`` is ``None`` if the config has none)
+    """
+    from sb3_mo2.offline.trainer import OfflineOptionTrainer
+
+    settings = validate_trainer_config({**config, **overrides})
+    dataset = settings.pop("dataset", None)
+    if dataset is None:
+        raise ValueError("the config names no dataset (key 'dataset')")
+    total_steps = settings.pop("total_steps", None)
+    method = settings.pop("method", "mo2")
+    return OfflineOptionTrainer(dataset, method, **settings), total_steps

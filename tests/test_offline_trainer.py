@@ -1,0 +1,204 @@
+"""OfflineOptionTrainer / MO2 / HO2: presets, determinism, exact resume, checkpoints, logging, callbacks, configs."""
+
+from __future__ import annotations
+
+import glob
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_mo2.offline.config import build_trainer, load_trainer_config
+from sb3_mo2.offline.trainer import HO2, MO2, OfflineOptionTrainer
+from sb3_mo2.options.policy import OptionPolicy
+
+TINY = {
+    "seq_len": 20,
+    "batch_size": 8,
+    "net_arch": (16, 16),
+    "controller_component_size": 8,
+    "transition_net_arch": (16, 16),
+    "eval_interval": None,
+    "log_interval": 2,
+    "verbose": 0,
+}
+ZOO = Path(__file__).resolve().parents[1] / "zoo_configs"
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def record_losses(store: list):
+    def callback(locals_, globals_):
+        store.append(dict(locals_["stats"]))
+        return True
+
+    return callback
+
+
+def test_presets(pointmaze_dataset_id):
+    mo2 = MO2(pointmaze_dataset_id, **TINY)
+    assert mo2.method == "mo2" and mo2.alpha == 1.0 and mo2.max_switches is None
+    assert mo2.m == pytest.approx(mo2.transition_model.max_log_prob)
+    ho2 = HO2(mo2.dataset, seq_len=None, **{k: v for k, v in TINY.items() if k != "seq_len"})
+    assert ho2.method == "ho2" and ho2.alpha == 0.0 and ho2.max_switches is None
+    lim = HO2(mo2.dataset, max_switches=5, seq_len=None, **{k: v for k, v in TINY.items() if k != "seq_len"})
+    assert lim.method == "ho2-lim" and lim.max_switches == 5
+    assert OfflineOptionTrainer(mo2.dataset, "ho2-lim", seq_len=None, verbose=0).max_switches == 1
+    assert MO2(mo2.dataset, alpha=0.2, m=13, seq_len=None, verbose=0).m == 13.0
+    assert mo2.options.env_id == "PointMaze_Large-v3" and mo2.options.state_layout == "point"
+
+
+def test_bad_arguments(pointmaze_dataset_id):
+    with pytest.raises(ValueError, match="method must be one of"):
+        OfflineOptionTrainer(pointmaze_dataset_id, "sac")
+    with pytest.raises(ValueError, match="use method='mo2'"):
+        OfflineOptionTrainer(pointmaze_dataset_id, "ho2", alpha=0.5)
+    with pytest.raises(ValueError, match="ho2-lim"):
+        OfflineOptionTrainer(pointmaze_dataset_id, "ho2", max_switches=2)
+    with pytest.raises(ValueError, match="max_switches"):
+        HO2(pointmaze_dataset_id, max_switches=-1)
+    with pytest.raises(ValueError, match="censored_targets"):
+        MO2(pointmaze_dataset_id, censored_targets="keep")
+    with pytest.raises(TypeError, match="dataset must be"):
+        MO2(12345)
+
+
+def test_seeded_runs_are_identical_and_learn(pointmaze_dataset_id):
+    runs = []
+    for _ in range(2):
+        losses: list = []
+        trainer = MO2(pointmaze_dataset_id, alpha=0.2, seed=3, **TINY)
+        before = trainer.validate()
+        trainer.learn(25, progress_bar=False, callback=record_losses(losses))
+        runs.append((losses, trainer))
+    assert runs[0][0] == runs[1][0]
+    other: list = []
+    MO2(pointmaze_dataset_id, alpha=0.2, seed=4, **TINY).learn(3, progress_bar=False, callback=record_losses(other))
+    assert other != runs[0][0][:3]  # the seed matters
+    after = runs[0][1].validate()
+    assert after["bc"] > before["bc"]  # behaviour cloning improves
+    for key in ("switch_rate", "bc", "tran_nll", "junction_lift"):
+        assert np.isfinite(after[key])
+    assert runs[0][1].options.metadata["num_steps"] == 25
+
+
+def test_resume_reproduces_the_uninterrupted_run(pointmaze_dataset_id, tmp_path):
+    kwargs = dict(TINY, checkpoint_interval=3, checkpoint_dir=str(tmp_path / "ckpt"), seed=1)
+    full: list = []
+    trainer = MO2(pointmaze_dataset_id, alpha=0.5, **kwargs)
+    trainer.learn(7, progress_bar=False, callback=record_losses(full))
+    files = sorted(os.path.basename(f) for f in glob.glob(str(tmp_path / "ckpt" / "*")))
+    assert files == ["mo2_checkpoint_3_steps.pt", "mo2_checkpoint_6_steps.pt"]  # written atomically: no temp files left
+
+    resumed_losses: list = []
+    resumed = OfflineOptionTrainer.resume(tmp_path / "ckpt" / "mo2_checkpoint_3_steps.pt", checkpoint_interval=None)
+    assert resumed.num_steps == 3 and resumed.alpha == 0.5 and resumed.seed == 1
+    resumed.learn(7, progress_bar=False, callback=record_losses(resumed_losses))
+    assert resumed_losses == full[3:]
+    for a, b in zip(trainer.options.state_dict().values(), resumed.options.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    for a, b in zip(trainer.transition_model.state_dict().values(), resumed.transition_model.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    # a checkpoint also loads as options, and the trainer's own save() is resumable
+    options = OptionPolicy.load(tmp_path / "ckpt" / "mo2_checkpoint_6_steps.pt")
+    assert options.metadata["method"] == "mo2" and options.metadata["num_steps"] == 6
+    path = trainer.save(tmp_path / "final.pt")
+    assert OfflineOptionTrainer.load(path).num_steps == 7
+
+
+def test_resume_rejects_other_files(tmp_path):
+    options = OptionPolicy(4, 2, [-1, -1], [1, 1], net_arch=(8,))
+    options.save(tmp_path / "opts.pt")
+    with pytest.raises(ValueError, match="not an sb3-mo2 trainer checkpoint"):
+        OfflineOptionTrainer.resume(tmp_path / "opts.pt")
+
+
+def test_callbacks_stop_training(pointmaze_dataset_id):
+    trainer = HO2(pointmaze_dataset_id, **TINY)
+    trainer.learn(10, progress_bar=False, callback=lambda locals_, globals_: locals_["self"].num_steps < 2)
+    assert trainer.num_steps == 2
+
+    class StopAfterThree(BaseCallback):
+        def _on_step(self) -> bool:
+            assert "stats" in self.locals
+            return self.n_calls < 3
+
+    callback = StopAfterThree()
+    trainer.learn(10, progress_bar=False, callback=callback)
+    assert callback.n_calls == 3 and trainer.num_steps == 5 and callback.num_timesteps == 5
+
+
+def test_tensorboard_logging_and_validation(pointmaze_dataset_id, tmp_path):
+    trainer = HO2(pointmaze_dataset_id, max_switches=1, tensorboard_log=str(tmp_path / "tb"), **dict(TINY, eval_interval=2))
+    trainer.learn(4, progress_bar=False)
+    events = glob.glob(str(tmp_path / "tb" / "ho2-lim_1" / "events.out.tfevents.*"))
+    assert events
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags = EventAccumulator(events[0]).Reload().Tags()["scalars"]
+    for tag in (
+        "train/bc",
+        "train/switch_rate",
+        "train/tran_log_prob",
+        "train/censored_frac",
+        "val/switch_rate",
+        "val/bc",
+        "val/bc_capped",
+        "val/tran_nll",
+        "val/junction_lift",
+    ):
+        assert tag in tags, tag
+    assert "train/pred" not in tags  # HO2-lim has no O_pred
+
+
+def test_trainer_accepts_minari_dataset_objects(pointmaze_dataset_id):
+    import minari
+
+    trainer = HO2(minari.load_dataset(pointmaze_dataset_id), **TINY)
+    trainer.learn(1, progress_bar=False)
+    assert trainer.dataset_id == pointmaze_dataset_id
+    with pytest.raises(ValueError, match="seq_len"):
+        HO2(trainer.dataset, seq_len=50)
+
+
+def test_zoo_configs_load_and_build(pointmaze_dataset_id):
+    for name in ("options_pointmaze_paper", "options_pointmaze_cpu", "options_antmaze_paper", "options_antmaze_cpu"):
+        config = load_trainer_config(ZOO / f"{name}.yml")
+        assert config["method"] == "mo2" and config["total_steps"] > 0
+    paper = load_trainer_config(ZOO / "options_pointmaze_paper.yml")
+    assert (paper["batch_size"], paper["seq_len"], paper["alpha"], paper["m"], paper["learning_rate"]) == (
+        256,
+        100,
+        1.0,
+        13,
+        3e-4,
+    )
+    ant = load_trainer_config(ZOO / "options_antmaze_paper.yml")
+    assert (ant["batch_size"], ant["alpha"], ant["m"]) == (128, 0.2, 103)
+    cpu = load_trainer_config(ZOO / "options_pointmaze_cpu.yml")
+    trainer, total = build_trainer(
+        cpu, dataset=pointmaze_dataset_id, seq_len=20, tensorboard_log=None, checkpoint_interval=None, verbose=0
+    )
+    assert total == 4000 and trainer.batch_size == 32 and trainer.net_arch == [128, 128]
+
+
+def test_config_rejects_unknown_keys(tmp_path):
+    bad = tmp_path / "bad.yml"
+    bad.write_text("dataset: x\nmethod: mo2\nalpah: 0.2\n")
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['alpah'\]"):
+        load_trainer_config(bad)
+    bad.write_text("batch_size: big\n")
+    with pytest.raises(ValueError, match="batch_size must be an integer"):
+        load_trainer_config(bad)
+    bad.write_text("method: ppo\n")
+    with pytest.raises(ValueError, match="method must be one of"):
+        load_trainer_config(bad)
