@@ -20,6 +20,32 @@ import torch
 from sb3_mo2.ant.evaluate import as_dict, evaluate_controller, evaluate_walker, load_walker
 
 
+def plot_trajectories(env_id: str, trajectories: list, path: str) -> None:
+    """Draw the maze walls and each episode's xy path (start dot, end cross)."""
+    import matplotlib.pyplot as plt
+
+    from sb3_mo2.data.maze import MazeGraph
+
+    maze = MazeGraph.from_env_id(env_id)
+    fig, ax = plt.subplots(figsize=(8, 6))
+    s = maze.cell_size
+    for r in range(maze.height):
+        for c in range(maze.width):
+            if not maze.is_free((r, c)):
+                x, y = maze.cell_to_xy((r, c))
+                ax.add_patch(plt.Rectangle((x - s / 2, y - s / 2), s, s, color="0.6"))
+    for xy in trajectories:
+        (line,) = ax.plot(xy[:, 0], xy[:, 1], lw=1)
+        ax.plot(xy[0, 0], xy[0, 1], "o", color=line.get_color(), ms=4)
+        ax.plot(xy[-1, 0], xy[-1, 1], "x", color=line.get_color(), ms=6)
+    ax.set_aspect("equal")
+    ax.autoscale()
+    ax.set_title(f"ant waypoint controller on {env_id}")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     src = parser.add_mutually_exclusive_group()
@@ -34,6 +60,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--noise-std", type=float, default=0.0, help="controller Gaussian action noise")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="benchmarks/output/ant_walker_eval.json")
+    parser.add_argument("--plot", default=None, help="also draw the controller's trajectories over the maze to this image")
     args = parser.parse_args(argv)
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
 
@@ -46,6 +73,7 @@ def main(argv: list[str] | None = None) -> dict:
     t0 = time.time()
     ws = evaluate_walker(walker, episodes=walker_eps, max_episode_steps=walker_steps, seed=args.seed, progress_bar=True)
     t1 = time.time()
+    trajectories: list = []
     cs = evaluate_controller(
         walker,
         env_id=args.env_id,
@@ -55,17 +83,19 @@ def main(argv: list[str] | None = None) -> dict:
         noise_std=args.noise_std,
         seed=args.seed,
         progress_bar=True,
+        trajectories=trajectories,
     )
     t2 = time.time()
     print(
         f"walker ({ws.episodes} episodes, {ws.steps} steps, {t1 - t0:.0f} s): "
         f"velocity along command {ws.mean_velocity_along_direction:.2f} m/s "
         f"(steady {ws.steady_velocity_along_direction:.2f}), lateral {ws.mean_lateral_speed:.2f} m/s, "
-        f"fall rate {ws.fall_rate:.2f}, mean episode length {ws.mean_episode_length:.0f}"
+        f"flip rate {ws.flip_rate:.2f}, training-task fall check fired in {ws.training_termination_rate:.2f} of episodes, "
+        f"mean episode length {ws.mean_episode_length:.0f}"
     )
     print(
         f"controller on {args.env_id} ({cs.episodes} goals, limit {args.max_steps} steps, noise {args.noise_std}, "
-        f"{t2 - t1:.0f} s): success {cs.success_rate:.2f}, fall rate {cs.fall_rate:.2f}, "
+        f"{t2 - t1:.0f} s): success {cs.success_rate:.2f}, flip rate {cs.flip_rate:.2f}, "
         f"steps to success {cs.mean_steps_to_success:.0f}, mean path {cs.mean_path_cells:.1f} cells"
     )
     print("success by shortest-path length (cells):", cs.success_rate_by_path_cells)
@@ -86,6 +116,9 @@ def main(argv: list[str] | None = None) -> dict:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     print(f"wrote {out}")
+    if args.plot:
+        plot_trajectories(args.env_id, trajectories, args.plot)
+        print(f"wrote {args.plot}")
     return result
 
 

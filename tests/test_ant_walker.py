@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
 from pathlib import Path
 
@@ -187,6 +188,11 @@ def test_checkpoint_and_resume_bookkeeping(tiny_run: dict) -> None:
     # a third run with the same command has nothing left to do
     again = train(None, run_dir, progress_bar=False)
     assert again.num_timesteps == 300
+    # while one trainer holds the run directory, a second one refuses to start
+    with open(run_dir / "train.lock", "a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        with pytest.raises(RuntimeError, match="already being trained"):
+            train(None, run_dir, progress_bar=False)
 
 
 def test_rng_state_round_trip(tiny_run: dict) -> None:

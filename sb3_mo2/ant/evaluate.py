@@ -17,14 +17,16 @@ from sb3_mo2.ant.walker_env import AntDirectionEnv
 
 @dataclass
 class WalkerStats:
-    """Directional walking on the open floor.
+    """Directional walking on the open floor; an episode ends only when the ant flips (torso up axis below horizontal).
 
     :param episodes: episodes run
     :param steps: environment steps run
     :param mean_velocity_along_direction: mean over all steps of the torso velocity along the command (m/s)
     :param steady_velocity_along_direction: the same, leaving out the first ``settle_steps`` after each new command
     :param mean_lateral_speed: mean absolute torso velocity across the command (m/s)
-    :param fall_rate: share of episodes that ended in a fall
+    :param flip_rate: share of episodes that ended with the ant flipped over (it cannot get up again in a maze)
+    :param training_termination_rate: share of episodes in which the training task's fall check fired at some step
+        (torso z outside its healthy range, e.g. a jump above 1 m, or a flip)
     :param mean_episode_length: mean steps per episode
     """
 
@@ -33,7 +35,8 @@ class WalkerStats:
     mean_velocity_along_direction: float
     steady_velocity_along_direction: float
     mean_lateral_speed: float
-    fall_rate: float
+    flip_rate: float
+    training_termination_rate: float
     mean_episode_length: float
 
 
@@ -43,7 +46,7 @@ class ControllerStats:
 
     :param episodes: episodes (random start and goal) run
     :param success_rate: share of episodes whose goal was reached (env ``info["success"]``) within the step limit
-    :param fall_rate: share of episodes in which the ant flipped (torso up axis below horizontal)
+    :param flip_rate: share of episodes in which the ant flipped over (torso up axis below horizontal)
     :param mean_steps_to_success: mean steps of the successful episodes
     :param mean_path_cells: mean shortest-path length (cells) from start to goal
     :param success_rate_by_path_cells: success rate per shortest-path length
@@ -51,7 +54,7 @@ class ControllerStats:
 
     episodes: int
     success_rate: float
-    fall_rate: float
+    flip_rate: float
     mean_steps_to_success: float
     mean_path_cells: float
     success_rate_by_path_cells: dict[int, float]
@@ -76,10 +79,18 @@ def evaluate_walker(
     :param seed: seed of the first episode (episode k uses seed + k)
     :param progress_bar: show tqdm
     """
-    env = AntDirectionEnv(direction_resample_steps=direction_resample_steps, max_episode_steps=max_episode_steps)
-    along, steady, lateral, lengths, falls = [], [], [], [], 0
+    train_check = AntDirectionEnv()  # only for its has_fallen() thresholds
+    env = AntDirectionEnv(
+        direction_resample_steps=direction_resample_steps,
+        max_episode_steps=max_episode_steps,
+        healthy_z_range=(-np.inf, np.inf),
+        min_up_z=train_check.min_up_z,
+    )
+    low, high = train_check.healthy_z_range
+    along, steady, lateral, lengths, flips, unhealthy = [], [], [], [], 0, 0
     for ep in tqdm(range(episodes), desc="walker", disable=not progress_bar):
         obs, _ = env.reset(seed=seed + ep)
+        ever_unhealthy = False
         for t in range(max_episode_steps):
             obs, _, terminated, truncated, info = env.step(walker.act_from_observation(obs))
             d = info["direction"]
@@ -88,18 +99,22 @@ def evaluate_walker(
             lateral.append(abs(float(v[0] * d[1] - v[1] * d[0])))
             if t % direction_resample_steps >= settle_steps:
                 steady.append(info["velocity_along_direction"])
+            ever_unhealthy = ever_unhealthy or not (low <= float(env.ant.data.qpos[2]) <= high) or info["fell"]
             if terminated or truncated:
                 break
         lengths.append(t + 1)
-        falls += int(info["fell"])
+        flips += int(info["fell"])
+        unhealthy += int(ever_unhealthy)
     env.close()
+    train_check.close()
     return WalkerStats(
         episodes=episodes,
         steps=len(along),
         mean_velocity_along_direction=float(np.mean(along)),
         steady_velocity_along_direction=float(np.mean(steady)) if steady else float("nan"),
         mean_lateral_speed=float(np.mean(lateral)),
-        fall_rate=falls / episodes,
+        flip_rate=flips / episodes,
+        training_termination_rate=unhealthy / episodes,
         mean_episode_length=float(np.mean(lengths)),
     )
 
@@ -163,7 +178,7 @@ def evaluate_controller(
     return ControllerStats(
         episodes=episodes,
         success_rate=float(np.mean(successes)),
-        fall_rate=float(np.mean(falls)),
+        flip_rate=float(np.mean(falls)),
         mean_steps_to_success=float(np.mean(steps_ok)) if steps_ok else float("nan"),
         mean_path_cells=float(np.mean(path_cells)),
         success_rate_by_path_cells={k: float(np.mean(v)) for k, v in sorted(by_len.items())},

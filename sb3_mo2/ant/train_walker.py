@@ -16,6 +16,7 @@ SIGTERM / SIGINT write a checkpoint before exiting.
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import os
 import pickle
@@ -328,6 +329,25 @@ def train(
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    # one trainer per run directory: the lock is held until this process exits
+    with open(run_dir / "train.lock", "a+") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.seek(0)
+            pid = lock.read().strip() or "?"
+            raise RuntimeError(f"{run_dir} is already being trained by another process (pid {pid})") from None
+        lock.seek(0)
+        lock.truncate()
+        lock.write(str(os.getpid()))
+        lock.flush()
+        try:
+            return _train(run_dir, config_path, total_timesteps, progress_bar)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _train(run_dir: Path, config_path: str | os.PathLike | None, total_timesteps: int | None, progress_bar: bool) -> SAC:
     saved = run_dir / _CONFIG_NAME
     if saved.exists():
         config = load_config(saved)
