@@ -144,13 +144,9 @@ class CategoricalMPOUpdate(NamedTuple):
     policy_surrogate: th.Tensor  #: has the gradient of loss_policy + loss_kl wrt the online logits
     grad_temperature: th.Tensor  #: d loss_temperature / d eta = epsilon - KL(q || pi_target)
     grad_alpha: th.Tensor  #: d loss_alpha / d alpha = epsilon_kl - KL(pi_target || pi)
-    loss_policy: th.Tensor  #: M-step cross-entropy (detached, for logging)
-    loss_temperature: th.Tensor  #: temperature dual value (detached)
-    loss_alpha: th.Tensor  #: alpha dual value (detached)
     kl: th.Tensor  #: mean KL(pi_target || pi)
     kl_q: th.Tensor  #: mean KL(q || pi_target)
-    entropy_q: th.Tensor  #: mean entropy of q
-    entropy_pi: th.Tensor  #: mean entropy of pi
+    diagnostics: dict[str, th.Tensor] | None  #: loss_policy, loss_temperature, loss_alpha, entropy_q, entropy_pi
 
 
 def categorical_mpo_update(
@@ -161,49 +157,83 @@ def categorical_mpo_update(
     alpha: th.Tensor,
     epsilon: float,
     epsilon_kl: float,
+    diagnostics: bool = True,
 ) -> CategoricalMPOUpdate:
     """The categorical MPO update with the same gradients as ``categorical_mpo_loss`` but fewer autograd nodes.
 
     :param online_logits: logits of pi(.|s), [B, A] (the only input with gradient)
     :param target_logits: logits of pi_target(.|s), [B, A]
     :param q_values: Q(s, .), [B, A]
-    :param temperature: eta > 0 (its value is used; gradients are returned in closed form)
-    :param alpha: alpha > 0
+    :param temperature: eta > 0, scalar (its value is used; its gradient is returned in closed form)
+    :param alpha: alpha > 0, scalar
     :param epsilon: E-step KL bound
     :param epsilon_kl: M-step trust region bound
-    :return: the policy surrogate, the duals' gradients and diagnostics
+    :param diagnostics: also compute the loss values and entropies (for logging)
+    :return: the policy surrogate, the duals' gradients, the two KLs and optional diagnostics
     """
+    online_log_probs = F.log_softmax(online_logits, dim=-1)
     with th.no_grad():
-        eta = temperature.detach()
-        alpha_value = alpha.detach()
-        q_detached = q_values.detach()
+        eta, alpha_value = temperature.detach(), alpha.detach()
         target_log_probs = F.log_softmax(target_logits.detach(), dim=-1)
         target_probs = target_log_probs.exp()
-        unnormalised = target_log_probs + q_detached / eta
-        log_normaliser = th.logsumexp(unnormalised, dim=-1, keepdim=True)
+        scaled_q = q_values.detach() / eta
+        unnormalised = target_log_probs + scaled_q
+        log_normaliser = th.logsumexp(unnormalised, dim=-1, keepdim=True)  # log Z(s)
         log_q = unnormalised - log_normaliser
         q_probs = log_q.exp()
         # KL(q || pi') = E_q[Q] / eta - log Z.
-        kl_q = (q_probs * log_q).sum(-1).mean() - (q_probs * target_log_probs).sum(-1).mean()
-        weights = (q_probs + alpha_value * target_probs) / (1.0 + alpha_value)
-        online_log_probs = F.log_softmax(online_logits.detach(), dim=-1)
-        loss_policy = -(q_probs * online_log_probs).sum(-1).mean()
-        kl = (target_probs * (target_log_probs - online_log_probs)).sum(-1).mean()
-        entropy_q = -(q_probs * log_q).sum(-1).mean()
-        entropy_pi = -(online_log_probs.exp() * online_log_probs).sum(-1).mean()
-        loss_temperature = eta * (epsilon + log_normaliser.mean())
-        loss_alpha = alpha_value * (epsilon_kl - kl)
-    # (1 + alpha) * CE(logits, (q + alpha pi') / (1 + alpha)) = loss_policy + alpha * KL(pi' || pi) + const.
-    policy_surrogate = (1.0 + alpha_value) * F.cross_entropy(online_logits, weights)
+        kl_q = ((q_probs * scaled_q).sum(-1, keepdim=True) - log_normaliser).mean()
+        online_log_probs_detached = online_log_probs.detach()
+        kl = (target_probs * (target_log_probs - online_log_probs_detached)).sum(-1).mean()
+        # -sum_a q log pi + alpha KL(pi' || pi) = -sum_a (q + alpha pi') log pi + const; the mean over s folds in.
+        weights = (q_probs + alpha_value * target_probs) * (-1.0 / online_logits.shape[0])
+    policy_surrogate = (weights * online_log_probs).sum()
+
+    extra = None
+    if diagnostics:
+        with th.no_grad():
+            extra = {
+                "loss_policy": -(q_probs * online_log_probs_detached).sum(-1).mean(),
+                "loss_temperature": eta * (epsilon + log_normaliser.mean()),
+                "loss_alpha": alpha_value * (epsilon_kl - kl),
+                "entropy_q": -(q_probs * log_q).sum(-1).mean(),
+                "entropy_pi": -(online_log_probs_detached.exp() * online_log_probs_detached).sum(-1).mean(),
+            }
     return CategoricalMPOUpdate(
         policy_surrogate=policy_surrogate,
         grad_temperature=epsilon - kl_q,
         grad_alpha=epsilon_kl - kl,
-        loss_policy=loss_policy,
-        loss_temperature=loss_temperature,
-        loss_alpha=loss_alpha,
         kl=kl,
         kl_q=kl_q,
-        entropy_q=entropy_q,
-        entropy_pi=entropy_pi,
+        diagnostics=extra,
     )
+
+
+def intra_option_target(
+    rewards: th.Tensor,
+    dones: th.Tensor,
+    discounts: th.Tensor | float,
+    next_q_values: th.Tensor,
+    next_target_logits: th.Tensor,
+    actions: th.Tensor,
+    betas: th.Tensor | None = None,
+) -> th.Tensor:
+    """TD(0) target with the exact bootstrap V(s') = sum_a pi_target(a|s') Q_target(s', a).
+
+    Without ``betas``: y = r + (1 - done) * discount * V(s') (semi-MDP with discount gamma^k, or a plain MDP).
+    With ``betas`` (MDP value learning over options, paper appendix B.2):
+    y = r + (1 - done) * discount * [(1 - beta) Q_target(s', o) + beta V(s')], beta = beta(s', o).
+
+    :param rewards: [B, 1]
+    :param dones: [B, 1] (1 only for true terminations)
+    :param discounts: [B, 1] per-sample discounts (gamma^k) or a float
+    :param next_q_values: Q_target(s', .), [B, A]
+    :param next_target_logits: logits of pi_target(.|s'), [B, A]
+    :param actions: the executed option / action indices, [B, 1] (long)
+    :param betas: termination probabilities of the executed option at s', [B, 1], or None
+    :return: the targets, [B, 1]
+    """
+    next_v = (F.softmax(next_target_logits, dim=-1) * next_q_values).sum(-1, keepdim=True)
+    if betas is not None:  # the option continues with prob 1 - beta, else the controller picks again at s'
+        next_v = next_v + (1.0 - betas) * (next_q_values.gather(1, actions) - next_v)
+    return rewards + (1.0 - dones) * discounts * next_v

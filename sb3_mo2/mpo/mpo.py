@@ -31,24 +31,14 @@ from stable_baselines3.common.utils import (
 )
 
 from sb3_mo2.mpo.buffers import VALUE_LEARNING_MODES, OptionDictReplayBuffer, OptionReplayBuffer
-from sb3_mo2.mpo.losses import MIN_LOG_DUAL, categorical_mpo_update, dual_value, inverse_dual_value
+from sb3_mo2.mpo.losses import MIN_LOG_DUAL, categorical_mpo_update, dual_value, intra_option_target, inverse_dual_value
 from sb3_mo2.mpo.policies import CategoricalActor, DiscreteCritic, MlpPolicy, MPOPolicy, MultiInputPolicy
 
 SelfMPO = TypeVar("SelfMPO", bound="MPO")
 
-_STAT_NAMES = (
-    "critic_loss",
-    "q_mean",
-    "policy_loss",
-    "eta",
-    "alpha",
-    "kl",
-    "kl_q",
-    "entropy_q",
-    "entropy_pi",
-    "loss_temperature",
-    "loss_alpha",
-)
+#: Averaged over the gradient steps of each ``train`` call; the policy diagnostics (loss_policy, entropy_q,
+#: entropy_pi, loss_temperature, loss_alpha) are those of its last minibatch.
+_STAT_NAMES = ("critic_loss", "q_mean", "eta", "alpha", "kl", "kl_q")
 
 
 class MPO(OffPolicyAlgorithm):
@@ -159,8 +149,13 @@ class MPO(OffPolicyAlgorithm):
             raise ValueError(f"MPO: value_learning must be one of {VALUE_LEARNING_MODES}, got {value_learning!r}")
         if critic_loss not in ("mse", "huber"):
             raise ValueError(f"MPO: critic_loss must be 'mse' or 'huber', got {critic_loss!r}")
-        for name, value in (("epsilon", epsilon), ("epsilon_kl", epsilon_kl), ("init_temperature", init_temperature),
-                            ("init_alpha", init_alpha), ("dual_learning_rate", dual_learning_rate)):
+        for name, value in (
+            ("epsilon", epsilon),
+            ("epsilon_kl", epsilon_kl),
+            ("init_temperature", init_temperature),
+            ("init_alpha", init_alpha),
+            ("dual_learning_rate", dual_learning_rate),
+        ):
             if not value > 0:
                 raise ValueError(f"MPO: {name} must be > 0, got {value}")
         if target_update_interval < 1:
@@ -188,7 +183,11 @@ class MPO(OffPolicyAlgorithm):
             is_dict = isinstance(self.observation_space, spaces.Dict)
             self.replay_buffer_class = OptionDictReplayBuffer if is_dict else OptionReplayBuffer
         if issubclass(self.replay_buffer_class, (OptionReplayBuffer, OptionDictReplayBuffer)):
-            self.replay_buffer_kwargs = {"gamma": self.gamma, "value_learning": self.value_learning, **self.replay_buffer_kwargs}
+            self.replay_buffer_kwargs = {
+                "gamma": self.gamma,
+                "value_learning": self.value_learning,
+                **self.replay_buffer_kwargs,
+            }
         elif self.value_learning == "mdp":
             raise ValueError("MPO: value_learning='mdp' needs OptionReplayBuffer (leave replay_buffer_class=None)")
         if self.value_learning == "mdp" and isinstance(self.observation_space, spaces.Dict):
@@ -198,14 +197,22 @@ class MPO(OffPolicyAlgorithm):
 
         super()._setup_model()
         self._create_aliases()
+        self.policy.flatten_parameters()  # after the policy is on its device
         self.critic_lr_schedule = (
             self.lr_schedule if self.critic_learning_rate is None else FloatSchedule(self.critic_learning_rate)
         )
-        self.log_temperature = th.full((1,), inverse_dual_value(self.init_temperature), device=self.device).requires_grad_(True)
+        self.log_temperature = th.full((1,), inverse_dual_value(self.init_temperature), device=self.device).requires_grad_(
+            True
+        )
         self.log_alpha = th.full((1,), inverse_dual_value(self.init_alpha), device=self.device).requires_grad_(True)
         # The duals are the optimizer's third parameter group (saved and restored with it).
         self.policy.optimizer.add_param_group(
-            {"params": [self.log_temperature, self.log_alpha], "lr": self.dual_learning_rate, "weight_decay": 0.0, "name": "duals"}
+            {
+                "params": [self.log_temperature, self.log_alpha],
+                "lr": self.dual_learning_rate,
+                "weight_decay": 0.0,
+                "name": "duals",
+            }
         )
         self._update_learning_rates(log=False)
         self._batch_norm_stats = get_parameters_by_name(self.critic, ["running_"]) + get_parameters_by_name(
@@ -214,10 +221,8 @@ class MPO(OffPolicyAlgorithm):
         self._batch_norm_stats_target = get_parameters_by_name(self.critic_target, ["running_"]) + get_parameters_by_name(
             self.actor_target, ["running_"]
         )
-        self._critic_params = list(self.critic.parameters())
-        self._actor_params = list(self.actor.parameters())
-        self._online_params = [*self._critic_params, *self._actor_params]
-        self._target_params = [*self.critic_target.parameters(), *self.actor_target.parameters()]
+        self._online_params = [self.policy.flat_critic.data, self.policy.flat_actor.data]
+        self._target_params = [self.policy.flat_critic_target.data, self.policy.flat_actor_target.data]
 
     def _create_aliases(self) -> None:
         self.actor = self.policy.actor
@@ -246,8 +251,14 @@ class MPO(OffPolicyAlgorithm):
                     "and the discounts gamma^k must use the learner's gamma"
                 )
 
-    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
-                     tb_log_name: str = "run", progress_bar: bool = False) -> tuple[int, Any]:
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, Any]:
         self._check_option_env()
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
@@ -280,6 +291,9 @@ class MPO(OffPolicyAlgorithm):
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """Run ``gradient_steps`` MPO updates (critic, policy and duals) on replay minibatches.
 
+        Logs ``train/``: critic_loss, q_mean, eta, alpha, kl (KL(pi_target || pi)), kl_q (KL(q || pi_target)),
+        averaged over the steps, and loss_policy, entropy_q, entropy_pi, loss_temperature, loss_alpha of the last step.
+
         :param gradient_steps: number of updates
         :param batch_size: minibatch size
         """
@@ -287,13 +301,17 @@ class MPO(OffPolicyAlgorithm):
         self.policy.set_training_mode(True)
         self._update_learning_rates()
         optimizer = self.policy.optimizer
+        flat_params = (self.policy.flat_critic, self.policy.flat_actor)
+        for flat in flat_params:  # guard against a zero_grad(set_to_none=True) from outside
+            flat.bind_grads()
         is_dict = isinstance(self.observation_space, spaces.Dict)
+        intra_option = self.value_learning == "mdp"
         stats = []
-        for _ in range(gradient_steps):
+        diagnostics: dict[str, th.Tensor] | None = None
+        for step in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             actions = data.actions.long().reshape(-1, 1)
             discounts = data.discounts if data.discounts is not None else self.gamma
-            betas = getattr(data, "betas", None)
 
             with th.no_grad():
                 # One pass of each target network over [s, s'] (E-step at s, bootstrap at s').
@@ -303,12 +321,15 @@ class MPO(OffPolicyAlgorithm):
                     both = th.cat([data.observations, data.next_observations])
                 target_logits, next_target_logits = self.actor_target(both).chunk(2)
                 target_q, next_target_q = self.critic_target(both).chunk(2)
-                next_v = (F.softmax(next_target_logits, dim=-1) * next_target_q).sum(-1, keepdim=True)
-                if betas is None:
-                    continuation = next_v
-                else:  # intra-option: the option continues with prob 1 - beta, else the controller picks again
-                    continuation = (1.0 - betas) * next_target_q.gather(1, actions) + betas * next_v
-                td_target = data.rewards + (1.0 - data.dones) * discounts * continuation
+                td_target = intra_option_target(
+                    data.rewards,
+                    data.dones,
+                    discounts,
+                    next_target_q,
+                    next_target_logits,
+                    actions,
+                    data.betas if intra_option else None,  # type: ignore[union-attr]
+                )
 
             q_values = self.critic(data.observations)
             q_taken = q_values.gather(1, actions)
@@ -320,12 +341,21 @@ class MPO(OffPolicyAlgorithm):
             with th.no_grad():
                 temperature = dual_value(self.log_temperature).squeeze()
                 alpha = dual_value(self.log_alpha).squeeze()
+            last_step = step == gradient_steps - 1
             mpo = categorical_mpo_update(
-                self.actor(data.observations), target_logits, target_q, temperature, alpha, self.epsilon, self.epsilon_kl
+                self.actor(data.observations),
+                target_logits,
+                target_q,
+                temperature,
+                alpha,
+                self.epsilon,
+                self.epsilon_kl,
+                diagnostics=last_step,
             )
             # Critic and actor share no parameters: one backward pass gives each its own gradient.
             loss = critic_loss + mpo.policy_surrogate
-            optimizer.zero_grad(set_to_none=True)
+            for flat in flat_params:
+                flat.grad.zero_()  # type: ignore[union-attr]
             loss.backward()
             th.nn.utils.clip_grad_norm_(self._online_params, self.max_grad_norm, foreach=True)
             # Closed-form dual gradients (see losses.py), chained through softplus: d softplus(x) / dx = sigmoid(x).
@@ -341,29 +371,17 @@ class MPO(OffPolicyAlgorithm):
                 polyak_update(self._online_params, self._target_params, self.tau)
                 polyak_update(self._batch_norm_stats, self._batch_norm_stats_target, 1.0)
 
-            stats.append(
-                th.stack(
-                    [
-                        critic_loss.detach(),
-                        q_values.detach().mean(),
-                        mpo.loss_policy.detach(),
-                        temperature,
-                        alpha,
-                        mpo.kl,
-                        mpo.kl_q,
-                        mpo.entropy_q,
-                        mpo.entropy_pi,
-                        mpo.loss_temperature,
-                        mpo.loss_alpha,
-                    ]
-                )
-            )
+            stats.append(th.stack([critic_loss.detach(), q_values.detach().mean(), temperature, alpha, mpo.kl, mpo.kl_q]))
+            if last_step:
+                diagnostics = mpo.diagnostics
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if stats:
-            means = th.stack(stats).mean(0).tolist()
-            for name, value in zip(_STAT_NAMES, means, strict=True):
+            for name, value in zip(_STAT_NAMES, th.stack(stats).mean(0).tolist(), strict=True):
                 self.logger.record(f"train/{name}", value)
+        if diagnostics is not None:
+            for name, tensor in diagnostics.items():
+                self.logger.record(f"train/{name}", tensor.item())
 
     # ------------------------------------------------------------------ logging of option executions
 
@@ -412,8 +430,6 @@ class MPO(OffPolicyAlgorithm):
             "critic",
             "critic_target",
             "_online_params",
-            "_critic_params",
-            "_actor_params",
             "_target_params",
             "_batch_norm_stats",
             "_batch_norm_stats_target",

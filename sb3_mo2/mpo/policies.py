@@ -21,6 +21,54 @@ from torch import nn
 DEFAULT_NET_ARCH = [256, 256]
 
 
+class FlatParameters:
+    """Parameters of a module re-pointed into one contiguous buffer (and their gradients into another).
+
+    The optimizer, the gradient clip and the target update then each touch one tensor per network instead of one
+    per layer, which matters for MPO's small, overhead-bound networks. ``param.data`` become views of ``data``;
+    ``bind_grads()`` makes each ``param.grad`` a view of ``grad``, into which autograd accumulates in place
+    (the mechanism behind DDP's ``gradient_as_bucket_view``).
+
+    :param params: the parameters to flatten (same device and dtype)
+    :param with_grad: also allocate the flat gradient buffer
+    """
+
+    def __init__(self, params: list[nn.Parameter], with_grad: bool = True) -> None:
+        if not params:
+            raise ValueError("FlatParameters needs at least one parameter")
+        if len({(p.device, p.dtype) for p in params}) != 1:
+            raise ValueError("FlatParameters needs all parameters on one device with one dtype")
+        self.params = params
+        self.data = th.cat([p.detach().reshape(-1) for p in params])
+        self.grad = th.zeros_like(self.data) if with_grad else None
+        self._slices = []
+        offset = 0
+        for param in params:
+            self._slices.append((offset, offset + param.numel()))
+            offset += param.numel()
+        for param, (start, end) in zip(params, self._slices, strict=True):
+            param.data = self.data[start:end].view_as(param)
+        if with_grad:
+            self.bind_grads()
+
+    def bind_grads(self) -> None:
+        """(Re)make every ``param.grad`` a view of ``grad`` and ``data.grad`` the flat gradient."""
+        assert self.grad is not None
+        for param, (start, end) in zip(self.params, self._slices, strict=True):
+            param.grad = self.grad[start:end].view_as(param)
+        self.data.grad = self.grad
+
+    def grads_bound(self) -> bool:
+        """Whether every ``param.grad`` is still a view of ``grad`` (autograd accumulates into it)."""
+        assert self.grad is not None
+        base = self.grad.data_ptr()
+        size = self.grad.element_size()
+        return self.data.grad is self.grad and all(
+            param.grad is not None and param.grad.data_ptr() == base + start * size
+            for param, (start, _) in zip(self.params, self._slices, strict=True)
+        )
+
+
 class CategoricalActor(BasePolicy):
     """pi(a|s) as logits over the discrete actions.
 
@@ -45,7 +93,9 @@ class CategoricalActor(BasePolicy):
         activation_fn: type[nn.Module] = nn.ELU,
         normalize_images: bool = True,
     ) -> None:
-        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
         self.net_arch = net_arch
         self.activation_fn = activation_fn
         self.features_dim = features_dim
@@ -68,12 +118,12 @@ class CategoricalActor(BasePolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(
-            dict(
-                net_arch=self.net_arch,
-                features_dim=self.features_dim,
-                activation_fn=self.activation_fn,
-                features_extractor=self.features_extractor,
-            )
+            {
+                "net_arch": self.net_arch,
+                "features_dim": self.features_dim,
+                "activation_fn": self.activation_fn,
+                "features_extractor": self.features_extractor,
+            }
         )
         return data
 
@@ -102,7 +152,9 @@ class DiscreteCritic(BasePolicy):
         activation_fn: type[nn.Module] = nn.ELU,
         normalize_images: bool = True,
     ) -> None:
-        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
         self.net_arch = net_arch
         self.activation_fn = activation_fn
         self.features_dim = features_dim
@@ -122,12 +174,12 @@ class DiscreteCritic(BasePolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(
-            dict(
-                net_arch=self.net_arch,
-                features_dim=self.features_dim,
-                activation_fn=self.activation_fn,
-                features_extractor=self.features_extractor,
-            )
+            {
+                "net_arch": self.net_arch,
+                "features_dim": self.features_dim,
+                "activation_fn": self.activation_fn,
+                "features_extractor": self.features_extractor,
+            }
         )
         return data
 
@@ -220,6 +272,36 @@ class MPOPolicy(BasePolicy):
             **self._optimizer_kwargs(),
         )
 
+    def flatten_parameters(self) -> None:
+        """Put each network's trainable parameters in one flat buffer and rebuild ``optimizer`` over them.
+
+        Call it after the policy is on its final device (``MPO`` does). The optimizer's parameter groups are then
+        "actor" = [flat actor parameters] and "critic" = [flat critic parameters].
+        """
+        groups = {group.get("name"): group["lr"] for group in self.optimizer.param_groups}
+        self.flat_actor = FlatParameters([p for p in self.actor.parameters() if p.requires_grad])
+        self.flat_critic = FlatParameters([p for p in self.critic.parameters() if p.requires_grad])
+        self.flat_actor_target = FlatParameters(
+            [p for p, q in zip(self.actor_target.parameters(), self.actor.parameters(), strict=True) if q.requires_grad],
+            with_grad=False,
+        )
+        self.flat_critic_target = FlatParameters(
+            [p for p, q in zip(self.critic_target.parameters(), self.critic.parameters(), strict=True) if q.requires_grad],
+            with_grad=False,
+        )
+        self.optimizer = self.optimizer_class(
+            [
+                {"params": [self.flat_actor.data], "name": "actor", "lr": groups.get("actor", self.optimizer.defaults["lr"])},
+                {
+                    "params": [self.flat_critic.data],
+                    "name": "critic",
+                    "lr": groups.get("critic", self.optimizer.defaults["lr"]),
+                },
+            ],
+            lr=self.optimizer.defaults["lr"],
+            **self._optimizer_kwargs(),
+        )
+
     def _optimizer_kwargs(self) -> dict[str, Any]:
         kwargs = dict(self.optimizer_kwargs)
         # Fused Adam is several times faster than the per-tensor loop for these small networks (also on CPU).
@@ -257,16 +339,16 @@ class MPOPolicy(BasePolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(
-            dict(
-                net_arch=self.net_arch,
-                activation_fn=self.activation_fn,
-                lr_schedule=self._dummy_schedule,
-                optimizer_class=self.optimizer_class,
-                optimizer_kwargs=self.optimizer_kwargs,
-                features_extractor_class=self.features_extractor_class,
-                features_extractor_kwargs=self.features_extractor_kwargs,
-                normalize_images=self.normalize_images,
-            )
+            {
+                "net_arch": self.net_arch,
+                "activation_fn": self.activation_fn,
+                "lr_schedule": self._dummy_schedule,
+                "optimizer_class": self.optimizer_class,
+                "optimizer_kwargs": self.optimizer_kwargs,
+                "features_extractor_class": self.features_extractor_class,
+                "features_extractor_kwargs": self.features_extractor_kwargs,
+                "normalize_images": self.normalize_images,
+            }
         )
         return data
 

@@ -1,0 +1,90 @@
+"""rl-zoo3 launcher with MPO registered: ``python -m sb3_mo2.zoo train|enjoy [rl-zoo3 arguments]``.
+
+rl-zoo3 builds its ``--algo`` choices from its ``ALGOS`` dict when the script parses its arguments, so the only
+way to add an algorithm is to put it in that dict first; this module does that (``"mpo"`` -> ``sb3_mo2.MPO``),
+imports ``sb3_mo2`` so that the transfer envs are registered, and then runs rl-zoo3's own ``train`` or ``enjoy``.
+``--algo`` defaults to ``mpo``, and for ``train`` ``--conf-file`` defaults to the repository's
+``zoo_configs/mpo.yml``.
+
+Example::
+
+    python -m sb3_mo2.zoo train --env CartPole-v1 --seed 0
+    python -m sb3_mo2.zoo enjoy --env CartPole-v1 -f logs/ --deterministic --no-render -n 5000
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+#: The repository's rl-zoo3 hyperparameters for MPO.
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "mpo.yml"
+
+_COMMANDS = ("train", "enjoy")
+
+
+def register_with_rl_zoo() -> None:
+    """Add ``"mpo"`` to rl-zoo3's ``ALGOS`` (shared by its train, enjoy and experiment manager) and register the envs."""
+    import rl_zoo3.utils
+
+    import sb3_mo2  # noqa: F401  (registers sb3_mo2/PointMazeTransfer-v0 and sb3_mo2/AntMazeTransfer-v0)
+    from sb3_mo2.envs.registration import ensure_robotics_registered
+    from sb3_mo2.mpo import MPO
+
+    ensure_robotics_registered()  # so that PointMaze_Large-v3 and friends resolve too
+    rl_zoo3.utils.ALGOS["mpo"] = MPO
+
+
+def _has_flag(args: Sequence[str], *names: str) -> bool:
+    return any(arg == name or arg.startswith(name + "=") for arg in args for name in names)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Run rl-zoo3's ``train`` or ``enjoy`` with MPO available.
+
+    :param argv: ``[command, *rl-zoo3 arguments]`` (default: ``sys.argv[1:]``)
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] not in _COMMANDS:
+        raise SystemExit(f"usage: python -m sb3_mo2.zoo {{{'|'.join(_COMMANDS)}}} [rl-zoo3 arguments]  (got {args[:1]})")
+    command, rest = args[0], args[1:]
+    register_with_rl_zoo()
+    if not _has_flag(rest, "--algo"):
+        rest = ["--algo", "mpo", *rest]
+    if command == "train" and not _has_flag(rest, "--conf-file", "-conf", "--conf") and DEFAULT_CONFIG.is_file():
+        rest = [*rest, "--conf-file", str(DEFAULT_CONFIG)]
+
+    sys.argv = [f"rl_zoo3 {command}", *rest]
+    if command == "train":
+        from rl_zoo3.train import train
+
+        train()
+    else:
+        _allow_enjoy_without_requests()
+        from rl_zoo3.enjoy import enjoy
+
+        enjoy()
+
+
+def _allow_enjoy_without_requests() -> None:
+    """rl-zoo3's enjoy imports its Hugging Face downloader, which needs ``requests``; without it, stub the downloader.
+
+    The downloader is only used when no local model is found, so local ``enjoy`` works unchanged.
+    """
+    import importlib.util
+    import types
+
+    if importlib.util.find_spec("requests") is not None or "rl_zoo3.load_from_hub" in sys.modules:
+        return
+
+    def download_from_hub(*args: object, **kwargs: object) -> None:
+        raise ModuleNotFoundError("downloading a model from the Hugging Face hub needs `pip install requests`")
+
+    stub = types.ModuleType("rl_zoo3.load_from_hub")
+    stub.download_from_hub = download_from_hub  # type: ignore[attr-defined]
+    sys.modules["rl_zoo3.load_from_hub"] = stub
+
+
+if __name__ == "__main__":
+    main()

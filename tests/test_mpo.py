@@ -1,0 +1,365 @@
+"""MPO (sb3-contrib style): runs, OptionEnv value learning, save/load with the duals, determinism, one exact update."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+
+from sb3_mo2.envs.option_env import OptionEnv
+from sb3_mo2.mpo import MPO, MlpPolicy, MultiInputPolicy
+from sb3_mo2.mpo.losses import MIN_LOG_DUAL, categorical_mpo_loss, dual_value, intra_option_target
+
+TINY = {"net_arch": [16, 16]}
+GAMMA = 0.95
+
+
+class DictEnv(gym.Env):
+    """Dict observations; reward 1 when the action equals [a_0 > 0]; 10 steps per episode."""
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.Dict(
+            {"a": spaces.Box(-1, 1, (2,), np.float32), "b": spaces.Box(-1, 1, (3,), np.float32)}
+        )
+        self.action_space = spaces.Discrete(2)
+        self._t = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._t = 0
+        self._obs = self.observation_space.sample()
+        return self._obs, {}
+
+    def step(self, action):
+        reward = float(int(action) == int(self._obs["a"][0] > 0))
+        self._t += 1
+        self._obs = {
+            key: self.np_random.uniform(-1, 1, space.shape).astype(np.float32)
+            for key, space in self.observation_space.spaces.items()
+        }
+        return self._obs, reward, False, self._t >= 10, {}
+
+
+class LineEnv(gym.Env):
+    """x in [-4, 4], x += 0.5 a; +1 and termination on reaching x >= 2; truncation after 40 steps."""
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.Dict({"observation": spaces.Box(-4, 4, (1,), np.float32)})
+        self.action_space = spaces.Box(-1, 1, (1,), np.float32)
+        self._x, self._t = 0.0, 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._x, self._t = float(self.np_random.uniform(-1, 1)), 0
+        return {"observation": np.array([self._x], np.float32)}, {}
+
+    def step(self, action):
+        self._x = float(np.clip(self._x + 0.5 * float(action[0]), -4, 4))
+        self._t += 1
+        done = self._x >= 2.0
+        return {"observation": np.array([self._x], np.float32)}, float(done), done, self._t >= 40, {}
+
+
+class LineOptions:
+    """Option 0 walks left, option 1 right; beta(s, o) = 0.2 + 0.1 * |x| (state dependent, in (0, 1))."""
+
+    num_options = 2
+    observation_space = spaces.Box(-4, 4, (1,), np.float32)
+
+    def state(self, obs):
+        return obs["observation"]
+
+    def act(self, state, option, deterministic=False):
+        return np.array([-1.0 if option == 0 else 1.0], np.float32)
+
+    def termination_prob(self, state, option):
+        return 0.2 + 0.1 * abs(float(state[0]))
+
+
+def option_env(gamma: float = GAMMA) -> OptionEnv:
+    return OptionEnv(LineEnv(), LineOptions(), gamma=gamma, max_option_steps=6)
+
+
+class InfoRecorder(BaseCallback):
+    def __init__(self) -> None:
+        super().__init__()
+        self.infos: list[dict[str, Any]] = []
+        self.dones: list[bool] = []
+
+    def _on_step(self) -> bool:
+        self.infos.extend(self.locals["infos"])
+        self.dones.extend(bool(d) for d in self.locals["dones"])
+        return True
+
+
+def tiny_mpo(env, **kwargs) -> MPO:
+    defaults: dict[str, Any] = {"learning_starts": 30, "batch_size": 16, "policy_kwargs": TINY, "seed": 0}
+    defaults.update(kwargs)
+    return MPO(defaults.pop("policy", "MlpPolicy"), env, **defaults)
+
+
+@pytest.mark.parametrize(("policy", "env"), [("MlpPolicy", "CartPole-v1"), ("MultiInputPolicy", DictEnv())])
+def test_run(policy, env):
+    model = tiny_mpo(env, policy=policy)
+    assert isinstance(model.policy, MultiInputPolicy if policy == "MultiInputPolicy" else MlpPolicy)
+    model.learn(150)
+    assert model._n_updates == 120
+    assert np.isfinite(model.temperature) and np.isfinite(model.alpha)
+    obs = model.env.reset()
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (1,) and model.action_space.contains(int(action[0]))
+
+
+def test_plain_env_uses_gamma_for_every_transition():
+    model = tiny_mpo("CartPole-v1", learning_starts=1000, gamma=0.97)
+    model.learn(100)
+    np.testing.assert_allclose(model.replay_buffer.discounts[:100], 0.97)
+
+
+def test_semi_mdp_stores_gamma_to_the_option_duration():
+    model = tiny_mpo(option_env(), gamma=GAMMA)
+    recorder = InfoRecorder()
+    model.learn(200, callback=recorder)
+    durations = np.array([info["option_duration"] for info in recorder.infos])
+    assert durations.min() >= 1 and durations.max() <= 6 and len(set(durations.tolist())) > 1
+    np.testing.assert_allclose(model.replay_buffer.discounts[:200, 0], GAMMA**durations, rtol=1e-6)
+    assert model.primitive_steps == durations.sum()
+    np.testing.assert_array_equal(model.replay_buffer.betas[:200], 1.0)
+
+
+def test_mdp_stores_per_timestep_transitions_with_betas():
+    model = tiny_mpo(option_env(), gamma=GAMMA, value_learning="mdp", buffer_size=100_000)
+    recorder = InfoRecorder()
+    model.learn(120, callback=recorder)
+    buffer = model.replay_buffer
+    rows = sum(info["option_duration"] for info in recorder.infos)
+    assert buffer.pos == rows
+    states = np.concatenate([info["primitive_transitions"]["states"][:-1] for info in recorder.infos])
+    next_states = np.concatenate([info["primitive_transitions"]["states"][1:] for info in recorder.infos])
+    np.testing.assert_array_equal(buffer.observations[:rows, 0], states)
+    np.testing.assert_array_equal(buffer.next_observations[:rows, 0], next_states)
+    np.testing.assert_allclose(buffer.betas[:rows, 0], 0.2 + 0.1 * np.abs(next_states[:, 0]), rtol=1e-6)
+    np.testing.assert_allclose(buffer.discounts[:rows], GAMMA)
+    # the option is stored with each of its timesteps; only an execution's last row can end the episode
+    options = np.concatenate(
+        [np.full(info["option_duration"], info["primitive_transitions"]["actions"][0][0] > 0) for info in recorder.infos]
+    )
+    np.testing.assert_array_equal(buffer.actions[:rows, 0, 0], options.astype(np.float32))
+    last_rows = np.cumsum([info["option_duration"] for info in recorder.infos]) - 1
+    ends = np.zeros(rows, bool)
+    ends[last_rows] = [d and not info.get("TimeLimit.truncated", False) for d, info in zip(recorder.dones, recorder.infos)]
+    np.testing.assert_array_equal(buffer.dones[:rows, 0].astype(bool) & ~buffer.timeouts[:rows, 0].astype(bool), ends)
+    assert model._n_updates > 0
+
+
+def test_mdp_needs_an_option_env_and_matching_gamma():
+    with pytest.raises(ValueError, match="needs an OptionEnv"):
+        tiny_mpo("CartPole-v1", value_learning="mdp")
+    with pytest.raises(ValueError, match=r"gamma=0\.9 differs from the OptionEnv's gamma=0\.95"):
+        tiny_mpo(option_env(GAMMA), gamma=0.9)
+    with pytest.raises(ValueError, match="value_learning must be one of"):
+        tiny_mpo("CartPole-v1", value_learning="semi")
+    with pytest.raises(AssertionError, match="only supports"):
+        tiny_mpo("Pendulum-v1")
+
+
+def test_save_load_restores_networks_duals_and_optimizer(tmp_path):
+    model = tiny_mpo("CartPole-v1", dual_learning_rate=0.05)
+    model.learn(200)
+    assert model.temperature != pytest.approx(1.0) and model.alpha != pytest.approx(1.0)
+    model.save(tmp_path / "mpo.zip")
+    loaded = MPO.load(tmp_path / "mpo.zip", env=model.env)
+    assert th.equal(loaded.log_temperature, model.log_temperature) and th.equal(loaded.log_alpha, model.log_alpha)
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        for a, b in zip(getattr(model, name).parameters(), getattr(loaded, name).parameters(), strict=True):
+            assert th.equal(a, b)
+    old_state, new_state = model.policy.optimizer.state_dict(), loaded.policy.optimizer.state_dict()
+    assert [g["lr"] for g in old_state["param_groups"]] == [g["lr"] for g in new_state["param_groups"]]
+    for key, state in old_state["state"].items():
+        for field in ("exp_avg", "exp_avg_sq", "step"):
+            assert th.equal(state[field], new_state["state"][key][field])
+    obs = model.env.reset()
+    assert np.array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    # the loaded model trains: its gradients still reach the module parameters and the duals move
+    before = [p.detach().clone() for p in loaded.actor.parameters()]
+    raw_before = loaded.log_temperature.detach().clone()
+    loaded.replay_buffer = model.replay_buffer
+    loaded.learn(5, reset_num_timesteps=False)
+    assert any(not th.equal(a, b) for a, b in zip(before, loaded.actor.parameters(), strict=True))
+    assert not th.equal(raw_before, loaded.log_temperature)
+
+
+def test_seeded_runs_are_identical():
+    params = []
+    for _ in range(2):
+        model = tiny_mpo("CartPole-v1", seed=3)
+        model.learn(120)
+        params.append(th.cat([p.detach().reshape(-1) for p in model.policy.parameters()]))
+    assert th.equal(params[0], params[1])
+    other = tiny_mpo("CartPole-v1", seed=4)
+    other.learn(120)
+    assert not th.equal(params[0], th.cat([p.detach().reshape(-1) for p in other.policy.parameters()]))
+
+
+@pytest.mark.parametrize(("value_learning", "critic_loss"), [("smdp", "mse"), ("mdp", "huber")])
+def test_one_update_matches_a_reference_implementation(value_learning, critic_loss):
+    model = tiny_mpo(
+        option_env(),
+        gamma=GAMMA,
+        value_learning=value_learning,
+        critic_loss=critic_loss,
+        learning_starts=10_000,
+        learning_rate=3e-3,
+        critic_learning_rate=1e-3,
+        dual_learning_rate=0.05,
+        max_grad_norm=0.5,
+        epsilon=0.2,
+        epsilon_kl=0.05,
+        init_temperature=2.0,
+        init_alpha=0.5,
+    )
+    model.learn(80)
+    data = model.replay_buffer.sample(32)
+    model.replay_buffer.sample = lambda *args, **kwargs: data  # type: ignore[method-assign]
+
+    actor, critic = copy.deepcopy(model.actor), copy.deepcopy(model.critic)
+    actor_target, critic_target = copy.deepcopy(model.actor_target), copy.deepcopy(model.critic_target)
+    raw = [model.log_temperature.detach().clone().requires_grad_(True), model.log_alpha.detach().clone().requires_grad_(True)]
+    optimizer = th.optim.Adam(
+        [
+            {"params": list(actor.parameters()), "lr": 3e-3},
+            {"params": list(critic.parameters()), "lr": 1e-3},
+            {"params": raw, "lr": 0.05},
+        ],
+        foreach=False,
+    )
+    actions = data.actions.long()
+    with th.no_grad():
+        target = intra_option_target(
+            data.rewards,
+            data.dones,
+            data.discounts,
+            critic_target(data.next_observations),
+            actor_target(data.next_observations),
+            actions,
+            data.betas if value_learning == "mdp" else None,
+        )
+    q_taken = critic(data.observations).gather(1, actions)
+    critic_loss_value = 0.5 * F.mse_loss(q_taken, target) if critic_loss == "mse" else F.smooth_l1_loss(q_taken, target)
+    with th.no_grad():
+        target_logits, target_q = actor_target(data.observations), critic_target(data.observations)
+    mpo = categorical_mpo_loss(
+        actor(data.observations), target_logits, target_q, dual_value(raw[0])[0], dual_value(raw[1])[0], 0.2, 0.05
+    )
+    (critic_loss_value + mpo.total).backward()
+    th.nn.utils.clip_grad_norm_([*critic.parameters(), *actor.parameters()], 0.5)
+    optimizer.step()
+    with th.no_grad():
+        for r in raw:
+            r.clamp_(min=MIN_LOG_DUAL)
+
+    model.train(1, 32)
+    for ours, ref in ((model.actor, actor), (model.critic, critic)):
+        for a, b in zip(ours.parameters(), ref.parameters(), strict=True):
+            th.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
+    th.testing.assert_close(model.log_temperature, raw[0].detach(), atol=1e-6, rtol=1e-5)
+    th.testing.assert_close(model.log_alpha, raw[1].detach(), atol=1e-6, rtol=1e-5)
+
+
+def test_logs_and_progress_bar(tmp_path):
+    model = tiny_mpo(option_env(), gamma=GAMMA, tensorboard_log=str(tmp_path / "tb"))
+    model.learn(120, progress_bar=True, log_interval=1)
+    assert list((tmp_path / "tb").rglob("events.out.tfevents*"))
+    model.set_logger(configure(str(tmp_path / "csv"), ["csv"]))
+    model.learn(120, log_interval=1, reset_num_timesteps=False)
+    header = (tmp_path / "csv" / "progress.csv").read_text().splitlines()[0].split(",")
+    for key in (
+        "train/eta",
+        "train/alpha",
+        "train/kl",
+        "train/kl_q",
+        "train/entropy_q",
+        "train/entropy_pi",
+        "train/critic_loss",
+        "train/q_mean",
+        "rollout/option_duration_mean",
+    ):
+        assert key in header
+
+
+def _tiny_options_file(tmp_path, layout: str) -> str:
+    from sb3_mo2.options.policy import OptionPolicy
+
+    dims = {"point": (4, 2, "PointMaze_Large-v3"), "ant": (29, 8, "AntMaze_Large_Diverse_GR-v5")}[layout]
+    options = OptionPolicy(
+        state_dim=dims[0],
+        action_dim=dims[1],
+        action_low=[-1] * dims[1],
+        action_high=[1] * dims[1],
+        net_arch=(8, 8),
+        controller_component_size=4,
+        state_layout=layout,
+        env_id=dims[2],
+    )
+    path = tmp_path / f"{layout}_options.pt"
+    options.save(path)
+    return str(path)
+
+
+def test_zoo_config_entries_build_models(tmp_path):
+    import yaml
+    from rl_zoo3.utils import get_wrapper_class
+
+    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.zoo import DEFAULT_CONFIG
+
+    config = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    assert {"CartPole-v1", "sb3_mo2/PointMazeTransfer-v0", "sb3_mo2/AntMazeTransfer-v0"} <= set(config)
+    for env_id, entry in config.items():
+        entry = dict(entry)
+        assert entry.pop("n_timesteps") <= 1e6
+        policy = entry.pop("policy")
+        policy_kwargs = eval(entry.pop("policy_kwargs"), {"nn": th.nn})
+        if isinstance(entry.get("learning_rate"), str):
+            initial = float(entry["learning_rate"].split("_")[1])
+            entry["learning_rate"] = lambda progress, initial=initial: progress * initial
+        if "env_wrapper" in entry:
+            (wrapper_spec,) = entry["env_wrapper"]
+            (wrapper_kwargs,) = wrapper_spec.values()
+            wrapper_kwargs["options"] = _tiny_options_file(tmp_path, "ant" if "Ant" in env_id else "point")
+            wrapper = get_wrapper_class(entry)
+            del entry["env_wrapper"]
+            env = wrapper(make_maze_env(env_id))
+            assert isinstance(env, OptionEnv)
+        else:
+            env = gym.make(env_id)
+        entry["buffer_size"] = 1000
+        model = MPO(policy, env, policy_kwargs=policy_kwargs, **entry)
+        model.learn(3)
+        assert model.num_timesteps >= 3 and model.replay_buffer.pos > 0
+
+
+def test_zoo_launcher_trains_and_enjoys_mpo(tmp_path, capsys):
+    import rl_zoo3.utils
+
+    from sb3_mo2 import zoo
+
+    with pytest.raises(SystemExit, match="usage"):
+        zoo.main(["bogus"])
+    logs = str(tmp_path / "logs")
+    zoo.main(
+        ["train", "--env", "CartPole-v1", "-n", "300", "--seed", "0", "-f", logs, "--eval-freq", "-1", "--num-threads", "1"]
+    )
+    assert rl_zoo3.utils.ALGOS["mpo"] is MPO
+    model_path = tmp_path / "logs" / "mpo" / "CartPole-v1_1" / "CartPole-v1.zip"
+    assert MPO.load(model_path).num_timesteps >= 300  # whole train_freq rollouts of 256 steps
+    zoo.main(["enjoy", "--env", "CartPole-v1", "-f", logs, "--no-render", "-n", "50", "--deterministic"])
+    assert "Loading" in capsys.readouterr().out
