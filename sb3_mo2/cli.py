@@ -80,6 +80,24 @@ def _add_quickstart(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--dataset-id", default="sb3_mo2/pointmaze-large-quickstart-v0", help="Minari id of the quickstart dataset")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_num_threads(p)
+
+
+def _add_num_threads(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--num-threads",
+        type=int,
+        default=1,
+        help="torch CPU threads (default 1: the option networks are small, and more threads mostly contend)",
+    )
+
+
+def _set_num_threads(n: int) -> None:
+    import torch
+
+    if n < 1:
+        raise ValueError(f"--num-threads must be >= 1, got {n}")
+    torch.set_num_threads(n)
 
 
 def _run_quickstart(args: argparse.Namespace) -> int:
@@ -94,6 +112,7 @@ def _run_quickstart(args: argparse.Namespace) -> int:
     from sb3_mo2.offline.metrics import evaluate_options, format_metrics_table
     from sb3_mo2.options.rollout import rollout_options
 
+    _set_num_threads(args.num_threads)
     out = Path(args.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     print(f"[1/4] collecting {args.steps} Maze2D-large steps into {args.dataset_id} ({datasets_root()})")
@@ -168,6 +187,7 @@ def _add_train_options(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tensorboard-log", default=None)
     p.add_argument("--no-eval", action="store_true", help="skip the metrics table at the end")
     p.add_argument("--no-progress", action="store_true")
+    _add_num_threads(p)
 
 
 def _run_train_options(args: argparse.Namespace) -> int:
@@ -175,6 +195,7 @@ def _run_train_options(args: argparse.Namespace) -> int:
     from sb3_mo2.offline.metrics import evaluate_options, format_metrics_table
     from sb3_mo2.offline.trainer import OfflineOptionTrainer
 
+    _set_num_threads(args.num_threads)
     overrides = {
         key: value
         for key, value in {
