@@ -21,6 +21,15 @@ def _pyplot() -> Any:
     return plt
 
 
+def _save(fig: Any, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    _pyplot().close(fig)
+    return path
+
+
 def draw_maze(ax: Any, maze: MazeGraph, show_junctions: bool = True) -> None:
     """Draw the maze's walls (dark) and, optionally, its junction cells (shaded) on a matplotlib axis.
 
@@ -71,12 +80,7 @@ def plot_trajectories(
         if goals is not None:
             ax.plot(*goals[i], marker="*", ms=9, color=colour, mec="k", mew=0.5)
     ax.set_title(title)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_dataset(dataset: Any, path: str | Path, max_episodes: int = 40) -> Path:
@@ -140,9 +144,4 @@ def plot_option_rollout(
         ax.plot(*goal_xy, marker="*", ms=12, color="gold", mec="k", zorder=4)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.01), ncol=min(num_options, 4), fontsize=8, frameon=False)
     ax.set_title(title)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
