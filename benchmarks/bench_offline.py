@@ -51,10 +51,11 @@ def timed(fns: dict[str, Callable[[], None]], repeats: int, warmup: int = 2) -> 
     return {name: statistics.median(values) for name, values in times.items()}
 
 
-def bench(setting: str, method: str, repeats: int, max_switches: int | None = None) -> dict[str, float]:
+def make_options(setting: str) -> OptionPolicy:
+    """Seeded options with the networks of a setting, point-maze dims, identity normalisation."""
     cfg = SETTINGS[setting]
     torch.manual_seed(0)
-    options = OptionPolicy(
+    return OptionPolicy(
         STATE_DIM,
         ACTION_DIM,
         [-1.0] * ACTION_DIM,
@@ -65,6 +66,11 @@ def bench(setting: str, method: str, repeats: int, max_switches: int | None = No
         state_mean=[0.0] * STATE_DIM,
         state_std=[1.0] * STATE_DIM,
     )
+
+
+def bench(setting: str, method: str, repeats: int, max_switches: int | None = None) -> dict[str, float]:
+    cfg = SETTINGS[setting]
+    options = make_options(setting)
     model = TransitionModel(
         STATE_DIM, ACTION_DIM, NUM_OPTIONS, net_arch=cfg["net_arch"], state_mean=[0.0] * STATE_DIM, state_std=[1.0] * STATE_DIM
     )
@@ -135,16 +141,7 @@ def bench_policy_calls(n_calls: int = 20000) -> dict[str, float]:
     """Calls per second of the numpy options protocol (what OptionEnv calls every env step), paper-sized networks."""
     import numpy as np
 
-    torch.manual_seed(0)
-    options = OptionPolicy(
-        STATE_DIM,
-        ACTION_DIM,
-        [-1.0] * ACTION_DIM,
-        [1.0] * ACTION_DIM,
-        num_options=NUM_OPTIONS,
-        state_mean=[0.0] * STATE_DIM,
-        state_std=[1.0] * STATE_DIM,
-    )
+    options = make_options("paper")
     state = np.array([0.5, -1.0, 0.1, 0.2], dtype=np.float32)
     result = {}
     for name, fn in (
