@@ -359,8 +359,41 @@ def test_options_from_a_saved_file(tmp_path):
     options.save(path)
     env = OptionEnv(make_maze_env("sb3_mo2/PointMazeTransfer-v0"), str(path), max_option_steps=5)
     assert env.action_space == spaces.Discrete(3) and env.observation_space.shape == (4,)
-    gym_check_env(env, skip_render_check=True, skip_close_check=True)  # seeded: OptionPolicy.seed is called
+    gym_check_env(env, skip_render_check=True)  # seeded: OptionPolicy.seed is called; env.spec rebuilds the wrapper
+    assert isinstance(env.spec.make(), OptionEnv)
     with pytest.raises(ValueError, match="options"):
         OptionEnv(make_maze_env("sb3_mo2/AntMazeTransfer-v0"), path)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         OptionEnv(make_maze_env("sb3_mo2/PointMazeTransfer-v0"), tmp_path / "missing.pt")
+
+
+class _ProtocolOnly:
+    """The same options seen through the required protocol methods only (no fused call)."""
+
+    def __init__(self, options) -> None:
+        self.num_options, self.observation_space = options.num_options, options.observation_space
+        self.state, self.act, self.termination_prob = options.state, options.act, options.termination_prob
+
+
+def test_fused_and_plain_execution_agree():
+    # OptionPolicy's termination_prob_and_act takes OptionEnv's one-call path; with deterministic actions both paths
+    # must produce the same executions for the same seed (one termination draw per non-final step in each).
+    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.options.policy import OptionPolicy
+
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    options = OptionPolicy(
+        state_dim=4, action_dim=2, action_low=[-1, -1], action_high=[1, 1], net_arch=(16, 16), env_id="PointMaze_Large-v3"
+    )
+    runs = []
+    for wrapped in (options, _ProtocolOnly(options)):
+        inner = make_maze_env("sb3_mo2/PointMazeTransfer-v0")
+        env = OptionEnv(inner, wrapped, max_option_steps=20, deterministic_actions=True)
+        env.reset(seed=5)
+        runs.append([env.step(o % 4) for o in range(12)])
+    for fused, plain in zip(*runs, strict=True):
+        np.testing.assert_array_equal(fused[0], plain[0])
+        assert fused[1] == plain[1] and fused[4]["option_duration"] == plain[4]["option_duration"]
+        assert fused[4]["option_terminated"] == plain[4]["option_terminated"]
+    assert len({run[4]["option_duration"] for run in runs[0]}) > 1  # the draws did vary the durations

@@ -87,6 +87,36 @@ def test_numpy_protocol_matches_torch():
         assert policy.controller_probs(state).sum() == pytest.approx(1.0)
 
 
+@pytest.mark.parametrize("net_arch", [(32,), (32, 16, 8)])
+def test_fused_termination_and_act_match_torch(net_arch):
+    # OptionEnv's one-call path: beta(s, o) and pi^L's action from one pass, for any depth of torso.
+    policy = make_policy(net_arch=net_arch)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        state = rng.normal(size=4).astype(np.float32) * 2
+        with torch.no_grad():
+            out = policy.evaluate(torch.as_tensor(state)[None], torch.zeros(1, 2))
+        for o in range(3):
+            beta, action = policy.termination_prob_and_act(state, o, deterministic=True)
+            assert beta == pytest.approx(torch.sigmoid(out.termination_logits[0, o]).item(), abs=1e-5)
+            np.testing.assert_allclose(action, out.action_mean[0, o].numpy(), atol=1e-5)
+            assert action.dtype == np.float32
+            policy.seed(3)
+            noisy = policy.termination_prob_and_act(state, o)[1]
+            policy.seed(3)
+            np.testing.assert_array_equal(noisy, policy.act(state, o))  # same noise draw as act
+
+
+def test_termination_prob_is_finite_for_extreme_logits():
+    policy = make_policy()
+    with torch.no_grad():
+        policy.termination.net[-1].bias.copy_(torch.tensor([1e4, -1e4, 0.0]))
+    state = np.zeros(4, dtype=np.float32)
+    assert policy.termination_prob(state, 0) == pytest.approx(1.0)
+    assert policy.termination_prob(state, 1) == pytest.approx(0.0, abs=1e-30)
+    assert 0.0 < policy.termination_prob(state, 2) < 1.0
+
+
 def test_act_noise_is_gaussian_seeded_and_clipped():
     policy = make_policy(action_low=[-50, -50], action_high=[50, 50])
     state = np.array([0.5, 0.2, 0.1, -0.1], dtype=np.float32)

@@ -37,7 +37,10 @@ class OptionSet(Protocol):
 
     Trained options (``sb3_mo2.options.policy.OptionPolicy``) implement it, and so can a hand-written double.
     An object may also define ``seed(seed: int)``: ``OptionEnv.reset(seed=...)`` then calls it so that the
-    sampling inside ``act`` is reproducible too.
+    sampling inside ``act`` is reproducible too; and, for speed,
+    ``termination_prob_and_act(state, option, deterministic=False) -> (beta, action)``, equal in distribution to
+    ``(termination_prob(state, option), act(state, option, deterministic))``: ``OptionEnv`` then makes one call per
+    state reached instead of two (the action is wasted when the termination fires).
     """
 
     num_options: int
@@ -50,6 +53,11 @@ class OptionSet(Protocol):
     def termination_prob(self, state: np.ndarray, option: int) -> float: ...
 
 
+#: What one option execution returns: (last state, discounted return G, duration k, termination fired,
+#: terminated, truncated, last inner info, recorded per-timestep transitions or None).
+_OptionRun = tuple[np.ndarray, float, int, bool, bool, bool, dict[str, Any], "dict[str, np.ndarray] | None"]
+
+
 def _load_options(path: str | os.PathLike[str]) -> Any:
     from sb3_mo2.options.policy import OptionPolicy
 
@@ -58,7 +66,7 @@ def _load_options(path: str | os.PathLike[str]) -> Any:
     return OptionPolicy.load(path)
 
 
-class OptionEnv(gym.Wrapper):
+class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Act with options instead of primitive actions: ``action_space = Discrete(num_options)``.
 
     :param env: the environment with primitive actions (wrap it in ``Monitor`` *before* this wrapper to log
@@ -87,7 +95,16 @@ class OptionEnv(gym.Wrapper):
         deterministic_actions: bool = False,
         record_transitions: bool = False,
     ) -> None:
-        super().__init__(env)
+        # Recorded so that ``env.spec`` can rebuild the wrapper (``gymnasium.make`` / the env checker's re-creation).
+        gym.utils.RecordConstructorArgs.__init__(
+            self,
+            options=options,
+            gamma=gamma,
+            max_option_steps=max_option_steps,
+            deterministic_actions=deterministic_actions,
+            record_transitions=record_transitions,
+        )
+        gym.Wrapper.__init__(self, env)
         if isinstance(options, (str, os.PathLike)):
             options = _load_options(options)
         self._check_options(options)
@@ -217,53 +234,93 @@ class OptionEnv(gym.Wrapper):
         option = self._option_index(action)
         if self._state is None:
             raise gym.error.ResetNeeded("OptionEnv: call reset() before step()")
-        state = self._state
-        options = self.options
-        act, termination_prob, to_state = options.act, options.termination_prob, self._to_state
-        env_step = self.env.step
-        rng = self.np_random
-        gamma, max_steps, deterministic = self.gamma, self.max_option_steps, self.deterministic_actions
-        record = self.record_transitions
-        if record:
-            states, actions, rewards, betas = [state], [], [], []
-
-        option_return = 0.0
-        k = 0
-        fired = False
-        while True:
-            primitive_action = act(state, option, deterministic=deterministic)
-            obs, reward, terminated, truncated, info = env_step(primitive_action)
-            option_return += gamma**k * float(reward)
-            k += 1
-            state = to_state(obs)
-            ended = terminated or truncated
-            if record:
-                beta = float(termination_prob(state, option))
-                states.append(state)
-                actions.append(np.array(primitive_action, copy=True))
-                rewards.append(float(reward))
-                betas.append(beta)
-            if ended or k >= max_steps:
-                break
-            if not record:
-                beta = float(termination_prob(state, option))
-            if rng.random() < beta:
-                fired = True
-                break
+        fused = getattr(self.options, "termination_prob_and_act", None)
+        if self.record_transitions:
+            run = self._run_recorded(option)
+        elif callable(fused):
+            run = self._run_fused(option, fused)
+        else:
+            run = self._run_plain(option)
+        state, option_return, k, fired, terminated, truncated, info, recorded = run
 
         self._state = state
         info = dict(info)
         info["option_duration"] = k
-        info["discount"] = gamma**k
+        info["discount"] = self.gamma**k
         info["option_terminated"] = fired
-        if record:
-            info["primitive_transitions"] = {
-                "states": np.stack(states),
-                "actions": np.stack(actions),
-                "rewards": np.asarray(rewards, dtype=np.float32),
-                "betas": np.asarray(betas, dtype=np.float32),
-            }
+        if recorded is not None:
+            info["primitive_transitions"] = recorded
         return state.copy(), option_return, bool(terminated), bool(truncated), info
+
+    # Three versions of the execution loop of the module docstring: the per-step work is a few microseconds, so
+    # each keeps its locals and skips what it does not need.
+    def _run_plain(self, option: int) -> _OptionRun:
+        act, termination_prob = self.options.act, self.options.termination_prob
+        to_state, env_step = self._to_state, self.env.step
+        rng, gamma, max_steps, deterministic = self.np_random, self.gamma, self.max_option_steps, self.deterministic_actions
+        state, option_return, discount, k, fired = self._state, 0.0, 1.0, 0, False
+        while True:
+            obs, reward, terminated, truncated, info = env_step(act(state, option, deterministic=deterministic))
+            option_return += discount * float(reward)
+            discount *= gamma
+            k += 1
+            state = to_state(obs)
+            if terminated or truncated or k >= max_steps:
+                break
+            if rng.random() < float(termination_prob(state, option)):
+                fired = True
+                break
+        return state, option_return, k, fired, terminated, truncated, info, None
+
+    def _run_fused(self, option: int, termination_prob_and_act: Any) -> _OptionRun:
+        to_state, env_step = self._to_state, self.env.step
+        rng, gamma, max_steps, deterministic = self.np_random, self.gamma, self.max_option_steps, self.deterministic_actions
+        state, option_return, discount, k, fired = self._state, 0.0, 1.0, 0, False
+        primitive_action = self.options.act(state, option, deterministic=deterministic)
+        while True:
+            obs, reward, terminated, truncated, info = env_step(primitive_action)
+            option_return += discount * float(reward)
+            discount *= gamma
+            k += 1
+            state = to_state(obs)
+            if terminated or truncated or k >= max_steps:
+                break
+            beta, primitive_action = termination_prob_and_act(state, option, deterministic=deterministic)
+            if rng.random() < float(beta):
+                fired = True
+                break
+        return state, option_return, k, fired, terminated, truncated, info, None
+
+    def _run_recorded(self, option: int) -> _OptionRun:
+        act, termination_prob = self.options.act, self.options.termination_prob
+        to_state, env_step = self._to_state, self.env.step
+        rng, gamma, max_steps, deterministic = self.np_random, self.gamma, self.max_option_steps, self.deterministic_actions
+        state, option_return, discount, k, fired = self._state, 0.0, 1.0, 0, False
+        states, actions, rewards, betas = [state], [], [], []
+        while True:
+            primitive_action = act(state, option, deterministic=deterministic)
+            obs, reward, terminated, truncated, info = env_step(primitive_action)
+            option_return += discount * float(reward)
+            discount *= gamma
+            k += 1
+            state = to_state(obs)
+            beta = float(termination_prob(state, option))  # also at episode ends: a truncated episode bootstraps
+            states.append(state)
+            actions.append(np.array(primitive_action, copy=True))
+            rewards.append(float(reward))
+            betas.append(beta)
+            if terminated or truncated or k >= max_steps:
+                break
+            if rng.random() < beta:
+                fired = True
+                break
+        recorded = {
+            "states": np.stack(states),
+            "actions": np.stack(actions),
+            "rewards": np.asarray(rewards, dtype=np.float32),
+            "betas": np.asarray(betas, dtype=np.float32),
+        }
+        return state, option_return, k, fired, terminated, truncated, info, recorded
 
     def set_record_transitions(self, enabled: bool = True) -> None:
         """Turn ``info["primitive_transitions"]`` on or off (callable through ``VecEnv.env_method``).

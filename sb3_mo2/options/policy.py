@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 from collections.abc import Mapping, Sequence
@@ -127,6 +128,8 @@ class OptionPolicy(nn.Module):
         self.action_dim = int(action_dim)
         self._num_options = int(num_options)
         self.net_arch = [int(w) for w in net_arch]
+        if not self.net_arch or min(self.net_arch) < 1:
+            raise ValueError(f"net_arch must list at least one hidden layer width >= 1, got {list(net_arch)}")
         self.controller_component_size = int(controller_component_size)
         self.std_min = float(std_min)
         self.std_max = float(std_max)
@@ -199,37 +202,75 @@ class OptionPolicy(nn.Module):
         """
         option = self._check_option(option)
         cache = self._numpy_weights()
-        x = self._normalise_np(state, cache)
-        first_w, first_b = cache["low_first"]
-        h = _elu(first_w[option] @ x + first_b[option])
-        for weight, bias in cache["low_hidden"]:
-            h = _elu(h @ weight[option] + bias[option])
-        out_w, out_b = cache["low_out"]
-        out = h @ out_w[option] + out_b[option]
+        weight, bias = cache["low"][option][0]
+        hidden = _elu_(np.dot(weight, self._check_state_np(state)) + bias)
+        return self._action_from_hidden(hidden, option, deterministic, rng, cache)
+
+    def termination_prob(self, state: np.ndarray, option: int) -> float:
+        """beta(state, option): the probability that ``option`` terminates on reaching ``state``."""
+        option = self._check_option(option)
+        cache = self._numpy_weights()
+        weight, bias = cache["termination"][0]
+        hidden = _elu_(np.dot(weight, self._check_state_np(state)) + bias)
+        return self._termination_from_hidden(hidden, option, cache)
+
+    def termination_prob_and_act(
+        self, state: np.ndarray, option: int, deterministic: bool = False, rng: np.random.Generator | None = None
+    ) -> tuple[float, np.ndarray]:
+        """``(termination_prob(state, option), act(state, option, deterministic))`` in one call.
+
+        What ``OptionEnv`` needs at every state an option reaches (the optional fused method of its protocol): the two
+        first layers run as one matrix product. The action is drawn even if the caller then terminates the option.
+
+        :param state: option state ``[D]``
+        :param option: option index in ``[0, M)``
+        :param deterministic: return the Gaussian's mean instead of a sample
+        :param rng: generator for the action noise (default: the policy's own, see :meth:`seed`)
+        """
+        option = self._check_option(option)
+        cache = self._numpy_weights()
+        weight, bias, split = cache["fused_first"][option]
+        hidden = _elu_(np.dot(weight, self._check_state_np(state)) + bias)
+        beta = self._termination_from_hidden(hidden[:split], option, cache)
+        return beta, self._action_from_hidden(hidden[split:], option, deterministic, rng, cache)
+
+    def _action_from_hidden(
+        self, h: np.ndarray, option: int, deterministic: bool, rng: np.random.Generator | None, cache: dict[str, Any]
+    ) -> np.ndarray:
+        layers = cache["low"][option]
+        for weight, bias in layers[1:-1]:
+            h = _elu_(np.dot(weight, h) + bias)
+        out_w, out_b = layers[-1]
+        out = np.dot(out_w, h) + out_b
         a_dim = self.action_dim
         mean = np.tanh(out[:a_dim]) * cache["action_scale"] + cache["action_bias"]
         if deterministic:
             action = mean
         else:
             log_std = cache["log_std_min"] + cache["log_std_range"] / (1.0 + np.exp(-out[a_dim:]))
-            noise = (rng if rng is not None else self._rng).standard_normal(a_dim).astype(np.float32)
+            noise = (rng if rng is not None else self._rng).standard_normal(a_dim, dtype=np.float32)
             action = mean + np.exp(log_std) * noise
-        return np.clip(action, self.action_low, self.action_high).astype(np.float32)
+        return np.minimum(np.maximum(action, self.action_low), self.action_high)
 
-    def termination_prob(self, state: np.ndarray, option: int) -> float:
-        """beta(state, option): the probability that ``option`` terminates on reaching ``state``."""
-        option = self._check_option(option)
-        cache = self._numpy_weights()
-        logits = self._mlp_np(self._normalise_np(state, cache), cache["termination"])
-        return float(1.0 / (1.0 + np.exp(-logits[option])))
+    @staticmethod
+    def _termination_from_hidden(h: np.ndarray, option: int, cache: dict[str, Any]) -> float:
+        for weight, bias in cache["termination"][1:]:
+            h = _elu_(np.dot(weight, h) + bias)
+        out_w, out_b = cache["termination_out"]
+        logit = float(np.dot(out_w[option], h)) + out_b[option]  # only the row of this option
+        if logit >= 0.0:
+            return 1.0 / (1.0 + math.exp(-logit))
+        odds = math.exp(logit)
+        return odds / (1.0 + odds)
 
     def controller_probs(self, state: np.ndarray) -> np.ndarray:
         """pi^C(. | state) as a probability vector ``[M]``."""
         cache = self._numpy_weights()
-        x = self._normalise_np(state, cache)
-        h = self._mlp_np(x, cache["controller_torso"], final_activation=True)
+        h = self._check_state_np(state)
+        for weight, bias in cache["controller_torso"]:
+            h = _elu_(np.dot(weight, h) + bias)
         comp_w, comp_b = cache["controller_components"]
-        h = _elu(h @ comp_w + comp_b).reshape(self.num_options, self.controller_component_size)
+        h = _elu_(np.dot(comp_w, h) + comp_b).reshape(self.num_options, self.controller_component_size)
         logits = ((h * cache["controller_head_w"]).sum(-1) + cache["controller_head_b"]).astype(np.float64)
         probs = np.exp(logits - logits.max())
         return probs / probs.sum()
@@ -399,23 +440,18 @@ class OptionPolicy(nn.Module):
             raise ValueError(f"option must be an integer in [0, {self.num_options}), got {option!r}")
         return index
 
-    def _normalise_np(self, state: np.ndarray, cache: dict[str, Any]) -> np.ndarray:
+    def _check_state_np(self, state: np.ndarray) -> np.ndarray:
         x = np.asarray(state, dtype=np.float32)
         if x.shape != (self.state_dim,):
             raise ValueError(f"expected a single option state of shape ({self.state_dim},), got {x.shape}")
-        return (x - cache["mean"]) * cache["inv_std"]
-
-    @staticmethod
-    def _mlp_np(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], final_activation: bool = False) -> np.ndarray:
-        for i, (weight, bias) in enumerate(layers):
-            x = x @ weight + bias
-            if final_activation or i < len(layers) - 1:
-                x = _elu(x)
         return x
 
     def _numpy_weights(self) -> dict[str, Any]:
-        # Cached float32 numpy copies of the weights; rebuilt whenever a parameter or buffer changes in place
-        # (optimiser steps and load_state_dict bump the tensors' version counters).
+        # Cached float32 numpy copies of the weights, laid out for one state at a time: per layer a C-contiguous
+        # [out, in] matrix (for matrix-vector products) and a bias; the input normalisation is folded into every
+        # first layer, W ((x - mu) / sigma) + b = (W / sigma) x + (b - (W / sigma) mu), so no call normalises.
+        # Rebuilt whenever a parameter or buffer changes in place (optimiser steps and load_state_dict bump the
+        # tensors' version counters).
         tensors = self._cached_tensors
         if tensors is None:
             tensors = self._cached_tensors = [*self.parameters(), *self.buffers()]
@@ -424,36 +460,67 @@ class OptionPolicy(nn.Module):
             return self._np_cache
 
         def arr(t: torch.Tensor) -> np.ndarray:
-            return t.detach().cpu().float().numpy().copy()
+            return t.detach().cpu().double().numpy()
+
+        if self.normalizer.enabled:
+            mean, inv_std = arr(self.normalizer.mean), 1.0 / arr(self.normalizer.std)
+        else:
+            mean, inv_std = np.zeros(self.state_dim), np.ones(self.state_dim)
+
+        def layer(weight: np.ndarray, bias: np.ndarray, first: bool = False) -> tuple[np.ndarray, np.ndarray]:
+            if first:
+                weight = weight * inv_std
+                bias = bias - weight @ mean
+            return np.ascontiguousarray(weight, dtype=np.float32), np.ascontiguousarray(bias, dtype=np.float32)
 
         def linears(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
-            return [(arr(m.weight).T.copy(), arr(m.bias)) for m in seq if isinstance(m, nn.Linear)]
+            modules = [m for m in seq if isinstance(m, nn.Linear)]
+            return [layer(arr(m.weight), arr(m.bias), first=i == 0) for i, m in enumerate(modules)]
 
         low = self.low_level
-        hidden_width = low._first_width
-        first_w = arr(low.first.weight).reshape(self.num_options, hidden_width, self.state_dim)  # per option [H, D]
-        first_b = arr(low.first.bias).reshape(self.num_options, hidden_width)
+        width = low._first_width
+        first_w = arr(low.first.weight).reshape(self.num_options, width, self.state_dim)
+        first_b = arr(low.first.bias).reshape(self.num_options, width)
+        low_layers = []
+        for o in range(self.num_options):
+            # _BatchedLinear stores [M, in, out]: transpose to [out, in]
+            chain = [layer(first_w[o], first_b[o], first=True)]
+            chain += [layer(arr(m.weight)[o].T, arr(m.bias)[o, 0]) for m in [*low.hidden, low.out]]
+            low_layers.append(chain)
+        termination = linears(self.termination.net)
+        controller_torso = linears(self.controller.torso)
+        components = layer(arr(self.controller.components.weight), arr(self.controller.components.bias))
+        termination_out, termination = termination[-1], termination[:-1]
+        fused_first = [
+            (
+                np.concatenate([termination[0][0], chain[0][0]]),
+                np.concatenate([termination[0][1], chain[0][1]]),
+                termination[0][0].shape[0],
+            )
+            for chain in low_layers
+        ]
         cache = {
-            "mean": arr(self.normalizer.mean) if self.normalizer.enabled else np.zeros(self.state_dim, np.float32),
-            "inv_std": 1.0 / arr(self.normalizer.std) if self.normalizer.enabled else np.ones(self.state_dim, np.float32),
-            "low_first": (first_w, first_b),
-            "low_hidden": [(arr(layer.weight), arr(layer.bias)[:, 0]) for layer in low.hidden],
-            "low_out": (arr(low.out.weight), arr(low.out.bias)[:, 0]),
-            "action_scale": arr(low.action_scale),
-            "action_bias": arr(low.action_bias),
+            "low": low_layers,
+            "action_scale": arr(low.action_scale).astype(np.float32),
+            "action_bias": arr(low.action_bias).astype(np.float32),
             "log_std_min": np.float32(low.log_std_min),
             "log_std_range": np.float32(low.log_std_max - low.log_std_min),
-            "termination": linears(self.termination.net),
-            "controller_torso": linears(self.controller.torso),
-            "controller_components": (arr(self.controller.components.weight).T.copy(), arr(self.controller.components.bias)),
-            "controller_head_w": arr(self.controller.head_weight),
-            "controller_head_b": arr(self.controller.head_bias),
+            "termination": termination,
+            "fused_first": fused_first,
+            "termination_out": (termination_out[0], [float(b) for b in termination_out[1]]),
+            "controller_torso": controller_torso,
+            "controller_components": components,
+            "controller_head_w": arr(self.controller.head_weight).astype(np.float32),
+            "controller_head_b": arr(self.controller.head_bias).astype(np.float32),
         }
         self._np_cache, self._np_cache_key = cache, key
         return cache
 
 
-def _elu(x: np.ndarray) -> np.ndarray:
+def _elu_(x: np.ndarray) -> np.ndarray:
+    """ELU computed in place on a fresh array (one state at a time, so allocation dominates the arithmetic)."""
     negative = np.minimum(x, 0.0)
     np.expm1(negative, out=negative)
-    return np.maximum(x, 0.0) + negative
+    np.maximum(x, 0.0, out=x)
+    x += negative
+    return x
