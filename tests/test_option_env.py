@@ -397,3 +397,29 @@ def test_fused_and_plain_execution_agree():
         assert fused[1] == plain[1] and fused[4]["option_duration"] == plain[4]["option_duration"]
         assert fused[4]["option_terminated"] == plain[4]["option_terminated"]
     assert len({run[4]["option_duration"] for run in runs[0]}) > 1  # the draws did vary the durations
+
+
+@pytest.mark.parametrize("name", ["pointmaze_mo2", "pointmaze_ho2", "pointmaze_ho2-lim"])
+@pytest.mark.parametrize("env_id", ["sb3_mo2/PointMazeTransfer-v0", "PointMaze_Large-v3"])
+def test_packaged_trained_options_pass_the_checkers(name, env_id, monkeypatch):
+    import stable_baselines3.common.env_checker as sb3_checker
+
+    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.options.pretrained import list_pretrained
+
+    assert name in list_pretrained()
+    env = OptionEnv(make_maze_env(env_id), f"pretrained:{name}")
+    assert env.options.metadata["method"] == name.split("_")[1] and env.action_space == spaces.Discrete(4)
+    gym_check_env(env, skip_render_check=True)
+    monkeypatch.setattr(sb3_checker, "_is_goal_env", lambda env: False)  # see test_maze_envs_pass_the_checkers
+    sb3_check_env(OptionEnv(make_maze_env(env_id), f"pretrained:{name}"), warn=False)
+    state, _ = env.reset(seed=0)
+    _, _, _, _, info = env.step(0)
+    assert state.shape == (4,) and 1 <= info["option_duration"] <= env.max_option_steps
+
+
+def test_unknown_packaged_options_name():
+    from sb3_mo2.envs.registration import make_maze_env
+
+    with pytest.raises(FileNotFoundError, match="pointmaze_mo2"):  # the message lists what exists
+        OptionEnv(make_maze_env("sb3_mo2/PointMazeTransfer-v0"), "pretrained:no-such-options")

@@ -25,15 +25,18 @@ CartPole-v1:
   policy_kwargs: "dict(net_arch=[256, 256], activation_fn=nn.ReLU)"
 
 # Transfer (paper appendix B.2, table "Online Transfer Learning Setup"): a new categorical controller over frozen
-# options. `options` is the path of an options file saved by `OptionPolicy.save` / the offline trainer, relative
-# to the working directory; train the options first (e.g. `sb3-mo2 train ...`) and adjust the path.
+# options. `options` is an options file saved by `OptionPolicy.save` / the offline trainer (a path relative to the
+# working directory) or "pretrained:<name>" for the options shipped with the package: pointmaze_mo2, pointmaze_ho2,
+# pointmaze_ho2-lim (CPU-scale offline runs, see sb3_mo2/options/pretrained/README.md).
+# The paper's "data-grad ratio" (5000 Maze2D, 50 AntMaze) belongs to its asynchronous actor/learner setup; here the
+# ratio of option-level env steps to gradient steps is train_freq / gradient_steps (1 below).
 # MDP value learning instead of semi-MDP: add `value_learning: mdp`.
 sb3_mo2/PointMazeTransfer-v0:
   n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
   env_wrapper:
     - sb3_mo2.envs.option_env.OptionEnv:
-        options: options/pointmaze_mo2.pt
+        options: pretrained:pointmaze_mo2   # packaged MO2 options (sb3_mo2/options/pretrained/README.md)
         gamma: 0.99
         max_option_steps: 100
   learning_rate: !!float 1e-4       # pi^C learning rate (paper)

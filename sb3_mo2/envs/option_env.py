@@ -60,10 +60,12 @@ _OptionRun = tuple[np.ndarray, float, int, bool, bool, bool, dict[str, Any], "di
 
 def _load_options(path: str | os.PathLike[str]) -> Any:
     from sb3_mo2.options.policy import OptionPolicy
+    from sb3_mo2.options.pretrained import resolve_options_path
 
-    if not os.path.exists(path):
+    resolved = resolve_options_path(path)  # "pretrained:<name>" -> the packaged file
+    if not resolved.exists():
         raise FileNotFoundError(f"OptionEnv: options file {os.fspath(path)!r} does not exist")
-    return OptionPolicy.load(path)
+    return OptionPolicy.load(resolved)
 
 
 class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -73,7 +75,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         undiscounted per-timestep episode returns: Monitor's ``info["episode"]`` is passed through).
     :param options: an object with ``num_options``, ``observation_space``, ``state(obs)``,
         ``act(state, option, deterministic=False)`` and ``termination_prob(state, option)``, or the path of an
-        options file saved by ``OptionPolicy.save`` (loaded with ``OptionPolicy.load``).
+        options file saved by ``OptionPolicy.save`` (loaded with ``OptionPolicy.load``), or ``"pretrained:<name>"``
+        for options shipped with the package (``sb3_mo2.options.pretrained.list_pretrained()``).
     :param gamma: discount used inside an option: the option reward is ``G = sum_i gamma^i r_i`` and
         ``info["discount"] = gamma^k``. Use the same value as the learning algorithm.
     :param max_option_steps: at most this many primitive steps per option execution

@@ -21,6 +21,7 @@ from sb3_mo2.options.networks import (
     TerminationNetwork,
     diag_gaussian_log_prob,
 )
+from sb3_mo2.options.pretrained import resolve_options_path
 from sb3_mo2.version import __version__
 
 __all__ = ["OPTIONS_FORMAT", "OptionOutputs", "OptionPolicy", "load_torch_file", "to_safe_metadata"]
@@ -416,9 +417,11 @@ class OptionPolicy(nn.Module):
     def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> OptionPolicy:
         """Load options saved with :meth:`save` (or from a trainer checkpoint).
 
-        :param path: the file
+        :param path: the file, or ``"pretrained:<name>"`` for options shipped with the package
+            (:func:`sb3_mo2.options.pretrained.list_pretrained`)
         :param device: where to put the weights
         """
+        path = resolve_options_path(path)
         payload = load_torch_file(path, device="cpu")
         saved_version = payload.get("sb3_mo2_version")
         if saved_version is not None and saved_version != __version__:
