@@ -17,7 +17,12 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=1_000_000, help="environment steps to collect (D4RL Maze2D: 4000000)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--dataset-id", default=None, help=f"Minari dataset id (pointmaze default: {DEFAULT_POINTMAZE_DATASET_ID})")
-    p.add_argument("--noise", type=float, default=0.5, help="std of the Gaussian action noise (D4RL noisy datasets: 0.5)")
+    p.add_argument(
+        "--noise",
+        type=float,
+        default=None,
+        help="std of the Gaussian action noise (default: pointmaze 0.5 as D4RL, antmaze 0.1)",
+    )
     p.add_argument("--max-episode-steps", type=int, default=1000, help="truncate a goal-to-goal trip after this many steps")
     p.add_argument("--overwrite", action="store_true", help="replace an existing local dataset with the same id")
     p.add_argument("--plot", default=None, help="also save a picture of the dataset over the maze to this PNG path")
@@ -34,13 +39,14 @@ def _run_collect(args: argparse.Namespace) -> int:
     kwargs = {
         "n_steps": args.steps,
         "seed": args.seed,
-        "noise": args.noise,
         "max_episode_steps": args.max_episode_steps,
         "progress_bar": not args.no_progress,
         "overwrite": args.overwrite,
     }
     if args.dataset_id is not None:
         kwargs["dataset_id"] = args.dataset_id
+    if args.noise is not None:  # else each collector's own default
+        kwargs["noise"] = args.noise
     dataset = collect(args.env, **kwargs)
     print(f"wrote {dataset.id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps under {datasets_root()}")
     if args.plot:

@@ -281,13 +281,17 @@ def test_controller_act_in_antmaze(ant_maze, tiny_run: dict, tmp_path: Path) -> 
     walker = AntWalker.load(export_weights(tiny_run["model"], tiny_run["config"]["env"], tmp_path / "w.pt"))
     maze = MazeGraph.from_env(ant_maze)
     obs, _ = ant_maze.reset(seed=0)
-    quiet = AntWaypointController(maze, walker)
-    noisy = AntWaypointController(maze, walker, noise_std=0.5, seed=0)
-    for c in (quiet, noisy):
+    quiet = AntWaypointController(maze, walker, action_scale=1.0)
+    noisy = AntWaypointController(maze, walker, noise_std=0.5, seed=0, action_scale=1.0)
+    calm = AntWaypointController(maze, walker)  # default gait scale 0.5: half the walker's action (bounds [-1, 1])
+    for c in (quiet, noisy, calm):
         c.set_goal(obs["desired_goal"], obs["achieved_goal"])
     a = quiet.act(obs)
     direction = quiet.direction(obs["achieved_goal"])
     assert np.allclose(a, walker.act(obs["observation"], direction))
+    assert calm.action_scale == 0.5 and np.allclose(calm.act(obs), 0.5 * a)
+    with pytest.raises(ValueError, match="action_scale"):
+        AntWaypointController(maze, walker, action_scale=0.0)
     b = noisy.act(obs)
     assert a.shape == b.shape == (8,) and np.all(np.abs(b) <= 1.0) and not np.allclose(a, b)
     with pytest.raises(ValueError, match="wall"):

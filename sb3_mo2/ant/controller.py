@@ -10,6 +10,12 @@ Waypoint switching: while the ant is in path cell i it heads for the centre of c
 heads for the goal's xy. Passing near each cell centre keeps the ant from cutting the inner corner of a turn into the
 wall. When the ant is in a cell that is not on the remaining path (pushed off by noise or a collision, or back behind
 the cell it left) the path is re-planned from there.
+
+Gait: the walker was trained to walk as fast as it can (about 2 m/s) and at that pace it flips over on some turns,
+which in a maze it never recovers from. ``action_scale`` shrinks its actions towards the middle of the action range
+(lower joint torques, a calmer gait at about 1 m/s); D4RL's ant controller likewise walked the maze well below its
+top speed. Measured on 30 random goals of ``AntMaze_Large_Diverse_GR-v5`` with the 220k-step walker: scale 1.0 ->
+success 0.60 (flip rate 0.40), 0.8 -> 0.77, 0.7 -> 0.83, 0.6 -> 0.90, 0.5 -> 1.00 (no flips).
 """
 
 from __future__ import annotations
@@ -21,6 +27,9 @@ import numpy as np
 from sb3_mo2.ant.walker import AntWalker
 from sb3_mo2.data.maze import Cell, MazeGraph
 
+#: Default shrink of the walker's actions (see the module docstring for the measurement behind it).
+DEFAULT_ACTION_SCALE = 0.5
+
 
 class AntWaypointController:
     """Drives the AntMaze ant to a goal along shortest-path waypoints.
@@ -29,6 +38,8 @@ class AntWaypointController:
     :param walker: the trained walker (default: :meth:`AntWalker.load` of the newest packaged weights, on first use)
     :param switch_radius: a waypoint (cell centre) is reached within this distance in metres, inside its cell
     :param noise_std: standard deviation of Gaussian noise added to the walker's actions (then clipped), D4RL style
+    :param action_scale: the walker's actions are shrunk to ``mid + action_scale * (a - mid)`` of the action range
+        before the noise (see the module docstring: 1.0 is the walker's own, flip-prone, top-speed gait)
     :param deterministic: use the walker's deterministic (mean) action; else sample its Gaussian policy
     :param seed: seed of the noise / sampling generator
     """
@@ -41,15 +52,19 @@ class AntWaypointController:
         noise_std: float = 0.0,
         deterministic: bool = True,
         seed: int | None = None,
+        action_scale: float = DEFAULT_ACTION_SCALE,
     ) -> None:
         if switch_radius <= 0:
             raise ValueError(f"switch_radius must be positive, got {switch_radius}")
+        if not 0.0 < action_scale <= 1.0:
+            raise ValueError(f"action_scale must be in (0, 1], got {action_scale}")
         if noise_std < 0:
             raise ValueError(f"noise_std must be >= 0, got {noise_std}")
         self.maze = maze
         self._walker = walker
         self.switch_radius = float(switch_radius)
         self.noise_std = float(noise_std)
+        self.action_scale = float(action_scale)
         self.deterministic = bool(deterministic)
         self.rng = np.random.default_rng(seed)
         self.goal_xy = np.zeros(2)
@@ -132,10 +147,14 @@ class AntWaypointController:
         :return: float64 action [8], within the walker's action bounds
         """
         xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
-        action = self.walker.act(obs["observation"], self.direction(xy), deterministic=self.deterministic, rng=self.rng)
+        walker = self.walker
+        action = walker.act(obs["observation"], self.direction(xy), deterministic=self.deterministic, rng=self.rng)
+        if self.action_scale != 1.0:
+            mid = 0.5 * (walker.action_low + walker.action_high)
+            action = mid + self.action_scale * (action - mid)
         if self.noise_std > 0:
             action = action + self.rng.normal(0.0, self.noise_std, size=action.shape)
         return np.clip(action, self.walker.action_low, self.walker.action_high)
 
 
-__all__ = ["AntWaypointController"]
+__all__ = ["DEFAULT_ACTION_SCALE", "AntWaypointController"]

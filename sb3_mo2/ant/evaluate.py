@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from sb3_mo2.ant.controller import AntWaypointController
+from sb3_mo2.ant.controller import DEFAULT_ACTION_SCALE, AntWaypointController
 from sb3_mo2.ant.frames import up_z_from_quat
 from sb3_mo2.ant.walker import AntWalker
 from sb3_mo2.ant.walker_env import AntDirectionEnv
@@ -127,6 +127,7 @@ def evaluate_controller(
     switch_radius: float = 1.5,
     noise_std: float = 0.0,
     seed: int = 0,
+    action_scale: float = DEFAULT_ACTION_SCALE,
     progress_bar: bool = False,
     trajectories: list[np.ndarray] | None = None,
 ) -> ControllerStats:
@@ -140,6 +141,7 @@ def evaluate_controller(
     :param max_episode_steps: step limit per episode
     :param switch_radius: the controller's waypoint switch radius (m)
     :param noise_std: Gaussian action noise of the controller
+    :param action_scale: the controller's shrink of the walker's actions (see :class:`AntWaypointController`)
     :param seed: seed of the first episode (episode k uses seed + k)
     :param progress_bar: show tqdm
     :param trajectories: if a list is given, each episode's xy trajectory [T + 1, 2] is appended to it
@@ -149,7 +151,9 @@ def evaluate_controller(
 
     env = make_maze_env(env_id, continuing_task=False, max_episode_steps=max_episode_steps)
     maze = MazeGraph.from_env(env)
-    controller = AntWaypointController(maze, walker, switch_radius=switch_radius, noise_std=noise_std, seed=seed)
+    controller = AntWaypointController(
+        maze, walker, switch_radius=switch_radius, noise_std=noise_std, seed=seed, action_scale=action_scale
+    )
     successes, falls, steps_ok, path_cells = [], [], [], []
     by_len: dict[int, list[bool]] = {}
     for ep in tqdm(range(episodes), desc="controller", disable=not progress_bar):

@@ -28,6 +28,12 @@ _OBS_LAYOUT = "heading_frame_v1"
 # SB3's SAC actor clamps log std to this range (stable_baselines3.sac.policies.LOG_STD_MIN / MAX)
 _LOG_STD_MIN, _LOG_STD_MAX = -20.0, 2.0
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"ReLU": nn.ReLU, "Tanh": nn.Tanh, "ELU": nn.ELU, "LeakyReLU": nn.LeakyReLU}
+_NP_ACTIVATIONS: dict[str, Any] = {
+    "ReLU": lambda x: np.maximum(x, 0.0),
+    "Tanh": np.tanh,
+    "ELU": lambda x: np.where(x > 0.0, x, np.expm1(np.minimum(x, 0.0))),
+    "LeakyReLU": lambda x: np.where(x > 0.0, x, 0.01 * x),  # nn.LeakyReLU's default negative slope
+}
 
 
 def default_weights_path() -> Path:
@@ -91,6 +97,14 @@ class AntWalker:
         self.actor.load_state_dict(weights["state_dict"])
         self.actor.eval()
         self.actor.requires_grad_(False)
+        # A numpy copy for one observation at a time (the collector's and controller's case), where torch's
+        # per-call overhead costs more than the arithmetic; batches go through torch.
+        self._np_activation = _NP_ACTIVATIONS[activation]
+        self._np_latent = [
+            (m.weight.numpy().copy(), m.bias.numpy().copy()) for m in self.actor.latent_pi if isinstance(m, nn.Linear)
+        ]
+        self._np_mu = (self.actor.mu.weight.numpy().copy(), self.actor.mu.bias.numpy().copy())
+        self._np_log_std = (self.actor.log_std.weight.numpy().copy(), self.actor.log_std.bias.numpy().copy())
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None) -> AntWalker:
@@ -118,15 +132,27 @@ class AntWalker:
         obs = np.asarray(walker_obs, dtype=np.float32)
         if obs.shape[-1] != WALKER_OBS_DIM:
             raise ValueError(f"walker observations need {WALKER_OBS_DIM} dims in the last axis, got {obs.shape}")
-        with torch.inference_mode():
-            mean, log_std = self.actor(torch.from_numpy(obs))
-        pre = mean.numpy().astype(np.float64)
+        if obs.ndim == 1:
+            mean, log_std = self._forward_np(obs)
+        else:
+            with torch.inference_mode():
+                mean_t, log_std_t = self.actor(torch.from_numpy(obs))
+            mean, log_std = mean_t.numpy(), log_std_t.numpy()
+        pre = mean.astype(np.float64)
         if not deterministic:
             rng = rng if rng is not None else np.random.default_rng()
-            pre = pre + np.exp(log_std.numpy().astype(np.float64)) * rng.standard_normal(pre.shape)
+            pre = pre + np.exp(log_std.astype(np.float64)) * rng.standard_normal(pre.shape)
         squashed = np.tanh(pre)
         # SB3 rescales the tanh output from [-1, 1] to the action space bounds
         return self.action_low + 0.5 * (squashed + 1.0) * (self.action_high - self.action_low)
+
+    def _forward_np(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h = obs
+        for weight, bias in self._np_latent:
+            h = self._np_activation(np.dot(weight, h) + bias)
+        mean = np.dot(self._np_mu[0], h) + self._np_mu[1]
+        log_std = np.clip(np.dot(self._np_log_std[0], h) + self._np_log_std[1], _LOG_STD_MIN, _LOG_STD_MAX)
+        return mean, log_std
 
     def act(
         self,
