@@ -103,6 +103,13 @@ def test_cli_errors_are_clear(tmp_path, capsys):
 
 def test_parser_defaults():
     args = build_parser().parse_args(["collect", "pointmaze-large"])
-    assert args.steps == 1_000_000 and args.noise == 0.5 and args.dataset_id is None
+    assert args.steps == 1_000_000 and args.noise is None and args.dataset_id is None  # None: the collector's default
+    import inspect
+
+    from sb3_mo2.ant.collect import collect_antmaze_dataset
+    from sb3_mo2.data.collect import collect_pointmaze_dataset
+
+    assert inspect.signature(collect_pointmaze_dataset).parameters["noise"].default == 0.5  # D4RL's noisy Maze2D
+    assert inspect.signature(collect_antmaze_dataset).parameters["noise"].default == 0.1
     with pytest.raises(SystemExit):
         build_parser().parse_args([])
