@@ -1,4 +1,4 @@
-"""MPO (sb3-contrib style): runs, OptionEnv value learning, save/load with the duals, determinism, one exact update."""
+"""MPO (sb3-contrib style): runs, OptionEnv value learning, save/load with the duals, determinism, exact updates."""
 
 from __future__ import annotations
 
@@ -207,6 +207,42 @@ def test_seeded_runs_are_identical():
     other = tiny_mpo("CartPole-v1", seed=4)
     other.learn(120)
     assert not th.equal(params[0], th.cat([p.detach().reshape(-1) for p in other.policy.parameters()]))
+
+
+def _slice_samples(data: Any, rows: slice) -> Any:
+    return type(data)(*({k: v[rows] for k, v in x.items()} if isinstance(x, dict) else x[rows] for x in data))
+
+
+@pytest.mark.parametrize("make_env", [lambda: "CartPole-v1", DictEnv])
+def test_multi_step_train_matches_single_steps_across_target_updates(make_env):
+    """train(n) draws the minibatches up to each target update at once; it must equal n calls of train(1)."""
+    policy = "MultiInputPolicy" if make_env is DictEnv else "MlpPolicy"
+    models = [tiny_mpo(make_env(), policy=policy, learning_starts=10_000, target_update_interval=7) for _ in range(2)]
+    for model in models:
+        model.learn(60)
+    steps, batch = 20, 16
+    stream = models[0].replay_buffer.sample(steps * batch)
+    drawn: list[list[int]] = [[], []]
+    for model, sizes in zip(models, drawn, strict=True):
+
+        def sample(n: int, env: Any = None, sizes: list[int] = sizes) -> Any:
+            start = sum(sizes)
+            sizes.append(n)
+            return _slice_samples(stream, slice(start, start + n))
+
+        model.replay_buffer.sample = sample  # type: ignore[method-assign]
+    initial_target = copy.deepcopy(list(models[0].actor_target.parameters()))
+    models[0].train(steps, batch)
+    for _ in range(steps):
+        models[1].train(1, batch)
+    assert max(drawn[0]) > batch and sum(drawn[0]) == sum(drawn[1]) == steps * batch
+    assert models[0]._n_updates == models[1]._n_updates == steps
+    assert any(not th.equal(a, b) for a, b in zip(initial_target, models[0].actor_target.parameters(), strict=True))
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        for a, b in zip(getattr(models[0], name).parameters(), getattr(models[1], name).parameters(), strict=True):
+            th.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
+    th.testing.assert_close(models[0].log_temperature, models[1].log_temperature, atol=1e-6, rtol=1e-5)
+    th.testing.assert_close(models[0].log_alpha, models[1].log_alpha, atol=1e-6, rtol=1e-5)
 
 
 @pytest.mark.parametrize(("value_learning", "critic_loss"), [("smdp", "mse"), ("mdp", "huber")])

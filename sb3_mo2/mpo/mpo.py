@@ -39,6 +39,19 @@ SelfMPO = TypeVar("SelfMPO", bound="MPO")
 #: Averaged over the gradient steps of each ``train`` call; the policy diagnostics (loss_policy, entropy_q,
 #: entropy_pi, loss_temperature, loss_alpha) are those of its last minibatch.
 _STAT_NAMES = ("critic_loss", "q_mean", "eta", "alpha", "kl", "kl_q")
+#: Most replay rows drawn at once in ``train`` (one index draw and one gather per field).
+_MAX_CHUNK_ROWS = 8192
+#: Most replay rows per pass of the target networks in ``train``.
+_TARGET_PASS_ROWS = 256
+
+
+def _slice_samples(data: Any, rows: slice) -> Any:
+    """The rows ``rows`` of every field of a replay sample (a NamedTuple of tensors, dicts of tensors or None)."""
+    if rows == slice(0, len(data.actions)):
+        return data
+    return type(data)(
+        *({k: v[rows] for k, v in x.items()} if isinstance(x, dict) else None if x is None else x[rows] for x in data)
+    )
 
 
 class MPO(OffPolicyAlgorithm):
@@ -300,80 +313,40 @@ class MPO(OffPolicyAlgorithm):
         assert self.replay_buffer is not None
         self.policy.set_training_mode(True)
         self._update_learning_rates()
-        optimizer = self.policy.optimizer
-        flat_params = (self.policy.flat_critic, self.policy.flat_actor)
-        for flat in flat_params:  # guard against a zero_grad(set_to_none=True) from outside
+        # Guard against a zero_grad(set_to_none=True) from outside.
+        for flat in (self.policy.flat_critic, self.policy.flat_actor):
             flat.bind_grads()
-        is_dict = isinstance(self.observation_space, spaces.Dict)
-        intra_option = self.value_learning == "mdp"
-        stats = []
+        stats: list[th.Tensor] = []
         diagnostics: dict[str, th.Tensor] | None = None
-        for step in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            actions = data.actions.long().reshape(-1, 1)
-            discounts = data.discounts if data.discounts is not None else self.gamma
-
-            with th.no_grad():
-                # One pass of each target network over [s, s'] (E-step at s, bootstrap at s').
-                if is_dict:
-                    both = {key: th.cat([data.observations[key], data.next_observations[key]]) for key in data.observations}
-                else:
-                    both = th.cat([data.observations, data.next_observations])
-                target_logits, next_target_logits = self.actor_target(both).chunk(2)
-                target_q, next_target_q = self.critic_target(both).chunk(2)
-                td_target = intra_option_target(
-                    data.rewards,
-                    data.dones,
-                    discounts,
-                    next_target_q,
-                    next_target_logits,
-                    actions,
-                    data.betas if intra_option else None,  # type: ignore[union-attr]
-                )
-
-            q_values = self.critic(data.observations)
-            q_taken = q_values.gather(1, actions)
-            if self.critic_loss == "mse":
-                critic_loss = 0.5 * F.mse_loss(q_taken, td_target)
-            else:
-                critic_loss = F.smooth_l1_loss(q_taken, td_target)
-
-            with th.no_grad():
-                temperature = dual_value(self.log_temperature).squeeze()
-                alpha = dual_value(self.log_alpha).squeeze()
-            last_step = step == gradient_steps - 1
-            mpo = categorical_mpo_update(
-                self.actor(data.observations),
-                target_logits,
-                target_q,
-                temperature,
-                alpha,
-                self.epsilon,
-                self.epsilon_kl,
-                diagnostics=last_step,
-            )
-            # Critic and actor share no parameters: one backward pass gives each its own gradient.
-            loss = critic_loss + mpo.policy_surrogate
-            for flat in flat_params:
-                flat.grad.zero_()  # type: ignore[union-attr]
-            loss.backward()
-            th.nn.utils.clip_grad_norm_(self._online_params, self.max_grad_norm, foreach=True)
-            # Closed-form dual gradients (see losses.py), chained through softplus: d softplus(x) / dx = sigmoid(x).
-            self.log_temperature.grad = mpo.grad_temperature * th.sigmoid(self.log_temperature.detach())
-            self.log_alpha.grad = mpo.grad_alpha * th.sigmoid(self.log_alpha.detach())  # shape [1], like the params
-            optimizer.step()
-            with th.no_grad():
-                self.log_temperature.clamp_(min=MIN_LOG_DUAL)
-                self.log_alpha.clamp_(min=MIN_LOG_DUAL)
-
-            self._n_updates += 1
-            if self._n_updates % self.target_update_interval == 0:
-                polyak_update(self._online_params, self._target_params, self.tau)
-                polyak_update(self._batch_norm_stats, self._batch_norm_stats_target, 1.0)
-
-            stats.append(th.stack([critic_loss.detach(), q_values.detach().mean(), temperature, alpha, mpo.kl, mpo.kl_q]))
-            if last_step:
-                diagnostics = mpo.diagnostics
+        done_steps = 0
+        while done_steps < gradient_steps:
+            # The buffer does not change during train() and the targets only at a target update, so the minibatches
+            # of all steps up to the next target update are drawn at once (one index draw, one gather per field) and
+            # the target networks evaluate several steps' rows per pass; the online networks step through them in order.
+            n_steps = self._chunk_steps(gradient_steps - done_steps, batch_size)
+            chunk = self.replay_buffer.sample(n_steps * batch_size, env=self._vec_normalize_env)
+            # At most _TARGET_PASS_ROWS rows per target pass: larger passes ran slower (cache) at batch 256.
+            pass_steps = max(1, _TARGET_PASS_ROWS // batch_size)
+            for first in range(0, n_steps, pass_steps):
+                last = min(n_steps, first + pass_steps)
+                data = _slice_samples(chunk, slice(first * batch_size, last * batch_size))
+                actions = data.actions.long().reshape(-1, 1)
+                with th.no_grad():
+                    target_logits, target_q, td_target = self._target_terms(data, actions)
+                for i in range(last - first):
+                    rows = slice(i * batch_size, (i + 1) * batch_size)
+                    if isinstance(data.observations, dict):
+                        obs = {key: value[rows] for key, value in data.observations.items()}
+                    else:
+                        obs = data.observations[rows]
+                    last_step = done_steps + first + i == gradient_steps - 1
+                    step_stats, step_diagnostics = self._update(
+                        obs, actions[rows], td_target[rows], target_logits[rows], target_q[rows], last_step
+                    )
+                    stats.append(step_stats)
+                    if last_step:
+                        diagnostics = step_diagnostics
+            done_steps += n_steps
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if stats:
@@ -382,6 +355,86 @@ class MPO(OffPolicyAlgorithm):
         if diagnostics is not None:
             for name, tensor in diagnostics.items():
                 self.logger.record(f"train/{name}", tensor.item())
+
+    def _chunk_steps(self, remaining: int, batch_size: int) -> int:
+        """Gradient steps whose minibatches are drawn together: up to the next target update, at most _MAX_CHUNK_ROWS rows."""
+        to_target_update = self.target_update_interval - self._n_updates % self.target_update_interval
+        return max(1, min(remaining, to_target_update, _MAX_CHUNK_ROWS // batch_size))
+
+    def _target_terms(self, data: Any, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Target actor and critic at s (for the E-step) and the TD targets (bootstrap at s'), for every row of ``data``."""
+        # One pass of each target network over [s, s'].
+        if isinstance(data.observations, dict):
+            both = {key: th.cat([data.observations[key], data.next_observations[key]]) for key in data.observations}
+        else:
+            both = th.cat([data.observations, data.next_observations])
+        target_logits, next_target_logits = self.actor_target(both).chunk(2)
+        target_q, next_target_q = self.critic_target(both).chunk(2)
+        discounts = data.discounts if getattr(data, "discounts", None) is not None else self.gamma
+        td_target = intra_option_target(
+            data.rewards,
+            data.dones,
+            discounts,
+            next_target_q,
+            next_target_logits,
+            actions,
+            data.betas if self.value_learning == "mdp" else None,
+        )
+        return target_logits, target_q, td_target
+
+    def _update(
+        self,
+        obs: th.Tensor | dict[str, th.Tensor],
+        actions: th.Tensor,
+        td_target: th.Tensor,
+        target_logits: th.Tensor,
+        target_q: th.Tensor,
+        with_diagnostics: bool,
+    ) -> tuple[th.Tensor, dict[str, th.Tensor] | None]:
+        """One gradient step of critic, actor and duals (and the target update when due).
+
+        :return: the step's ``_STAT_NAMES`` values (stacked) and, if ``with_diagnostics``, the policy diagnostics
+        """
+        q_values = self.critic(obs)
+        q_taken = q_values.gather(1, actions)
+        if self.critic_loss == "mse":
+            critic_loss = 0.5 * F.mse_loss(q_taken, td_target)
+        else:
+            critic_loss = F.smooth_l1_loss(q_taken, td_target)
+
+        with th.no_grad():
+            temperature = dual_value(self.log_temperature).squeeze()
+            alpha = dual_value(self.log_alpha).squeeze()
+        mpo = categorical_mpo_update(
+            self.actor(obs),
+            target_logits,
+            target_q,
+            temperature,
+            alpha,
+            self.epsilon,
+            self.epsilon_kl,
+            diagnostics=with_diagnostics,
+        )
+        # Critic and actor share no parameters: one backward pass gives each its own gradient.
+        loss = critic_loss + mpo.policy_surrogate
+        for flat in (self.policy.flat_critic, self.policy.flat_actor):
+            flat.grad.zero_()  # type: ignore[union-attr]
+        loss.backward()
+        th.nn.utils.clip_grad_norm_(self._online_params, self.max_grad_norm, foreach=True)
+        # Closed-form dual gradients (see losses.py), chained through softplus: d softplus(x) / dx = sigmoid(x).
+        self.log_temperature.grad = mpo.grad_temperature * th.sigmoid(self.log_temperature.detach())
+        self.log_alpha.grad = mpo.grad_alpha * th.sigmoid(self.log_alpha.detach())  # shape [1], like the params
+        self.policy.optimizer.step()
+        with th.no_grad():
+            self.log_temperature.clamp_(min=MIN_LOG_DUAL)
+            self.log_alpha.clamp_(min=MIN_LOG_DUAL)
+
+        self._n_updates += 1
+        if self._n_updates % self.target_update_interval == 0:
+            polyak_update(self._online_params, self._target_params, self.tau)
+            polyak_update(self._batch_norm_stats, self._batch_norm_stats_target, 1.0)
+        stats = th.stack([critic_loss.detach(), q_values.detach().mean(), temperature, alpha, mpo.kl, mpo.kl_q])
+        return stats, mpo.diagnostics
 
     # ------------------------------------------------------------------ logging of option executions
 

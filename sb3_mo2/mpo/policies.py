@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import torch as th
 from gymnasium import spaces
@@ -69,8 +69,11 @@ class FlatParameters:
         )
 
 
-class CategoricalActor(BasePolicy):
-    """pi(a|s) as logits over the discrete actions.
+class DiscreteHead(BasePolicy):
+    """Features extractor and MLP mapping observations to one output per discrete action, [B, |A|].
+
+    The common body of ``CategoricalActor`` (logits) and ``DiscreteCritic`` (Q-values). The MLP is stored under the
+    subclass's ``head_name`` ("logits_net" / "q_net"), which keeps the state_dict keys of saved models.
 
     :param observation_space: observation space
     :param action_space: Discrete action space
@@ -82,6 +85,7 @@ class CategoricalActor(BasePolicy):
     """
 
     action_space: spaces.Discrete
+    head_name: ClassVar[str] = "head"
 
     def __init__(
         self,
@@ -99,15 +103,43 @@ class CategoricalActor(BasePolicy):
         self.net_arch = net_arch
         self.activation_fn = activation_fn
         self.features_dim = features_dim
-        self.logits_net = nn.Sequential(*create_mlp(features_dim, int(action_space.n), net_arch, activation_fn))
+        setattr(self, self.head_name, nn.Sequential(*create_mlp(features_dim, int(action_space.n), net_arch, activation_fn)))
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:
-        """Logits of pi(.|s), [B, A].
+        """One output per action, [B, A].
 
         :param obs: observations
-        :return: logits
+        :return: the outputs (logits for the actor, Q-values for the critic)
         """
-        return self.logits_net(self.extract_features(obs, self.features_extractor))
+        return getattr(self, self.head_name)(self.extract_features(obs, self.features_extractor))
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            {
+                "net_arch": self.net_arch,
+                "features_dim": self.features_dim,
+                "activation_fn": self.activation_fn,
+                "features_extractor": self.features_extractor,
+            }
+        )
+        return data
+
+
+class CategoricalActor(DiscreteHead):
+    """pi(a|s) as logits over the discrete actions (``forward`` returns the logits, [B, A]).
+
+    :param observation_space: observation space
+    :param action_space: Discrete action space
+    :param features_extractor: network that maps observations to features
+    :param features_dim: number of features
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation function
+    :param normalize_images: divide image observations by 255
+    """
+
+    head_name: ClassVar[str] = "logits_net"
+    logits_net: nn.Sequential
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         logits = self(observation)
@@ -115,21 +147,9 @@ class CategoricalActor(BasePolicy):
             return logits.argmax(dim=-1)
         return th.multinomial(th.softmax(logits, dim=-1), 1).squeeze(-1)
 
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(
-            {
-                "net_arch": self.net_arch,
-                "features_dim": self.features_dim,
-                "activation_fn": self.activation_fn,
-                "features_extractor": self.features_extractor,
-            }
-        )
-        return data
 
-
-class DiscreteCritic(BasePolicy):
-    """Q(s, .): one output per action.
+class DiscreteCritic(DiscreteHead):
+    """Q(s, .): one output per action (``forward`` returns the Q-values, [B, A]).
 
     :param observation_space: observation space
     :param action_space: Discrete action space
@@ -140,48 +160,11 @@ class DiscreteCritic(BasePolicy):
     :param normalize_images: divide image observations by 255
     """
 
-    action_space: spaces.Discrete
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Discrete,
-        features_extractor: BaseFeaturesExtractor,
-        features_dim: int,
-        net_arch: list[int],
-        activation_fn: type[nn.Module] = nn.ELU,
-        normalize_images: bool = True,
-    ) -> None:
-        super().__init__(
-            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
-        )
-        self.net_arch = net_arch
-        self.activation_fn = activation_fn
-        self.features_dim = features_dim
-        self.q_net = nn.Sequential(*create_mlp(features_dim, int(action_space.n), net_arch, activation_fn))
-
-    def forward(self, obs: PyTorchObs) -> th.Tensor:
-        """Q(s, a) for every action, [B, A].
-
-        :param obs: observations
-        :return: Q-values
-        """
-        return self.q_net(self.extract_features(obs, self.features_extractor))
+    head_name: ClassVar[str] = "q_net"
+    q_net: nn.Sequential
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         return self(observation).argmax(dim=-1)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(
-            {
-                "net_arch": self.net_arch,
-                "features_dim": self.features_dim,
-                "activation_fn": self.activation_fn,
-                "features_extractor": self.features_extractor,
-            }
-        )
-        return data
 
 
 class MPOPolicy(BasePolicy):
