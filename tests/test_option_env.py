@@ -368,16 +368,18 @@ def test_options_from_a_saved_file(tmp_path):
 
 
 class _ProtocolOnly:
-    """The same options seen through the required protocol methods only (no fused call)."""
+    """The same options seen through the protocol without its optional one-call method."""
 
     def __init__(self, options) -> None:
         self.num_options, self.observation_space = options.num_options, options.observation_space
         self.state, self.act, self.termination_prob = options.state, options.act, options.termination_prob
+        self.seed = options.seed  # optional protocol method: reset(seed=...) seeds the action noise
 
 
-def test_fused_and_plain_execution_agree():
-    # OptionPolicy's termination_prob_and_act takes OptionEnv's one-call path; with deterministic actions both paths
-    # must produce the same executions for the same seed (one termination draw per non-final step in each).
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_fused_and_plain_execution_agree(deterministic):
+    # OptionPolicy's termination_prob_and_act takes OptionEnv's one-call path; both paths must produce the same
+    # executions for the same seed (one termination draw per non-final step, an action only when continuing).
     from sb3_mo2.envs.registration import make_maze_env
     from sb3_mo2.options.policy import OptionPolicy
 
@@ -389,7 +391,7 @@ def test_fused_and_plain_execution_agree():
     runs = []
     for wrapped in (options, _ProtocolOnly(options)):
         inner = make_maze_env("sb3_mo2/PointMazeTransfer-v0")
-        env = OptionEnv(inner, wrapped, max_option_steps=20, deterministic_actions=True)
+        env = OptionEnv(inner, wrapped, max_option_steps=20, deterministic_actions=deterministic)
         env.reset(seed=5)
         runs.append([env.step(o % 4) for o in range(12)])
     for fused, plain in zip(*runs, strict=True):

@@ -88,8 +88,8 @@ def test_numpy_protocol_matches_torch():
 
 
 @pytest.mark.parametrize("net_arch", [(32,), (32, 16, 8)])
-def test_fused_termination_and_act_match_torch(net_arch):
-    # OptionEnv's one-call path: beta(s, o) and pi^L's action from one pass, for any depth of torso.
+def test_termination_prob_and_act_matches_the_separate_calls(net_arch):
+    # OptionEnv's one-call path: beta(s, o), and pi^L's action unless the termination draw fires.
     policy = make_policy(net_arch=net_arch)
     rng = np.random.default_rng(1)
     for _ in range(3):
@@ -99,12 +99,14 @@ def test_fused_termination_and_act_match_torch(net_arch):
         for o in range(3):
             beta, action = policy.termination_prob_and_act(state, o, deterministic=True)
             assert beta == pytest.approx(torch.sigmoid(out.termination_logits[0, o]).item(), abs=1e-5)
+            assert beta == policy.termination_prob(state, o)
             np.testing.assert_allclose(action, out.action_mean[0, o].numpy(), atol=1e-5)
             assert action.dtype == np.float32
+            assert policy.termination_prob_and_act(state, o, draw=beta * 0.999)[1] is None  # fires: no action
             policy.seed(3)
-            noisy = policy.termination_prob_and_act(state, o)[1]
+            kept = policy.termination_prob_and_act(state, o, draw=min(1.0, beta * 1.001 + 1e-9))[1]
             policy.seed(3)
-            np.testing.assert_array_equal(noisy, policy.act(state, o))  # same noise draw as act
+            np.testing.assert_array_equal(kept, policy.act(state, o))  # same noise draw as act
 
 
 def test_termination_prob_is_finite_for_extreme_logits():

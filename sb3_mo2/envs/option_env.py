@@ -38,9 +38,10 @@ class OptionSet(Protocol):
     Trained options (``sb3_mo2.options.policy.OptionPolicy``) implement it, and so can a hand-written double.
     An object may also define ``seed(seed: int)``: ``OptionEnv.reset(seed=...)`` then calls it so that the
     sampling inside ``act`` is reproducible too; and, for speed,
-    ``termination_prob_and_act(state, option, deterministic=False) -> (beta, action)``, equal in distribution to
-    ``(termination_prob(state, option), act(state, option, deterministic))``: ``OptionEnv`` then makes one call per
-    state reached instead of two (the action is wasted when the termination fires).
+    ``termination_prob_and_act(state, option, deterministic=False, draw=u) -> (beta, action | None)``: beta as
+    ``termination_prob(state, option)``, and ``None`` if ``u < beta`` (the termination fires), else
+    ``act(state, option, deterministic)``. ``OptionEnv`` then makes one call per state reached instead of two, with
+    the same termination draws and the same actions.
     """
 
     num_options: int
@@ -288,8 +289,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             state = to_state(obs)
             if terminated or truncated or k >= max_steps:
                 break
-            beta, primitive_action = termination_prob_and_act(state, option, deterministic=deterministic)
-            if rng.random() < float(beta):
+            _, primitive_action = termination_prob_and_act(state, option, deterministic=deterministic, draw=rng.random())
+            if primitive_action is None:  # the draw was below beta(state, option)
                 fired = True
                 break
         return state, option_return, k, fired, terminated, truncated, info, None

@@ -216,24 +216,35 @@ class OptionPolicy(nn.Module):
         return self._termination_from_hidden(hidden, option, cache)
 
     def termination_prob_and_act(
-        self, state: np.ndarray, option: int, deterministic: bool = False, rng: np.random.Generator | None = None
-    ) -> tuple[float, np.ndarray]:
-        """``(termination_prob(state, option), act(state, option, deterministic))`` in one call.
+        self,
+        state: np.ndarray,
+        option: int,
+        deterministic: bool = False,
+        draw: float | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> tuple[float, np.ndarray | None]:
+        """``beta = termination_prob(state, option)`` and, unless the termination fires, ``act(state, option, ...)``.
 
-        What ``OptionEnv`` needs at every state an option reaches (the optional fused method of its protocol): the two
-        first layers run as one matrix product. The action is drawn even if the caller then terminates the option.
+        The optional one-call method of ``OptionEnv``'s protocol, for the state an option reaches at every step: one
+        check of the arguments and of the weight cache instead of two. The termination fires when ``draw < beta``;
+        then no action is computed (and no noise drawn, so the generator's stream is that of the two separate calls).
 
         :param state: option state ``[D]``
         :param option: option index in ``[0, M)``
         :param deterministic: return the Gaussian's mean instead of a sample
+        :param draw: a uniform number in ``[0, 1)`` for the termination draw (``None``: always return an action)
         :param rng: generator for the action noise (default: the policy's own, see :meth:`seed`)
+        :return: ``(beta, action)``, with ``action = None`` if the termination fired
         """
         option = self._check_option(option)
         cache = self._numpy_weights()
-        weight, bias, split = cache["fused_first"][option]
-        hidden = _elu_(np.dot(weight, self._check_state_np(state)) + bias)
-        beta = self._termination_from_hidden(hidden[:split], option, cache)
-        return beta, self._action_from_hidden(hidden[split:], option, deterministic, rng, cache)
+        x = self._check_state_np(state)
+        weight, bias = cache["termination"][0]
+        beta = self._termination_from_hidden(_elu_(np.dot(weight, x) + bias), option, cache)
+        if draw is not None and draw < beta:
+            return beta, None
+        weight, bias = cache["low"][option][0]
+        return beta, self._action_from_hidden(_elu_(np.dot(weight, x) + bias), option, deterministic, rng, cache)
 
     def _action_from_hidden(
         self, h: np.ndarray, option: int, deterministic: bool, rng: np.random.Generator | None, cache: dict[str, Any]
@@ -494,14 +505,6 @@ class OptionPolicy(nn.Module):
         controller_torso = linears(self.controller.torso)
         components = layer(arr(self.controller.components.weight), arr(self.controller.components.bias))
         termination_out, termination = termination[-1], termination[:-1]
-        fused_first = [
-            (
-                np.concatenate([termination[0][0], chain[0][0]]),
-                np.concatenate([termination[0][1], chain[0][1]]),
-                termination[0][0].shape[0],
-            )
-            for chain in low_layers
-        ]
         cache = {
             "low": low_layers,
             "action_scale": arr(low.action_scale).astype(np.float32),
@@ -509,7 +512,6 @@ class OptionPolicy(nn.Module):
             "log_std_min": np.float32(low.log_std_min),
             "log_std_range": np.float32(low.log_std_max - low.log_std_min),
             "termination": termination,
-            "fused_first": fused_first,
             "termination_out": (termination_out[0], [float(b) for b in termination_out[1]]),
             "controller_torso": controller_torso,
             "controller_components": components,
