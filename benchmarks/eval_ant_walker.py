@@ -75,12 +75,24 @@ def main(argv: list[str] | None = None) -> dict:
         walker_eps, walker_steps, goals = 3, 300, 10
     print(f"{walker} from {args.run_dir or args.weights or 'packaged weights'}")
 
-    t0 = time.time()
-    ws = evaluate_walker(walker, episodes=walker_eps, max_episode_steps=walker_steps, seed=args.seed, progress_bar=True)
-    walker_seconds = time.time() - t0
+    scales = [float(s) for s in args.action_scale.split(",")]
+    walkers = {}
+    for scale in scales:
+        t0 = time.time()
+        ws = evaluate_walker(
+            walker, episodes=walker_eps, max_episode_steps=walker_steps, seed=args.seed, progress_bar=True, action_scale=scale
+        )
+        print(
+            f"walker, action scale {scale} ({ws.episodes} episodes, {ws.steps} steps, {time.time() - t0:.0f} s): "
+            f"velocity along command {ws.mean_velocity_along_direction:.2f} m/s "
+            f"(steady {ws.steady_velocity_along_direction:.2f}), lateral {ws.mean_lateral_speed:.2f} m/s, "
+            f"flip rate {ws.flip_rate:.2f}, training-task fall check fired in {ws.training_termination_rate:.2f} of "
+            f"episodes, mean episode length {ws.mean_episode_length:.0f}"
+        )
+        walkers[str(scale)] = as_dict(ws)
     trajectories: list = []
     controllers = {}
-    for scale in [float(s) for s in args.action_scale.split(",")]:
+    for scale in scales:
         t1 = time.time()
         trajectories = []
         cs = evaluate_controller(
@@ -109,18 +121,11 @@ def main(argv: list[str] | None = None) -> dict:
             "action_scale": scale,
             **as_dict(cs),
         }
-    print(
-        f"walker ({ws.episodes} episodes, {ws.steps} steps, {walker_seconds:.0f} s): "
-        f"velocity along command {ws.mean_velocity_along_direction:.2f} m/s "
-        f"(steady {ws.steady_velocity_along_direction:.2f}), lateral {ws.mean_lateral_speed:.2f} m/s, "
-        f"flip rate {ws.flip_rate:.2f}, training-task fall check fired in {ws.training_termination_rate:.2f} of episodes, "
-        f"mean episode length {ws.mean_episode_length:.0f}"
-    )
     result = {
         "walker_num_timesteps": walker.num_timesteps,
         "walker_final": walker.final,
         "source": args.run_dir or args.weights or "packaged",
-        "walker": as_dict(ws),
+        "walker": walkers,
         "controller": controllers,
     }
     out = Path(args.out)

@@ -11,11 +11,12 @@ heads for the goal's xy. Passing near each cell centre keeps the ant from cuttin
 wall. When the ant is in a cell that is not on the remaining path (pushed off by noise or a collision, or back behind
 the cell it left) the path is re-planned from there.
 
-Gait: the walker was trained to walk as fast as it can (about 2 m/s) and at that pace it flips over on some turns,
-which in a maze it never recovers from. ``action_scale`` shrinks its actions towards the middle of the action range
-(lower joint torques, a calmer gait at about 1 m/s); D4RL's ant controller likewise walked the maze well below its
-top speed. Measured on 30 random goals of ``AntMaze_Large_Diverse_GR-v5`` with the 220k-step walker: scale 1.0 ->
-success 0.60 (flip rate 0.40), 0.8 -> 0.77, 0.7 -> 0.83, 0.6 -> 0.90, 0.5 -> 1.00 (no flips).
+Gait: the walker was trained to walk as fast as it can, and at its own pace it flips over on some turns, which in a
+maze it never recovers from. ``action_scale`` shrinks its actions towards the middle of the action range (lower joint
+torques). With the packaged 250k-step walker (``benchmarks/eval_ant_walker.py --action-scale 0.5,1.0``): on the open
+floor, 2.12 m/s along the command with flip rate 0.60 at scale 1.0 against 1.77 m/s and 0.20 at scale 0.5; on 50
+random goals of ``AntMaze_Large_Diverse_GR-v5``, success 0.56 (flip rate 0.48) at scale 1.0 against 0.98 (0.02) at
+0.5. A sweep on the 220k-step checkpoint (30 goals): 1.0 -> 0.60, 0.8 -> 0.77, 0.7 -> 0.83, 0.6 -> 0.90, 0.5 -> 1.00.
 """
 
 from __future__ import annotations

@@ -68,6 +68,7 @@ def evaluate_walker(
     settle_steps: int = 20,
     seed: int = 0,
     progress_bar: bool = False,
+    action_scale: float = 1.0,
 ) -> WalkerStats:
     """Run the walker (deterministic) on :class:`AntDirectionEnv` with random commanded directions.
 
@@ -78,7 +79,12 @@ def evaluate_walker(
     :param settle_steps: steps after each new direction left out of ``steady_velocity_along_direction``
     :param seed: seed of the first episode (episode k uses seed + k)
     :param progress_bar: show tqdm
+    :param action_scale: shrink the actions towards the middle of the action range, as the waypoint controller's gait
+        scale does (1.0: the walker's own actions)
     """
+    if not 0.0 < action_scale <= 1.0:
+        raise ValueError(f"action_scale must be in (0, 1], got {action_scale}")
+    mid = 0.5 * (walker.action_low + walker.action_high)
     train_check = AntDirectionEnv()  # only for its has_fallen() thresholds
     env = AntDirectionEnv(
         direction_resample_steps=direction_resample_steps,
@@ -92,7 +98,7 @@ def evaluate_walker(
         obs, _ = env.reset(seed=seed + ep)
         ever_unhealthy = False
         for t in range(max_episode_steps):
-            obs, _, terminated, truncated, info = env.step(walker.act_from_observation(obs))
+            obs, _, terminated, truncated, info = env.step(mid + action_scale * (walker.act_from_observation(obs) - mid))
             d = info["direction"]
             v = info["xy_velocity"]
             along.append(info["velocity_along_direction"])
