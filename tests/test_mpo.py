@@ -370,6 +370,11 @@ def test_zoo_config_entries_build_models(tmp_path):
         if "env_wrapper" in entry:
             (wrapper_spec,) = entry["env_wrapper"]
             (wrapper_kwargs,) = wrapper_spec.values()
+            named = str(wrapper_kwargs["options"])
+            if named.startswith("pretrained:"):  # the packaged options an entry names must exist
+                from sb3_mo2.options.pretrained import resolve_options_path
+
+                assert resolve_options_path(named).is_file()
             wrapper_kwargs["options"] = _tiny_options_file(tmp_path, "ant" if "Ant" in env_id else "point")
             wrapper = get_wrapper_class(entry)
             del entry["env_wrapper"]

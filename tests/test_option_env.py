@@ -401,23 +401,32 @@ def test_fused_and_plain_execution_agree(deterministic):
     assert len({run[4]["option_duration"] for run in runs[0]}) > 1  # the draws did vary the durations
 
 
-@pytest.mark.parametrize("name", ["pointmaze_mo2", "pointmaze_ho2", "pointmaze_ho2-lim"])
-@pytest.mark.parametrize("env_id", ["sb3_mo2/PointMazeTransfer-v0", "PointMaze_Large-v3"])
-def test_packaged_trained_options_pass_the_checkers(name, env_id, monkeypatch):
+@pytest.mark.parametrize("method", ["mo2", "ho2", "ho2-lim"])
+@pytest.mark.parametrize(
+    ("prefix", "env_id", "state_dim"),
+    [
+        ("pointmaze", "sb3_mo2/PointMazeTransfer-v0", 4),
+        ("pointmaze", "PointMaze_Large-v3", 4),
+        ("antmaze", "sb3_mo2/AntMazeTransfer-v0", 29),
+        ("antmaze", "AntMaze_Large_Diverse_GR-v5", 29),
+    ],
+)
+def test_packaged_trained_options_pass_the_checkers(method, prefix, env_id, state_dim, monkeypatch):
     import stable_baselines3.common.env_checker as sb3_checker
 
     from sb3_mo2.envs.registration import make_maze_env
     from sb3_mo2.options.pretrained import list_pretrained
 
+    name = f"{prefix}_{method}"
     assert name in list_pretrained()
-    env = OptionEnv(make_maze_env(env_id), f"pretrained:{name}")
-    assert env.options.metadata["method"] == name.split("_")[1] and env.action_space == spaces.Discrete(4)
+    env = OptionEnv(make_maze_env(env_id), f"pretrained:{name}", max_option_steps=20)
+    assert env.options.metadata["method"] == method and env.action_space == spaces.Discrete(4)
     gym_check_env(env, skip_render_check=True)
     monkeypatch.setattr(sb3_checker, "_is_goal_env", lambda env: False)  # see test_maze_envs_pass_the_checkers
-    sb3_check_env(OptionEnv(make_maze_env(env_id), f"pretrained:{name}"), warn=False)
+    sb3_check_env(OptionEnv(make_maze_env(env_id), f"pretrained:{name}", max_option_steps=20), warn=False)
     state, _ = env.reset(seed=0)
     _, _, _, _, info = env.step(0)
-    assert state.shape == (4,) and 1 <= info["option_duration"] <= env.max_option_steps
+    assert state.shape == (state_dim,) and 1 <= info["option_duration"] <= 20
 
 
 def test_unknown_packaged_options_name():

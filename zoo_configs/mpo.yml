@@ -27,7 +27,8 @@ CartPole-v1:
 # Transfer (paper appendix B.2, table "Online Transfer Learning Setup"): a new categorical controller over frozen
 # options. `options` is an options file saved by `OptionPolicy.save` / the offline trainer (a path relative to the
 # working directory) or "pretrained:<name>" for the options shipped with the package: pointmaze_mo2, pointmaze_ho2,
-# pointmaze_ho2-lim (CPU-scale offline runs, see sb3_mo2/options/pretrained/README.md).
+# pointmaze_ho2-lim, antmaze_mo2, antmaze_ho2, antmaze_ho2-lim (CPU-scale offline runs, see
+# sb3_mo2/options/pretrained/README.md).
 # The paper's "data-grad ratio" (5000 Maze2D, 50 AntMaze) belongs to its asynchronous actor/learner setup; here the
 # ratio of option-level env steps to gradient steps is train_freq / gradient_steps (1 below).
 # MDP value learning instead of semi-MDP: add `value_learning: mdp`.
@@ -58,7 +59,7 @@ sb3_mo2/AntMazeTransfer-v0:
   policy: 'MlpPolicy'
   env_wrapper:
     - sb3_mo2.envs.option_env.OptionEnv:
-        options: options/antmaze_mo2.pt
+        options: pretrained:antmaze_mo2     # packaged MO2 options (sb3_mo2/options/pretrained/README.md)
         gamma: 0.99
         max_option_steps: 100
   learning_rate: !!float 1e-4
