@@ -24,7 +24,6 @@ Conventions of the stored data:
 from __future__ import annotations
 
 import itertools
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +33,7 @@ from tqdm.auto import tqdm
 from sb3_mo2.ant.controller import DEFAULT_ACTION_SCALE, AntWaypointController
 from sb3_mo2.ant.frames import up_z_from_quat
 from sb3_mo2.ant.walker import AntWalker
-from sb3_mo2.data.collect import _check_new_dataset_id
+from sb3_mo2.data.collect import EpisodeArrays, check_new_dataset_id, set_random_goal, write_minari_dataset
 from sb3_mo2.data.maze import MazeGraph
 from sb3_mo2.envs.registration import make_maze_env
 
@@ -104,55 +103,6 @@ def cell_sequence(maze: MazeGraph, xy: np.ndarray) -> list[tuple[int, int]]:
     return [(int(r), int(c)) for r, c in cells[keep]]
 
 
-@dataclass
-class _Episode:
-    """Preallocated arrays of one episode."""
-
-    observation: np.ndarray
-    achieved_goal: np.ndarray
-    desired_goal: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    success: np.ndarray
-    length: int = 0
-
-    @classmethod
-    def empty(cls, capacity: int, obs_dim: int, act_dim: int) -> _Episode:
-        return cls(
-            observation=np.empty((capacity + 1, obs_dim)),
-            achieved_goal=np.empty((capacity + 1, 2)),
-            desired_goal=np.empty((capacity + 1, 2)),
-            actions=np.empty((capacity, act_dim), dtype=np.float32),
-            rewards=np.empty(capacity),
-            success=np.zeros(capacity + 1, dtype=bool),
-        )
-
-    def record_obs(self, i: int, obs: dict[str, np.ndarray]) -> None:
-        self.observation[i] = obs["observation"]
-        self.achieved_goal[i] = obs["achieved_goal"]
-        self.desired_goal[i] = obs["desired_goal"]
-
-    def to_buffer(self, episode_id: int) -> Any:
-        from minari.data_collector import EpisodeBuffer
-
-        n = self.length
-        truncations = np.zeros(n, dtype=bool)
-        truncations[-1] = True
-        return EpisodeBuffer(
-            id=episode_id,
-            observations={
-                "achieved_goal": self.achieved_goal[: n + 1].copy(),
-                "desired_goal": self.desired_goal[: n + 1].copy(),
-                "observation": self.observation[: n + 1].copy(),
-            },
-            actions=self.actions[:n].copy(),
-            rewards=self.rewards[:n].copy(),
-            terminations=np.zeros(n, dtype=bool),
-            truncations=truncations,
-            infos={"success": self.success[: n + 1].copy()},
-        )
-
-
 def collect_antmaze_dataset(
     dataset_id: str = DEFAULT_ANTMAZE_DATASET_ID,
     n_steps: int = 1_000_000,
@@ -187,7 +137,6 @@ def collect_antmaze_dataset(
         noise), see :class:`AntWaypointController`
     :return: the written ``minari.MinariDataset``
     """
-    import minari
 
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
@@ -197,7 +146,7 @@ def collect_antmaze_dataset(
         raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
     if "AntMaze" not in env_id or not env_id.endswith("-v5"):
         raise ValueError(f"collect_antmaze_dataset drives the AntMaze v5 ant; {env_id!r} is not an AntMaze v5 env")
-    _check_new_dataset_id(dataset_id, overwrite)
+    check_new_dataset_id(dataset_id, overwrite)
 
     env = make_maze_env(env_id, continuing_task=True, reset_target=False, max_episode_steps=max_episode_steps)
     core = env.unwrapped  # step the core env: the collector handles goals and time limits itself
@@ -217,22 +166,10 @@ def collect_antmaze_dataset(
     act_high = np.minimum(core.action_space.high, walker.action_high)
 
     obs, _ = core.reset(seed=seed)
-    episode = _Episode.empty(max_episode_steps, obs["observation"].shape[0], core.action_space.shape[0])
+    episode = EpisodeArrays.empty(max_episode_steps, obs["observation"].shape[0], core.action_space.shape[0])
     buffers: list[Any] = []
-    n_cells = len(maze.free_cells)
 
-    def new_goal(current_obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        here = maze.xy_to_cell(current_obs["achieved_goal"])
-        while True:
-            goal_cell = maze.free_cells[int(rng.integers(n_cells))]
-            if goal_cell != here:
-                break
-        core.goal = core.add_xy_position_noise(maze.cell_to_xy(goal_cell))
-        core.update_target_site_pos()
-        controller.set_goal(core.goal, current_obs["achieved_goal"])
-        return {**current_obs, "desired_goal": core.goal.copy()}
-
-    obs = new_goal(obs)
+    obs = set_random_goal(core, maze, controller, rng, obs)
     episode.record_obs(0, obs)
     flips = goals_reached = 0
     bar = tqdm(total=n_steps, desc=f"collect {dataset_id}", unit="step", disable=not progress_bar, mininterval=0.5)
@@ -255,18 +192,18 @@ def collect_antmaze_dataset(
                 goals_reached += int(success)
                 flips += int(flipped)
                 episode.record_obs(i + 1, obs)
-                buffers.append(episode.to_buffer(len(buffers)))
+                buffers.append(episode.to_buffer(len(buffers), terminated=False))
                 episode.length = 0
                 if steps >= n_steps:
                     break
                 obs, _ = core.reset()
-                obs = new_goal(obs)
+                obs = set_random_goal(core, maze, controller, rng, obs)
                 episode.success[0] = False
                 episode.record_obs(0, obs)
                 continue
             if success:  # D4RL: a new goal on arrival, same episode
                 goals_reached += 1
-                obs = new_goal(obs)
+                obs = set_random_goal(core, maze, controller, rng, obs)
             episode.record_obs(i + 1, obs)
         bar.update(steps - bar.n)
     finally:
@@ -280,21 +217,8 @@ def collect_antmaze_dataset(
         f"reached, {flips} flips. "
         "Written by sb3-mo2."
     )
-    from sb3_mo2.version import __version__
-
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*(author_email|code_permalink).*")
-        dataset = minari.create_dataset_from_buffers(
-            dataset_id=dataset_id,
-            buffer=buffers,
-            env=env,
-            eval_env=env.spec,
-            algorithm_name="sb3_mo2.AntWaypointController (BFS shortest path, SAC ant walker)",
-            author="sb3-mo2",
-            description=description,
-            requirements=[f"sb3-mo2=={__version__}", "gymnasium-robotics>=1.4"],
-            data_format="hdf5",
-        )
+    algorithm = "sb3_mo2.AntWaypointController (BFS shortest path, SAC ant walker)"
+    dataset = write_minari_dataset(dataset_id, buffers, env, algorithm, description)
     env.close()
     return dataset
 

@@ -37,8 +37,8 @@ SUPPORTED_COLLECTORS: dict[str, str] = {
 
 
 @dataclass
-class _Trip:
-    """Preallocated arrays of one goal-to-goal episode."""
+class EpisodeArrays:
+    """Preallocated arrays of one maze episode (dict observations), written out as a Minari ``EpisodeBuffer``."""
 
     observation: np.ndarray
     achieved_goal: np.ndarray
@@ -49,7 +49,7 @@ class _Trip:
     length: int = 0
 
     @classmethod
-    def empty(cls, capacity: int, obs_dim: int, act_dim: int) -> _Trip:
+    def empty(cls, capacity: int, obs_dim: int, act_dim: int) -> EpisodeArrays:
         return cls(
             observation=np.empty((capacity + 1, obs_dim)),
             achieved_goal=np.empty((capacity + 1, 2)),
@@ -103,7 +103,12 @@ def validate_dataset_id(dataset_id: str) -> None:
         ) from None
 
 
-def _check_new_dataset_id(dataset_id: str, overwrite: bool) -> None:
+def check_new_dataset_id(dataset_id: str, overwrite: bool) -> None:
+    """Before collecting: a valid id that is not taken locally (or, with ``overwrite``, delete the existing dataset).
+
+    :param dataset_id: the Minari id the collector will write
+    :param overwrite: replace an existing local dataset of that id instead of raising
+    """
     import minari
 
     validate_dataset_id(dataset_id)
@@ -115,6 +120,58 @@ def _check_new_dataset_id(dataset_id: str, overwrite: bool) -> None:
                 "pick another --dataset-id or pass overwrite=True (CLI: --overwrite)"
             )
         minari.delete_dataset(dataset_id)
+
+
+def set_random_goal(
+    core: Any, maze: MazeGraph, controller: Any, rng: np.random.Generator, obs: dict[str, np.ndarray]
+) -> dict[str, np.ndarray]:
+    """Give a maze env a new goal in a random free cell other than the agent's, and plan the controller's path to it.
+
+    :param core: the unwrapped maze env (its ``goal`` is set, with the env's own xy position noise)
+    :param maze: the maze graph
+    :param controller: a waypoint controller with ``set_goal(goal_xy, current_xy)``
+    :param rng: the goal-drawing generator
+    :param obs: the current observation dict
+    :return: ``obs`` with the new ``desired_goal``
+    """
+    here = maze.xy_to_cell(obs["achieved_goal"])
+    while True:
+        goal_cell = maze.free_cells[int(rng.integers(len(maze.free_cells)))]
+        if goal_cell != here:
+            break
+    core.goal = core.add_xy_position_noise(maze.cell_to_xy(goal_cell))
+    core.update_target_site_pos()
+    controller.set_goal(core.goal, obs["achieved_goal"])
+    return {**obs, "desired_goal": core.goal.copy()}
+
+
+def write_minari_dataset(dataset_id: str, buffers: list[Any], env: gym.Env, algorithm_name: str, description: str) -> Any:
+    """Write collected episodes as a local Minari dataset (hdf5) with sb3-mo2's metadata.
+
+    :param dataset_id: the Minari id
+    :param buffers: Minari ``EpisodeBuffer`` objects
+    :param env: the env the data were collected in (its spec is stored as env and eval env)
+    :param algorithm_name: the data-collecting policy
+    :param description: the dataset description
+    :return: the written ``minari.MinariDataset``
+    """
+    import minari
+
+    from sb3_mo2.version import __version__
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*(author_email|code_permalink).*")
+        return minari.create_dataset_from_buffers(
+            dataset_id=dataset_id,
+            buffer=buffers,
+            env=env,
+            eval_env=env.spec,
+            algorithm_name=algorithm_name,
+            author="sb3-mo2",
+            description=description,
+            requirements=[f"sb3-mo2=={__version__}", "gymnasium-robotics>=1.4"],
+            data_format="hdf5",
+        )
 
 
 def collect_pointmaze_dataset(
@@ -145,7 +202,6 @@ def collect_pointmaze_dataset(
     :param overwrite: replace an existing local dataset of the same id (otherwise that is an error)
     :return: the written ``minari.MinariDataset``
     """
-    import minari
 
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
@@ -153,7 +209,7 @@ def collect_pointmaze_dataset(
         raise ValueError(f"noise must be >= 0, got {noise}")
     if "PointMaze" not in env_id:
         raise ValueError(f"collect_pointmaze_dataset drives a point mass; {env_id!r} is not a PointMaze env")
-    _check_new_dataset_id(dataset_id, overwrite)
+    check_new_dataset_id(dataset_id, overwrite)
 
     env = make_maze_env(env_id, continuing_task=True, reset_target=False, max_episode_steps=max_episode_steps)
     core = env.unwrapped  # step the core env: the collector handles goals and time limits itself
@@ -164,22 +220,10 @@ def collect_pointmaze_dataset(
     controller.action_low, controller.action_high = float(act_low.min()), float(act_high.max())
 
     obs, _ = core.reset(seed=seed)
-    trip = _Trip.empty(max_episode_steps, obs["observation"].shape[0], core.action_space.shape[0])
+    trip = EpisodeArrays.empty(max_episode_steps, obs["observation"].shape[0], core.action_space.shape[0])
     buffers: list[Any] = []
-    n_cells = len(maze.free_cells)
 
-    def new_goal(current_obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        here = maze.xy_to_cell(current_obs["achieved_goal"])
-        while True:
-            goal_cell = maze.free_cells[int(rng.integers(n_cells))]
-            if goal_cell != here:
-                break
-        core.goal = core.add_xy_position_noise(maze.cell_to_xy(goal_cell))
-        core.update_target_site_pos()
-        controller.set_goal(core.goal, current_obs["achieved_goal"])
-        return {**current_obs, "desired_goal": core.goal.copy()}
-
-    obs = new_goal(obs)
+    obs = set_random_goal(core, maze, controller, rng, obs)
     trip.record_obs(0, obs)
     bar = tqdm(total=n_steps, desc=f"collect {dataset_id}", unit="step", disable=not progress_bar, mininterval=0.5)
     steps = 0
@@ -206,7 +250,7 @@ def collect_pointmaze_dataset(
                 trip.length = 0
                 if not arrived:
                     obs, _ = core.reset()
-                obs = new_goal(obs)
+                obs = set_random_goal(core, maze, controller, rng, obs)
                 trip.success[0] = False
                 trip.record_obs(0, obs)
         bar.update(steps - bar.n)
@@ -217,21 +261,9 @@ def collect_pointmaze_dataset(
         f"D4RL-style Maze2D-large data: goal-to-goal trips along BFS shortest paths, PD waypoint controller "
         f"(p=10, d=1), Gaussian action noise {noise}, {n_steps} steps, seed {seed}. Written by sb3-mo2."
     )
-    from sb3_mo2.version import __version__
-
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*(author_email|code_permalink).*")
-        dataset = minari.create_dataset_from_buffers(
-            dataset_id=dataset_id,
-            buffer=buffers,
-            env=env,
-            eval_env=env.spec,
-            algorithm_name="sb3_mo2.WaypointController (BFS shortest path, PD)",
-            author="sb3-mo2",
-            description=description,
-            requirements=[f"sb3-mo2=={__version__}", "gymnasium-robotics>=1.4"],
-            data_format="hdf5",
-        )
+    dataset = write_minari_dataset(
+        dataset_id, buffers, env, "sb3_mo2.WaypointController (BFS shortest path, PD)", description
+    )
     env.close()
     return dataset
 

@@ -238,13 +238,11 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         option = self._option_index(action)
         if self._state is None:
             raise gym.error.ResetNeeded("OptionEnv: call reset() before step()")
-        fused = getattr(self.options, "termination_prob_and_act", None)
         if self.record_transitions:
             run = self._run_recorded(option)
-        elif callable(fused):
-            run = self._run_fused(option, fused)
         else:
-            run = self._run_plain(option)
+            fused = getattr(self.options, "termination_prob_and_act", None)
+            run = self._run_fused(option, fused if callable(fused) else self._termination_prob_and_act)
         state, option_return, k, fired, terminated, truncated, info, recorded = run
 
         self._state = state
@@ -256,25 +254,16 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             info["primitive_transitions"] = recorded
         return state.copy(), option_return, bool(terminated), bool(truncated), info
 
-    # Three versions of the execution loop of the module docstring: the per-step work is a few microseconds, so
-    # each keeps its locals and skips what it does not need.
-    def _run_plain(self, option: int) -> _OptionRun:
-        act, termination_prob = self.options.act, self.options.termination_prob
-        to_state, env_step = self._to_state, self.env.step
-        rng, gamma, max_steps, deterministic = self.np_random, self.gamma, self.max_option_steps, self.deterministic_actions
-        state, option_return, discount, k, fired = self._state, 0.0, 1.0, 0, False
-        while True:
-            obs, reward, terminated, truncated, info = env_step(act(state, option, deterministic=deterministic))
-            option_return += discount * float(reward)
-            discount *= gamma
-            k += 1
-            state = to_state(obs)
-            if terminated or truncated or k >= max_steps:
-                break
-            if rng.random() < float(termination_prob(state, option)):
-                fired = True
-                break
-        return state, option_return, k, fired, terminated, truncated, info, None
+    # Two versions of the execution loop of the module docstring: the per-step work is a few microseconds, so each
+    # keeps its locals and skips what it does not need.
+    def _termination_prob_and_act(
+        self, state: np.ndarray, option: int, deterministic: bool = False, draw: float | None = None
+    ) -> tuple[float, np.ndarray | None]:
+        # The optional one-call method of the protocol, from the two required ones.
+        beta = float(self.options.termination_prob(state, option))
+        if draw is not None and draw < beta:
+            return beta, None
+        return beta, self.options.act(state, option, deterministic=deterministic)
 
     def _run_fused(self, option: int, termination_prob_and_act: Any) -> _OptionRun:
         to_state, env_step = self._to_state, self.env.step
