@@ -53,3 +53,23 @@ def test_ant_transfer_spawn_goal_and_terminal_reward():
 def test_transfer_layout_cannot_be_overridden():
     with pytest.raises(TypeError, match="fixed by the transfer task"):
         gym.make("sb3_mo2/PointMazeTransfer-v0", maze_map=[[1]])
+
+
+def test_transfer_tasks_are_solvable_within_their_time_limits():
+    # The project's own waypoint controllers reach G from R before the time limit (ant ~460 of 1000 steps, point ~515
+    # of 800): a transfer agent that never sees the reward is failing to explore, not facing an impossible task.
+    from sb3_mo2.ant.controller import AntWaypointController
+
+    for env_id in ("sb3_mo2/PointMazeTransfer-v0", "sb3_mo2/AntMazeTransfer-v0"):
+        env = gym.make(env_id)
+        maze = MazeGraph.from_env(env)
+        ant = "Ant" in env_id
+        controller = AntWaypointController(maze) if ant else WaypointController(maze, noise_std=0.0)
+        obs, _ = env.reset(seed=0)
+        controller.set_goal(obs["desired_goal"], obs["achieved_goal"])
+        total, terminated, truncated = 0.0, False, False
+        while not (terminated or truncated):
+            o = obs["observation"]
+            obs, reward, terminated, truncated, _ = env.step(controller.act(obs) if ant else controller.act(o[:2], o[2:4]))
+            total += float(reward)
+        assert terminated and not truncated and total == 1.0, env_id
