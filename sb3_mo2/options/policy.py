@@ -159,7 +159,7 @@ class OptionPolicy(nn.Module):
         self._observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.state_dim,), dtype=np.float32)
         self._rng = np.random.default_rng()
         self._np_cache: dict[str, Any] | None = None
-        self._np_cache_key: tuple[int, ...] | None = None
+        self._np_cache_key: list[int] | None = None
         self._cached_tensors: list[torch.Tensor] | None = None
 
     # ------------------------------------------------------------------------------------------ protocol
@@ -238,13 +238,12 @@ class OptionPolicy(nn.Module):
         """
         option = self._check_option(option)
         cache = self._numpy_weights()
-        x = self._check_state_np(state)
-        weight, bias = cache["termination"][0]
-        beta = self._termination_from_hidden(_elu_(np.dot(weight, x) + bias), option, cache)
+        weight, bias, split = cache["first_layers"][option]  # beta's and pi^L(., o)'s first layers, stacked
+        hidden = _elu_(np.dot(weight, self._check_state_np(state)) + bias)
+        beta = self._termination_from_hidden(hidden[:split], option, cache)
         if draw is not None and draw < beta:
             return beta, None
-        weight, bias = cache["low"][option][0]
-        return beta, self._action_from_hidden(_elu_(np.dot(weight, x) + bias), option, deterministic, rng, cache)
+        return beta, self._action_from_hidden(hidden[split:], option, deterministic, rng, cache)
 
     def _action_from_hidden(
         self, h: np.ndarray, option: int, deterministic: bool, rng: np.random.Generator | None, cache: dict[str, Any]
@@ -469,7 +468,7 @@ class OptionPolicy(nn.Module):
         tensors = self._cached_tensors
         if tensors is None:
             tensors = self._cached_tensors = [*self.parameters(), *self.buffers()]
-        key = tuple(t._version for t in tensors)
+        key = [t._version for t in tensors]
         if self._np_cache is not None and key == self._np_cache_key:
             return self._np_cache
 
@@ -505,6 +504,14 @@ class OptionPolicy(nn.Module):
         controller_torso = linears(self.controller.torso)
         components = layer(arr(self.controller.components.weight), arr(self.controller.components.bias))
         termination_out, termination = termination[-1], termination[:-1]
+        first_layers = [
+            (
+                np.concatenate([termination[0][0], chain[0][0]]),
+                np.concatenate([termination[0][1], chain[0][1]]),
+                termination[0][0].shape[0],
+            )
+            for chain in low_layers
+        ]
         cache = {
             "low": low_layers,
             "action_scale": arr(low.action_scale).astype(np.float32),
@@ -512,6 +519,7 @@ class OptionPolicy(nn.Module):
             "log_std_min": np.float32(low.log_std_min),
             "log_std_range": np.float32(low.log_std_max - low.log_std_min),
             "termination": termination,
+            "first_layers": first_layers,
             "termination_out": (termination_out[0], [float(b) for b in termination_out[1]]),
             "controller_torso": controller_torso,
             "controller_components": components,
