@@ -21,6 +21,8 @@ _LAZY_EXPORTS: dict[str, str] = {
     "MazeGraph": "sb3_mo2.data.maze",
     "WaypointController": "sb3_mo2.data.controllers",
     "collect_pointmaze_dataset": "sb3_mo2.data.collect",
+    "collect_antmaze_dataset": "sb3_mo2.ant.collect",
+    "goal_segments": "sb3_mo2.ant.collect",
     "SequenceDataset": "sb3_mo2.data.sequences",
     "SnippetBatch": "sb3_mo2.data.sequences",
     # options
@@ -33,6 +35,10 @@ _LAZY_EXPORTS: dict[str, str] = {
     "MO2": "sb3_mo2.offline.trainer",
     "HO2": "sb3_mo2.offline.trainer",
     "evaluate_options": "sb3_mo2.offline.metrics",
+    "list_pretrained": "sb3_mo2.options.pretrained",
+    # the ant walker and its waypoint controller
+    "AntWalker": "sb3_mo2.ant.walker",
+    "AntWaypointController": "sb3_mo2.ant.controller",
     # transfer
     "OptionEnv": "sb3_mo2.envs.option_env",
     "MPO": "sb3_mo2.mpo",
