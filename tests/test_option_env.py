@@ -434,3 +434,18 @@ def test_unknown_packaged_options_name():
 
     with pytest.raises(FileNotFoundError, match="pointmaze_mo2"):  # the message lists what exists
         OptionEnv(make_maze_env("sb3_mo2/PointMazeTransfer-v0"), "pretrained:no-such-options")
+
+
+def test_inconsistent_one_call_method_is_a_clear_error():
+    class Broken(_ProtocolOnly):
+        def termination_prob_and_act(self, state, option, deterministic=False, draw=None):
+            return 0.0, None  # never terminates, yet gives no action
+
+    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.options.policy import OptionPolicy
+
+    options = OptionPolicy(state_dim=4, action_dim=2, action_low=[-1, -1], action_high=[1, 1], net_arch=(8,))
+    env = OptionEnv(make_maze_env("sb3_mo2/PointMazeTransfer-v0"), Broken(options), max_option_steps=5)
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="returned no action"):
+        env.step(0)

@@ -278,10 +278,16 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             state = to_state(obs)
             if terminated or truncated or k >= max_steps:
                 break
-            _, primitive_action = termination_prob_and_act(state, option, deterministic=deterministic, draw=rng.random())
-            if primitive_action is None:  # the draw was below beta(state, option)
+            draw = rng.random()
+            beta, primitive_action = termination_prob_and_act(state, option, deterministic=deterministic, draw=draw)
+            if draw < beta:  # decided here from beta, whatever the options' own shortcut did
                 fired = True
                 break
+            if primitive_action is None:
+                raise RuntimeError(
+                    f"OptionEnv: {type(self.options).__name__}.termination_prob_and_act returned no action although the "
+                    f"termination did not fire (draw {draw} >= beta {beta})"
+                )
         return state, option_return, k, fired, terminated, truncated, info, None
 
     def _run_recorded(self, option: int) -> _OptionRun:
