@@ -226,7 +226,8 @@ class OptionPolicy(nn.Module):
         """``beta = termination_prob(state, option)`` and, unless the termination fires, ``act(state, option, ...)``.
 
         The optional one-call method of ``OptionEnv``'s protocol, for the state an option reaches at every step: one
-        check of the arguments and of the weight cache instead of two. The termination fires when ``draw < beta``;
+        check of the arguments and of the weight cache instead of two, and beta's and pi^L's first layers as one
+        matrix product. The termination fires when ``draw < beta``;
         then no action is computed (and no noise drawn, so the generator's stream is that of the two separate calls).
 
         :param state: option state ``[D]``
