@@ -16,14 +16,23 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     p.add_argument("env", help="which collector: pointmaze-large (or antmaze-large-diverse, with the ant walker)")
     p.add_argument("--steps", type=int, default=1_000_000, help="environment steps to collect (D4RL Maze2D: 4000000)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
-    p.add_argument("--dataset-id", default=None, help=f"Minari dataset id (pointmaze default: {DEFAULT_POINTMAZE_DATASET_ID})")
+    p.add_argument(
+        "--dataset-id",
+        default=None,
+        help=f"Minari dataset id (defaults: {DEFAULT_POINTMAZE_DATASET_ID}, sb3_mo2/antmaze-large-diverse-v0)",
+    )
     p.add_argument(
         "--noise",
         type=float,
         default=None,
         help="std of the Gaussian action noise (default: pointmaze 0.5 as D4RL, antmaze 0.1)",
     )
-    p.add_argument("--max-episode-steps", type=int, default=1000, help="truncate a goal-to-goal trip after this many steps")
+    p.add_argument(
+        "--max-episode-steps",
+        type=int,
+        default=1000,
+        help="pointmaze: truncate a goal-to-goal trip after this many steps; antmaze: the episode length (D4RL: 1000)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing local dataset with the same id")
     p.add_argument("--plot", default=None, help="also save a picture of the dataset over the maze to this PNG path")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
