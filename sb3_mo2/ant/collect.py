@@ -137,7 +137,6 @@ def collect_antmaze_dataset(
         noise), see :class:`AntWaypointController`
     :return: the written ``minari.MinariDataset``
     """
-
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
     if not np.isfinite(noise) or noise < 0:

@@ -202,7 +202,6 @@ def collect_pointmaze_dataset(
     :param overwrite: replace an existing local dataset of the same id (otherwise that is an error)
     :return: the written ``minari.MinariDataset``
     """
-
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
     if noise < 0:
