@@ -213,6 +213,9 @@ def test_exported_walker_matches_sb3_actor(tiny_run: dict, tmp_path: Path) -> No
     expected, _ = model.predict(obs, deterministic=True)
     assert np.allclose(walker.act_from_observation(obs), expected, atol=1e-6)
     assert np.allclose(walker.act_from_observation(obs[0]), expected[0], atol=1e-6)
+    assert np.allclose(walker.act_from_observation(obs, action_scale=0.5), 0.5 * expected, atol=1e-6)  # bounds [-1, 1]
+    with pytest.raises(ValueError, match="action_scale"):
+        walker.act_from_observation(obs, action_scale=1.5)
     # from raw ant proprioception and a world direction
     env = AntDirectionEnv()
     walker_obs, _ = env.reset(seed=0)

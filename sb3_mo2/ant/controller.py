@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_mo2.ant.walker import AntWalker
+from sb3_mo2.ant.walker import AntWalker, check_action_scale
 from sb3_mo2.data.maze import Cell, MazeGraph
 
 #: Default shrink of the walker's actions (see the module docstring for the measurement behind it).
@@ -57,15 +57,13 @@ class AntWaypointController:
     ) -> None:
         if switch_radius <= 0:
             raise ValueError(f"switch_radius must be positive, got {switch_radius}")
-        if not 0.0 < action_scale <= 1.0:
-            raise ValueError(f"action_scale must be in (0, 1], got {action_scale}")
         if noise_std < 0:
             raise ValueError(f"noise_std must be >= 0, got {noise_std}")
         self.maze = maze
         self._walker = walker
         self.switch_radius = float(switch_radius)
         self.noise_std = float(noise_std)
-        self.action_scale = float(action_scale)
+        self.action_scale = check_action_scale(action_scale)
         self.deterministic = bool(deterministic)
         self.rng = np.random.default_rng(seed)
         self.goal_xy = np.zeros(2)
@@ -149,10 +147,10 @@ class AntWaypointController:
         """
         xy = np.asarray(obs["achieved_goal"], dtype=np.float64)
         walker = self.walker
-        action = walker.act(obs["observation"], self.direction(xy), deterministic=self.deterministic, rng=self.rng)
-        if self.action_scale != 1.0:
-            mid = 0.5 * (walker.action_low + walker.action_high)
-            action = mid + self.action_scale * (action - mid)
+        direction = self.direction(xy)
+        action = walker.act(
+            obs["observation"], direction, deterministic=self.deterministic, rng=self.rng, action_scale=self.action_scale
+        )
         if self.noise_std > 0:
             action = action + self.rng.normal(0.0, self.noise_std, size=action.shape)
         return np.clip(action, self.walker.action_low, self.walker.action_high)

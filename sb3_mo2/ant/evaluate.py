@@ -11,7 +11,7 @@ from tqdm import tqdm
 
 from sb3_mo2.ant.controller import DEFAULT_ACTION_SCALE, AntWaypointController
 from sb3_mo2.ant.frames import up_z_from_quat
-from sb3_mo2.ant.walker import AntWalker
+from sb3_mo2.ant.walker import AntWalker, check_action_scale
 from sb3_mo2.ant.walker_env import AntDirectionEnv
 
 
@@ -82,9 +82,7 @@ def evaluate_walker(
     :param action_scale: shrink the actions towards the middle of the action range, as the waypoint controller's gait
         scale does (1.0: the walker's own actions)
     """
-    if not 0.0 < action_scale <= 1.0:
-        raise ValueError(f"action_scale must be in (0, 1], got {action_scale}")
-    mid = 0.5 * (walker.action_low + walker.action_high)
+    check_action_scale(action_scale)
     train_check = AntDirectionEnv()  # only for its has_fallen() thresholds
     env = AntDirectionEnv(
         direction_resample_steps=direction_resample_steps,
@@ -98,7 +96,7 @@ def evaluate_walker(
         obs, _ = env.reset(seed=seed + ep)
         ever_unhealthy = False
         for t in range(max_episode_steps):
-            obs, _, terminated, truncated, info = env.step(mid + action_scale * (walker.act_from_observation(obs) - mid))
+            obs, _, terminated, truncated, info = env.step(walker.act_from_observation(obs, action_scale=action_scale))
             d = info["direction"]
             v = info["xy_velocity"]
             along.append(info["velocity_along_direction"])

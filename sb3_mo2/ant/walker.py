@@ -52,6 +52,13 @@ def default_weights_path() -> Path:
     return max(found)[1]
 
 
+def check_action_scale(action_scale: float) -> float:
+    """Validate a gait scale (see :meth:`AntWalker.act_from_observation`): a float in (0, 1]."""
+    if not 0.0 < action_scale <= 1.0:
+        raise ValueError(f"action_scale must be in (0, 1], got {action_scale}")
+    return float(action_scale)
+
+
 class _Actor(nn.Module):
     """SB3's SAC actor layout: ``latent_pi`` MLP, then ``mu`` and ``log_std`` heads; actions are ``tanh(mu)``."""
 
@@ -120,15 +127,22 @@ class AntWalker:
         return heading_frame_observation(proprio, direction)
 
     def act_from_observation(
-        self, walker_obs: np.ndarray, deterministic: bool = True, rng: np.random.Generator | None = None
+        self,
+        walker_obs: np.ndarray,
+        deterministic: bool = True,
+        rng: np.random.Generator | None = None,
+        action_scale: float = 1.0,
     ) -> np.ndarray:
         """Action(s) for walker observations [..., 29] (see :meth:`observation`).
 
         :param walker_obs: heading-frame observations
         :param deterministic: tanh of the Gaussian mean (SB3's deterministic action); else a squashed Gaussian sample
         :param rng: generator for the stochastic sample
+        :param action_scale: gait scale in (0, 1]: the actions are shrunk to ``mid + action_scale * (a - mid)`` of the
+            action range (1.0: the trained policy's own actions; see :class:`~sb3_mo2.ant.controller.AntWaypointController`)
         :return: float64 actions [..., action_dim] within the action bounds
         """
+        check_action_scale(action_scale)
         obs = np.asarray(walker_obs, dtype=np.float32)
         if obs.shape[-1] != WALKER_OBS_DIM:
             raise ValueError(f"walker observations need {WALKER_OBS_DIM} dims in the last axis, got {obs.shape}")
@@ -144,7 +158,11 @@ class AntWalker:
             pre = pre + np.exp(log_std.astype(np.float64)) * rng.standard_normal(pre.shape)
         squashed = np.tanh(pre)
         # SB3 rescales the tanh output from [-1, 1] to the action space bounds
-        return self.action_low + 0.5 * (squashed + 1.0) * (self.action_high - self.action_low)
+        action = self.action_low + 0.5 * (squashed + 1.0) * (self.action_high - self.action_low)
+        if action_scale != 1.0:
+            mid = 0.5 * (self.action_low + self.action_high)
+            action = mid + action_scale * (action - mid)
+        return action
 
     def _forward_np(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         h = obs
@@ -160,6 +178,7 @@ class AntWalker:
         direction: np.ndarray,
         deterministic: bool = True,
         rng: np.random.Generator | None = None,
+        action_scale: float = 1.0,
     ) -> np.ndarray:
         """Action(s) that walk along ``direction``.
 
@@ -167,15 +186,17 @@ class AntWalker:
         :param direction: walking direction in world xy (any non-zero length), [2] or [N, 2]
         :param deterministic: see :meth:`act_from_observation`
         :param rng: generator for the stochastic sample
+        :param action_scale: gait scale, see :meth:`act_from_observation`
         :return: actions [8] or [N, 8]
         """
         proprio = np.asarray(proprio)
         if proprio.shape[-1] != PROPRIO_DIM:
             raise ValueError(f"proprio must be the ant's {PROPRIO_DIM}-dim obs['observation'], got shape {proprio.shape}")
-        return self.act_from_observation(self.observation(proprio, direction), deterministic=deterministic, rng=rng)
+        walker_obs = self.observation(proprio, direction)
+        return self.act_from_observation(walker_obs, deterministic=deterministic, rng=rng, action_scale=action_scale)
 
     def __repr__(self) -> str:
         return f"AntWalker(num_timesteps={self.num_timesteps}, final={self.final})"
 
 
-__all__ = ["WEIGHTS_DIR", "AntWalker", "default_weights_path"]
+__all__ = ["WEIGHTS_DIR", "AntWalker", "check_action_scale", "default_weights_path"]
