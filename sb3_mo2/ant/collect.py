@@ -31,7 +31,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sb3_mo2.ant.controller import DEFAULT_ACTION_SCALE, AntWaypointController
-from sb3_mo2.ant.frames import up_z_from_quat
+from sb3_mo2.ant.frames import is_flipped
 from sb3_mo2.ant.walker import AntWalker
 from sb3_mo2.data.collect import EpisodeArrays, check_new_dataset_id, set_random_goal, write_minari_dataset
 from sb3_mo2.data.maze import MazeGraph
@@ -42,7 +42,6 @@ ANTMAZE_ENV_ID = "AntMaze_Large_Diverse_GR-v5"
 DEFAULT_ANT_NOISE = 0.1
 SUCCESS_RADIUS = 0.45  # gymnasium-robotics' maze success distance (m)
 
-_QUAT = slice(1, 5)  # torso orientation in obs["observation"]
 
 
 @dataclass(frozen=True)
@@ -186,7 +185,7 @@ def collect_antmaze_dataset(
             steps += 1
             if steps % 1000 == 0:
                 bar.update(1000)
-            flipped = bool(up_z_from_quat(obs["observation"][_QUAT]) < 0.0)
+            flipped = is_flipped(obs["observation"])
             if flipped or episode.length >= max_episode_steps or steps >= n_steps:
                 goals_reached += int(success)
                 flips += int(flipped)

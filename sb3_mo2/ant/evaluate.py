@@ -10,7 +10,7 @@ import numpy as np
 from tqdm import tqdm
 
 from sb3_mo2.ant.controller import DEFAULT_ACTION_SCALE, AntWaypointController
-from sb3_mo2.ant.frames import up_z_from_quat
+from sb3_mo2.ant.frames import is_flipped
 from sb3_mo2.ant.walker import AntWalker, check_action_scale
 from sb3_mo2.ant.walker_env import AntDirectionEnv
 
@@ -169,7 +169,7 @@ def evaluate_controller(
         for steps in range(1, max_episode_steps + 1):  # noqa: B007 (the count is used after the loop)
             obs, _, terminated, truncated, info = env.step(controller.act(obs))
             xy.append(obs["achieved_goal"].copy())
-            fell = fell or bool(up_z_from_quat(obs["observation"][1:5]) < 0.0)
+            fell = fell or is_flipped(obs["observation"])
             if info.get("success", False):
                 success = True
             if terminated or truncated:

@@ -48,6 +48,14 @@ def up_z_from_quat(quat: np.ndarray) -> np.ndarray:
     return 1.0 - 2.0 * (x * x + y * y)
 
 
+def is_flipped(proprio: np.ndarray) -> bool:
+    """Whether the ant lies tilted past the horizontal (torso up axis pointing down), from its 27-dim proprioception.
+
+    :param proprio: AntMaze ``obs["observation"]`` (torso orientation quaternion at indices 1-4)
+    """
+    return bool(up_z_from_quat(np.asarray(proprio)[_QUAT]) < 0.0)
+
+
 def rotate_xy(vec: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotate the first two components of ``vec`` by ``angle`` (counter-clockwise) about the z axis.
 
