@@ -30,6 +30,8 @@ _LAZY_EXPORTS: dict[str, str] = {
     "PosteriorOutput": "sb3_mo2.options.inference",
     "OptionPolicy": "sb3_mo2.options.policy",
     "TransitionModel": "sb3_mo2.options.transition_model",
+    "CorridorOptions": "sb3_mo2.options.corridor",
+    "with_availability": "sb3_mo2.options.availability",
     # offline training
     "OfflineOptionTrainer": "sb3_mo2.offline.trainer",
     "MO2": "sb3_mo2.offline.trainer",

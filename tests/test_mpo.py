@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -210,7 +211,9 @@ def test_seeded_runs_are_identical():
 
 
 def _slice_samples(data: Any, rows: slice) -> Any:
-    return type(data)(*({k: v[rows] for k, v in x.items()} if isinstance(x, dict) else x[rows] for x in data))
+    return type(data)(
+        *({k: v[rows] for k, v in x.items()} if isinstance(x, dict) else None if x is None else x[rows] for x in data)
+    )
 
 
 @pytest.mark.parametrize("make_env", [lambda: "CartPole-v1", DictEnv])
@@ -367,6 +370,7 @@ def test_zoo_config_entries_build_models(tmp_path):
         if isinstance(entry.get("learning_rate"), str):
             initial = float(entry["learning_rate"].split("_")[1])
             entry["learning_rate"] = lambda progress, initial=initial: progress * initial
+        env_kwargs = entry.pop("env_kwargs", {})
         if "env_wrapper" in entry:
             (wrapper_spec,) = entry["env_wrapper"]
             (wrapper_kwargs,) = wrapper_spec.values()
@@ -375,11 +379,13 @@ def test_zoo_config_entries_build_models(tmp_path):
                 from sb3_mo2.options.pretrained import resolve_options_path
 
                 assert resolve_options_path(named).is_file()
-            wrapper_kwargs["options"] = _tiny_options_file(tmp_path, "ant" if "Ant" in env_id else "point")
+            if not named.startswith("scripted:"):  # scripted options are cheap; trained ones are replaced by tiny ones
+                wrapper_kwargs["options"] = _tiny_options_file(tmp_path, "ant" if "Ant" in env_id else "point")
             wrapper = get_wrapper_class(entry)
             del entry["env_wrapper"]
-            env = wrapper(make_maze_env(env_id))
+            env = wrapper(make_maze_env(env_id, **env_kwargs))
             assert isinstance(env, OptionEnv)
+            assert env.gamma == entry["gamma"]
         else:
             env = gym.make(env_id)
         entry["buffer_size"] = 1000
@@ -404,3 +410,118 @@ def test_zoo_launcher_trains_and_enjoys_mpo(tmp_path, capsys):
     assert MPO.load(model_path).num_timesteps >= 300  # whole train_freq rollouts of 256 steps
     zoo.main(["enjoy", "--env", "CartPole-v1", "-f", logs, "--no-render", "-n", "50", "--deterministic"])
     assert "Loading" in capsys.readouterr().out
+
+
+class MaskedLineOptions(LineOptions):
+    """LineOptions with initiation sets: walking left is unavailable at x < -0.5; records every execution start."""
+
+    def __init__(self) -> None:
+        self.starts: list[tuple[float, int]] = []
+
+    def available(self, state):
+        return np.array([float(state[0]) >= -0.5, True])
+
+    def start(self, state, option):
+        self.starts.append((float(state[0]), int(option)))
+
+
+def masked_option_env(gamma: float = GAMMA) -> OptionEnv:
+    return OptionEnv(LineEnv(), MaskedLineOptions(), gamma=gamma, max_option_steps=6)
+
+
+@pytest.mark.parametrize("value_learning", ["smdp", "mdp"])
+def test_unavailable_options_are_never_executed_and_masks_are_stored(value_learning):
+    env = masked_option_env()
+    model = tiny_mpo(env, gamma=GAMMA, value_learning=value_learning, buffer_size=100_000)
+    assert model.use_action_masks
+    model.learn(300)  # 30 warm-up decisions, then the policy acts
+    starts = env.options.starts
+    assert len(starts) == 300 and any(x < -0.5 for x, _ in starts)
+    assert all(option == 1 for x, option in starts if x < -0.5)
+    buffer = model.replay_buffer
+    rows = buffer.pos if not buffer.full else buffer.buffer_size
+    obs, next_obs = buffer.observations[:rows, 0, 0], buffer.next_observations[:rows, 0, 0]
+    np.testing.assert_array_equal(buffer.action_masks[:rows, 0, 0], obs >= -0.5)
+    np.testing.assert_array_equal(buffer.next_action_masks[:rows, 0, 0], next_obs >= -0.5)
+    np.testing.assert_array_equal(buffer.action_masks[:rows, 0, 1], True)
+    sample = buffer.sample(32)
+    assert sample.action_masks.dtype == th.bool and sample.action_masks.shape == (32, 2)
+
+
+def test_predict_masks_from_the_options_by_default_and_after_load(tmp_path):
+    model = tiny_mpo(masked_option_env(), gamma=GAMMA)
+    with th.no_grad():  # make the policy prefer option 0 everywhere
+        last = model.policy.actor.logits_net[-1]
+        last.weight.zero_()
+        last.bias.copy_(th.tensor([5.0, -5.0]))
+    left = np.array([[-1.0]], dtype=np.float32)
+    right = np.array([[1.0]], dtype=np.float32)
+    assert model.predict(left, deterministic=True)[0].tolist() == [1]  # option 0 unavailable at x = -1
+    assert model.predict(right, deterministic=True)[0].tolist() == [0]
+    assert set(model.predict(np.repeat(left, 50, 0), deterministic=False)[0].tolist()) == {1}
+    # explicit masks win; without masks (use_action_masks=False) the raw policy acts
+    assert model.predict(right, deterministic=True, action_masks=np.array([[False, True]]))[0].tolist() == [1]
+    model.save(tmp_path / "masked")
+    loaded = MPO.load(tmp_path / "masked", env=masked_option_env())
+    assert loaded.use_action_masks
+    assert loaded.predict(left, deterministic=True)[0].tolist() == [1]
+    with pytest.raises(ValueError, match="at least one available action"):
+        model.predict(right, action_masks=np.array([[False, False]]))
+    without_env = MPO.load(tmp_path / "masked")
+    with pytest.warns(UserWarning, match="no OptionEnv with available"):
+        assert without_env.predict(left, deterministic=True)[0].tolist() == [0]  # unmasked: the raw policy's choice
+    assert without_env.predict(left, deterministic=True, action_masks=np.array([[False, True]]))[0].tolist() == [1]
+
+
+def test_masks_are_off_without_availability_and_required_when_asked_for():
+    model = tiny_mpo("CartPole-v1")
+    assert not model.use_action_masks and model.replay_buffer.action_masks is None
+    model = tiny_mpo(option_env(), gamma=GAMMA)  # options without available(state)
+    assert not model.use_action_masks
+    with pytest.raises(ValueError, match="use_action_masks=True needs an env that reports masks"):
+        tiny_mpo("CartPole-v1", use_action_masks=True)
+
+
+class InstantOptions(LineOptions):
+    """Every execution ends after one primitive step (beta = 1 everywhere)."""
+
+    def termination_prob(self, state, option):
+        return 1.0
+
+
+def test_warns_once_when_most_option_executions_do_nothing():
+    env = OptionEnv(LineEnv(), InstantOptions(), gamma=GAMMA, max_option_steps=6)
+    model = tiny_mpo(env, gamma=GAMMA, learning_starts=1000)
+    with pytest.warns(
+        UserWarning, match=r"100% of the 200 option executions so far lasted fewer than 2 primitive steps"
+    ) as record:
+        model.learn(450)
+    assert sum("option executions" in str(w.message) for w in record) == 1
+    model = tiny_mpo(option_env(), gamma=GAMMA, learning_starts=1000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        model.learn(250)  # LineOptions run 1-6 steps: mostly not short, no warning
+
+
+@pytest.mark.parametrize(("ratio", "schedule"), [(50, (50, 1)), (5000, (5000, 1)), (1, (1, 1)), (0.25, (1, 4))])
+def test_data_grad_ratio_sets_the_training_schedule(ratio, schedule):
+    assert MPO.ratio_to_schedule(ratio) == schedule
+    model = tiny_mpo("CartPole-v1", data_grad_ratio=ratio)
+    assert (model.train_freq.frequency, model.gradient_steps) == schedule
+    assert model.data_grad_ratio == ratio
+    with pytest.raises(ValueError, match="data_grad_ratio must be a finite number > 0"):
+        tiny_mpo("CartPole-v1", data_grad_ratio=0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"batch_size": 0}, "batch_size must be an int >= 1, got 0"),
+        ({"batch_size": 2.5}, "batch_size must be an int >= 1, got 2.5"),
+        ({"buffer_size": 0}, "buffer_size must be an int >= 1, got 0"),
+        ({"learning_starts": -1}, "learning_starts must be an int >= 0, got -1"),
+    ],
+)
+def test_bad_sizes_are_clear_errors(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        tiny_mpo("CartPole-v1", **kwargs)

@@ -169,3 +169,92 @@ def test_intra_option_target():
         intra_option_target(rewards, dones, discounts, next_q, next_logits, actions, None),
         rewards + (1 - dones) * discounts * value,
     )
+
+
+def _random_masks(batch_size: int, n_actions: int, seed: int) -> th.Tensor:
+    gen = th.Generator().manual_seed(seed)
+    masks = th.rand(batch_size, n_actions, generator=gen) < 0.6
+    masks[th.arange(batch_size), th.randint(n_actions, (batch_size,), generator=gen)] = True  # >= 1 available per row
+    return masks
+
+
+def test_masked_update_equals_the_update_over_the_available_actions_alone(batch):
+    """Row by row, masking is the same as deleting the unavailable actions (an independent reference)."""
+    masks = _random_masks(B, A, seed=3)
+    eta, alpha = th.tensor(0.6, dtype=th.float64), th.tensor(0.4, dtype=th.float64)
+    online = batch["online_logits"].clone().requires_grad_(True)
+    masked = categorical_mpo_update(online, batch["target_logits"], batch["q"], eta, alpha, 0.1, 0.02, action_masks=masks)
+    (grad,) = th.autograd.grad(masked.policy_surrogate, online)
+    assert th.isfinite(grad).all() and (grad[~masks] == 0).all()
+
+    kl_q, kl, entropy_q, entropy_pi = [], [], [], []
+    for row in range(B):
+        keep = masks[row]
+        online_row = batch["online_logits"][row : row + 1, keep].clone().requires_grad_(True)
+        ref = categorical_mpo_loss(
+            online_row, batch["target_logits"][row : row + 1, keep], batch["q"][row : row + 1, keep], eta, alpha, 0.1, 0.02
+        )
+        (ref_grad,) = th.autograd.grad(ref.loss_policy + ref.loss_kl, online_row)
+        th.testing.assert_close(grad[row, keep] * B, ref_grad[0])  # the batch mean divides by B
+        kl_q.append(ref.kl_q)
+        kl.append(ref.kl)
+        entropy_q.append(ref.entropy_q)
+        entropy_pi.append(ref.entropy_pi)
+    th.testing.assert_close(masked.kl_q, th.stack(kl_q).mean())
+    th.testing.assert_close(masked.kl, th.stack(kl).mean())
+    th.testing.assert_close(masked.grad_temperature, 0.1 - th.stack(kl_q).mean())
+    assert masked.diagnostics is not None
+    th.testing.assert_close(masked.diagnostics["entropy_q"], th.stack(entropy_q).mean())
+    th.testing.assert_close(masked.diagnostics["entropy_pi"], th.stack(entropy_pi).mean())
+
+
+def test_masked_reference_loss_and_fast_update_agree(batch):
+    masks = _random_masks(B, A, seed=4)
+    raw_eta = th.tensor(inverse_dual_value(0.8), dtype=th.float64, requires_grad=True)
+    raw_alpha = th.tensor(inverse_dual_value(0.3), dtype=th.float64, requires_grad=True)
+    online = batch["online_logits"].clone().requires_grad_(True)
+    ref = categorical_mpo_loss(
+        online, batch["target_logits"], batch["q"], dual_value(raw_eta), dual_value(raw_alpha), 0.1, 0.02, action_masks=masks
+    )
+    ref_grads = th.autograd.grad(ref.total, (online, raw_eta, raw_alpha))
+    assert all(th.isfinite(g).all() for g in ref_grads)
+    online_fast = batch["online_logits"].clone().requires_grad_(True)
+    with th.no_grad():
+        eta, alpha = dual_value(raw_eta), dual_value(raw_alpha)
+    fast = categorical_mpo_update(online_fast, batch["target_logits"], batch["q"], eta, alpha, 0.1, 0.02, action_masks=masks)
+    (logit_grad,) = th.autograd.grad(fast.policy_surrogate, online_fast)
+    th.testing.assert_close(logit_grad, ref_grads[0])
+    th.testing.assert_close(fast.grad_temperature * th.sigmoid(raw_eta.detach()), ref_grads[1])
+    th.testing.assert_close(fast.grad_alpha * th.sigmoid(raw_alpha.detach()), ref_grads[2])
+    assert (ref.log_q[~masks] == float("-inf")).all()  # q puts exactly zero mass on unavailable actions
+
+
+def test_all_true_masks_change_nothing(batch):
+    masks = th.ones(B, A, dtype=th.bool)
+    eta, alpha = th.tensor(0.6, dtype=th.float64), th.tensor(0.4, dtype=th.float64)
+    grads = []
+    for action_masks in (None, masks):
+        online = batch["online_logits"].clone().requires_grad_(True)
+        update = categorical_mpo_update(
+            online, batch["target_logits"], batch["q"], eta, alpha, 0.1, 0.02, action_masks=action_masks
+        )
+        grads.append((th.autograd.grad(update.policy_surrogate, online)[0], update.kl, update.kl_q))
+    for unmasked, masked in zip(*grads):
+        th.testing.assert_close(masked, unmasked, rtol=0, atol=0)
+
+
+def test_masked_bootstrap_value_is_the_value_over_the_available_actions():
+    gen = th.Generator().manual_seed(2)
+    rewards, next_q = th.randn(8, 1, generator=gen), th.randn(8, 4, generator=gen) * 10
+    next_logits = th.randn(8, 4, generator=gen)
+    actions = th.randint(4, (8, 1), generator=gen)
+    dones, discounts, betas = th.zeros(8, 1), th.full((8, 1), 0.9), th.full((8, 1), 0.25)
+    masks = _random_masks(8, 4, seed=5)
+    expected = []
+    for row in range(8):
+        keep = masks[row]
+        value = (F.softmax(next_logits[row, keep], -1) * next_q[row, keep]).sum()
+        continuing = next_q[row, actions[row, 0]]
+        expected.append(rewards[row, 0] + 0.9 * (0.75 * continuing + 0.25 * value))
+    got = intra_option_target(rewards, dones, discounts, next_q, next_logits, actions, betas, next_action_masks=masks)
+    th.testing.assert_close(got[:, 0], th.stack(expected))

@@ -449,3 +449,103 @@ def test_inconsistent_one_call_method_is_a_clear_error():
     env.reset(seed=0)
     with pytest.raises(RuntimeError, match="returned no action"):
         env.step(0)
+
+
+class HookedOptions(ScriptedOptions):
+    """ScriptedOptions with a start hook (records every call) and availability (option 0 only at even states)."""
+
+    def __init__(self, betas) -> None:
+        super().__init__(betas)
+        self.events: list[tuple[str, float, int]] = []
+
+    def start(self, state, option):
+        self.events.append(("start", float(state[0]), option))
+
+    def act(self, state, option, deterministic=False):
+        self.events.append(("act", float(state[0]), option))
+        return super().act(state, option, deterministic)
+
+    def available(self, state):
+        return np.array([int(state[0]) % 2 == 0, True, True])
+
+
+@pytest.mark.parametrize("record", [False, True])
+def test_start_hook_runs_once_per_execution_before_its_first_action(record):
+    options = HookedOptions({0: 0.0, 1: 1.0, 2: 0.5})
+    env = OptionEnv(CounterEnv(), options, gamma=GAMMA, max_option_steps=3, record_transitions=record)
+    env.reset(seed=0)
+    for option in (1, 0, 2, 2):
+        state_before = float(env.unwrapped.t)
+        n_before = len(options.events)
+        _, _, _, _, info = env.step(option)
+        events = options.events[n_before:]
+        assert events[0] == ("start", state_before, option)  # once, at the state where the execution starts
+        assert [e[0] for e in events[1:]] == ["act"] * info["option_duration"]
+        assert all(e[2] == option for e in events)
+
+
+@pytest.mark.parametrize("record", [False, True])
+def test_availability_is_reported_in_info_and_by_action_masks(record):
+    env = OptionEnv(CounterEnv(), HookedOptions({0: 0.0, 1: 1.0, 2: 1.0}), gamma=GAMMA, record_transitions=record)
+    assert env.has_availability
+    _, info = env.reset(seed=0)
+    np.testing.assert_array_equal(info["action_mask"], [True, True, True])  # state 0 is even
+    np.testing.assert_array_equal(env.action_masks(), info["action_mask"])
+    _, _, _, _, info = env.step(1)  # one step to state 1
+    np.testing.assert_array_equal(info["action_mask"], [False, True, True])
+    np.testing.assert_array_equal(env.action_masks(), [False, True, True])
+    if record:
+        masks = info["primitive_transitions"]["action_masks"]
+        np.testing.assert_array_equal(masks, [[True, True, True], [False, True, True]])  # at s_t and at s_{t+1}
+
+
+def test_without_availability_every_option_is_available():
+    env = make_env()
+    assert not env.has_availability and env.availability_fn is None
+    _, info = env.reset(seed=0)
+    assert "action_mask" not in info
+    np.testing.assert_array_equal(env.action_masks(), [True, True, True])
+    _, _, _, _, info = env.step(1)
+    assert "action_mask" not in info
+
+
+def test_bad_availability_is_a_clear_error():
+    class NoneAvailable(ScriptedOptions):
+        def available(self, state):
+            return np.zeros(3, dtype=bool)
+
+    class WrongShape(ScriptedOptions):
+        def available(self, state):
+            return np.ones(2, dtype=bool)
+
+    env = OptionEnv(CounterEnv(), NoneAvailable({0: 0.0, 1: 1.0, 2: 1.0}))
+    with pytest.raises(ValueError, match="no option is available at state"):
+        env.reset(seed=0)
+    env = OptionEnv(CounterEnv(), WrongShape({0: 0.0, 1: 1.0, 2: 1.0}))
+    with pytest.raises(ValueError, match=r"must return 3 booleans, got shape \(2,\)"):
+        env.reset(seed=0)
+    with pytest.raises(gym.error.ResetNeeded):
+        OptionEnv(CounterEnv(), HookedOptions({0: 0.0, 1: 1.0, 2: 1.0})).action_masks()
+
+
+def test_controller_availability_rule_for_learnt_options():
+    from sb3_mo2.options.availability import WithAvailability
+
+    env = OptionEnv(gym.make("sb3_mo2/PointMazeTransfer-v0"), "pretrained:pointmaze_mo2", availability="controller:0.2")
+    assert isinstance(env.options, WithAvailability) and env.has_availability
+    state, info = env.reset(seed=0)
+    probs = env.options.controller_probs(state)
+    expected = probs >= 0.2
+    expected[np.argmax(probs)] = True
+    np.testing.assert_array_equal(info["action_mask"], expected)
+    # everything else is the wrapped options': executions are those of the plain options with the same seed
+    plain = OptionEnv(gym.make("sb3_mo2/PointMazeTransfer-v0"), "pretrained:pointmaze_mo2")
+    plain.reset(seed=0)
+    for option in (0, 1, 2, 3):
+        a, b = env.step(option), plain.step(option)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[4]["option_duration"] == b[4]["option_duration"]
+    with pytest.raises(ValueError, match="unknown availability rule 'support'"):
+        OptionEnv(gym.make("sb3_mo2/PointMazeTransfer-v0"), "pretrained:pointmaze_mo2", availability="support")
+    with pytest.raises(TypeError, match="needs options with controller_probs"):
+        OptionEnv(CounterEnv(), ScriptedOptions({0: 0.0}), availability="controller")

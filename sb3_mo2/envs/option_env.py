@@ -11,6 +11,11 @@ and returns ``(s, G, terminated, truncated, info)`` with ``info["option_duration
 ``info["discount"] = gamma^k``, which is what a semi-MDP TD(0) target ``G + gamma^k V(s')`` needs.
 With ``record_transitions=True`` it also returns the per-timestep transitions of the execution and the
 termination probabilities beta(s_{t+1}, o) along the way, which MDP (intra-option) value learning needs.
+
+Two optional methods of the options protocol extend this (see :class:`OptionSet`): ``start(state, option)`` is
+called at the start of every execution (options whose behaviour depends on where the execution began), and
+``available(state) -> bool[num_options]`` (initiation sets) is reported as ``info["action_mask"]`` and by
+``action_masks()``, the method sb3-contrib's ``MaskablePPO`` and ``MPO`` read.
 """
 
 from __future__ import annotations
@@ -42,6 +47,16 @@ class OptionSet(Protocol):
     ``termination_prob(state, option)``, and ``None`` if ``u < beta`` (the termination fires), else
     ``act(state, option, deterministic)``. ``OptionEnv`` then makes one call per state reached instead of two, with
     the same termination draws and the same actions.
+
+    Two more optional methods (extensions of the DESIGN contract, used only when present):
+
+    - ``start(state, option) -> None``: called once at the start of every execution of ``option``, at the state
+      where it starts, before the first ``act``. Options that need memory of where their execution began (e.g. the
+      scripted corridor options' target cell) keep it here instead of relying on the order of calls.
+    - ``available(state) -> bool[num_options]``: which options may be started at ``state`` (the options framework's
+      initiation sets). ``OptionEnv`` reports it as ``info["action_mask"]`` (after ``reset`` and every ``step``) and
+      from ``action_masks()``; ``MPO`` masks unavailable options out of acting, its E-step and its bootstrap value.
+      At least one option must be available in every state. Without the method every option is available.
     """
 
     num_options: int
@@ -59,10 +74,13 @@ class OptionSet(Protocol):
 _OptionRun = tuple[np.ndarray, float, int, bool, bool, bool, dict[str, Any], "dict[str, np.ndarray] | None"]
 
 
-def _load_options(path: str | os.PathLike[str]) -> Any:
+def _load_options(path: str | os.PathLike[str], env: gym.Env) -> Any:
+    from sb3_mo2.options.corridor import SCRIPTED_PREFIX, make_scripted_options
     from sb3_mo2.options.policy import OptionPolicy
     from sb3_mo2.options.pretrained import resolve_options_path
 
+    if isinstance(path, str) and path.startswith(SCRIPTED_PREFIX):
+        return make_scripted_options(path, env)
     resolved = resolve_options_path(path)  # "pretrained:<name>" -> the packaged file
     if not resolved.exists():
         raise FileNotFoundError(f"OptionEnv: options file {os.fspath(path)!r} does not exist")
@@ -77,16 +95,22 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :param options: an object with ``num_options``, ``observation_space``, ``state(obs)``,
         ``act(state, option, deterministic=False)`` and ``termination_prob(state, option)``, or the path of an
         options file saved by ``OptionPolicy.save`` (loaded with ``OptionPolicy.load``), or ``"pretrained:<name>"``
-        for options shipped with the package (``sb3_mo2.options.pretrained.list_pretrained()``).
+        for options shipped with the package (``sb3_mo2.options.pretrained.list_pretrained()``), or
+        ``"scripted:corridor"`` for the scripted corridor options of :mod:`sb3_mo2.options.corridor` (built for ``env``).
     :param gamma: discount used inside an option: the option reward is ``G = sum_i gamma^i r_i`` and
         ``info["discount"] = gamma^k``. Use the same value as the learning algorithm.
     :param max_option_steps: at most this many primitive steps per option execution
         (default ``DEFAULT_MAX_OPTION_STEPS`` = 100, the offline snippet length).
     :param deterministic_actions: passed to ``options.act`` as ``deterministic``.
+    :param availability: give the options an ``available(state)`` method (initiation sets) they lack, or replace
+        theirs: ``"controller"`` / ``"controller:<min_prob>"`` (available where the offline controller pi^C(o | s) >=
+        min_prob, default 0.05; see :mod:`sb3_mo2.options.availability`) or a callable ``available(state) -> bool[M]``.
+        None (default): the options' own ``available`` if they define one, else every option is always available
     :param record_transitions: if True, ``info["primitive_transitions"]`` holds the per-timestep execution:
         ``states`` [k+1, D] (s_t, ..., s_{t+k}), ``actions`` [k, A], ``rewards`` [k] and ``betas`` [k] with
         ``betas[i] = beta(s_{t+i+1}, o)``, the termination probability at each state reached (also at the last
-        one, where a truncated episode still bootstraps). Off by default (it costs one extra
+        one, where a truncated episode still bootstraps), and, when the options define ``available``,
+        ``action_masks`` [k+1, num_options] at each state. Off by default (it costs one extra
         ``termination_prob`` call at episode ends and the copies). MPO with ``value_learning="mdp"`` turns it on.
     """
 
@@ -98,6 +122,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         max_option_steps: int = DEFAULT_MAX_OPTION_STEPS,
         deterministic_actions: bool = False,
         record_transitions: bool = False,
+        availability: Any = None,
     ) -> None:
         # Recorded so that ``env.spec`` can rebuild the wrapper (``gymnasium.make`` / the env checker's re-creation).
         gym.utils.RecordConstructorArgs.__init__(
@@ -107,11 +132,16 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             max_option_steps=max_option_steps,
             deterministic_actions=deterministic_actions,
             record_transitions=record_transitions,
+            availability=availability,
         )
         gym.Wrapper.__init__(self, env)
         if isinstance(options, (str, os.PathLike)):
-            options = _load_options(options)
+            options = _load_options(options, env)
         self._check_options(options)
+        if availability is not None:
+            from sb3_mo2.options.availability import with_availability
+
+            options = with_availability(options, availability)
         if not 0.0 < float(gamma) <= 1.0:
             raise ValueError(f"OptionEnv: gamma must be in (0, 1], got {gamma}")
         if isinstance(max_option_steps, bool) or not isinstance(max_option_steps, (int, np.integer)) or max_option_steps < 1:
@@ -123,6 +153,11 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.deterministic_actions = bool(deterministic_actions)
         self.record_transitions = bool(record_transitions)
         self.num_options = int(options.num_options)
+        start = getattr(options, "start", None)
+        available = getattr(options, "available", None)
+        self._start_execution = start if callable(start) else None
+        self._available = available if callable(available) else None
+        self._all_available = np.ones(self.num_options, dtype=bool)
 
         self.action_space = spaces.Discrete(self.num_options)
         self.observation_space = options.observation_space
@@ -226,6 +261,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 seed_options(seed)
         obs, info = self.env.reset(seed=seed, options=options)
         self._state = self._to_state(obs)
+        if self._available is not None:
+            info = {**info, "action_mask": self._mask(self._state)}
         return self._state.copy(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -233,11 +270,14 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
         :param action: the option index, an int in ``[0, num_options)``
         :return: (state, G, terminated, truncated, info) with ``info["option_duration"]``, ``info["discount"]``,
-            ``info["option_terminated"]`` (the termination draw fired) and the last inner info's keys
+            ``info["option_terminated"]`` (the termination draw fired), ``info["action_mask"]`` (the options available
+            at the state reached, when the options define ``available``) and the last inner info's keys
         """
         option = self._option_index(action)
         if self._state is None:
             raise gym.error.ResetNeeded("OptionEnv: call reset() before step()")
+        if self._start_execution is not None:
+            self._start_execution(self._state, option)
         if self.record_transitions:
             run = self._run_recorded(option)
         else:
@@ -250,9 +290,49 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["option_duration"] = k
         info["discount"] = self.gamma**k
         info["option_terminated"] = fired
+        if self._available is not None:
+            info["action_mask"] = recorded["action_masks"][-1].copy() if recorded is not None else self._mask(state)
         if recorded is not None:
             info["primitive_transitions"] = recorded
         return state.copy(), option_return, bool(terminated), bool(truncated), info
+
+    # ------------------------------------------------------------------ availability
+
+    @property
+    def has_availability(self) -> bool:
+        """Whether the options define ``available(state)`` (initiation sets); else every option is always available."""
+        return self._available is not None
+
+    @property
+    def availability_fn(self) -> Any:
+        """The options' ``available(state) -> bool[num_options]`` method, or None (MPO's predict masks with it)."""
+        return self._available
+
+    def _mask(self, state: np.ndarray) -> np.ndarray:
+        assert self._available is not None
+        mask = np.asarray(self._available(state), dtype=bool)
+        if mask.shape != (self.num_options,):
+            raise ValueError(
+                f"OptionEnv: {type(self.options).__name__}.available(state) must return {self.num_options} booleans, "
+                f"got shape {mask.shape}"
+            )
+        if not mask.any():
+            raise ValueError(
+                f"OptionEnv: no option is available at state {state} ({type(self.options).__name__}.available returned "
+                "all False); every state needs at least one available option"
+            )
+        return mask
+
+    def action_masks(self) -> np.ndarray:
+        """The options available at the current state, bool [num_options] (all True without ``options.available``).
+
+        The method name and semantics are sb3-contrib's (``MaskablePPO``'s ``get_action_masks``); MPO reads it too.
+        """
+        if self._state is None:
+            raise gym.error.ResetNeeded("OptionEnv: call reset() before action_masks()")
+        if self._available is None:
+            return self._all_available.copy()
+        return self._mask(self._state)
 
     # Two versions of the execution loop of the module docstring: the per-step work is a few microseconds, so each
     # keeps its locals and skips what it does not need.
@@ -296,6 +376,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         rng, gamma, max_steps, deterministic = self.np_random, self.gamma, self.max_option_steps, self.deterministic_actions
         state, option_return, discount, k, fired = self._state, 0.0, 1.0, 0, False
         states, actions, rewards, betas = [state], [], [], []
+        mask = self._mask if self._available is not None else None
+        masks = [mask(state)] if mask is not None else None
         while True:
             primitive_action = act(state, option, deterministic=deterministic)
             obs, reward, terminated, truncated, info = env_step(primitive_action)
@@ -308,6 +390,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             actions.append(np.array(primitive_action, copy=True))
             rewards.append(float(reward))
             betas.append(beta)
+            if masks is not None:
+                masks.append(mask(state))  # type: ignore[misc]
             if terminated or truncated or k >= max_steps:
                 break
             if rng.random() < beta:
@@ -319,6 +403,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "rewards": np.asarray(rewards, dtype=np.float32),
             "betas": np.asarray(betas, dtype=np.float32),
         }
+        if masks is not None:
+            recorded["action_masks"] = np.stack(masks)
         return state, option_return, k, fired, terminated, truncated, info, recorded
 
     def set_record_transitions(self, enabled: bool = True) -> None:

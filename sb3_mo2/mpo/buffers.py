@@ -10,6 +10,11 @@ r_t + gamma [(1 - beta) Q(s_{t+1}, o_t) + beta V(s_{t+1})] (paper appendix B.2, 
 
 Samples carry ``discounts`` (like SB3's n-step buffer) and ``betas``; ``betas = 1`` turns the intra-option
 target into the plain TD(0) target r + discount V(s').
+
+With ``action_masks=True`` the buffers also store which actions (options) were available at s and at s'
+(``action_masks`` / ``next_action_masks``, bool [n_actions]): ``MPO`` masks its E-step at s and its bootstrap
+value at s' with them. The masks of an ``"smdp"`` row are handed over with :meth:`OptionReplayBuffer.set_action_masks`
+before each ``add``; ``"mdp"`` rows take them from ``info["primitive_transitions"]["action_masks"]``.
 """
 
 from __future__ import annotations
@@ -36,10 +41,12 @@ class OptionReplayBufferSamples(NamedTuple):
     rewards: th.Tensor
     discounts: th.Tensor
     betas: th.Tensor
+    action_masks: th.Tensor | None = None  #: bool [B, n_actions] at s, or None without masks
+    next_action_masks: th.Tensor | None = None  #: bool [B, n_actions] at s', or None without masks
 
 
 class OptionDictReplayBufferSamples(NamedTuple):
-    """``DictReplayBufferSamples`` plus ``betas``."""
+    """``DictReplayBufferSamples`` plus ``betas`` and the optional action masks."""
 
     observations: TensorDict
     actions: th.Tensor
@@ -48,6 +55,8 @@ class OptionDictReplayBufferSamples(NamedTuple):
     rewards: th.Tensor
     discounts: th.Tensor
     betas: th.Tensor
+    action_masks: th.Tensor | None = None
+    next_action_masks: th.Tensor | None = None
 
 
 def _check_mode(value_learning: str) -> str:
@@ -60,7 +69,53 @@ def _info_discounts(infos: list[dict[str, Any]], gamma: float) -> np.ndarray:
     return np.array([info.get("discount", gamma) for info in infos], dtype=np.float32)
 
 
-class OptionReplayBuffer(ReplayBuffer):
+class _ActionMaskStore:
+    """The optional action-mask arrays of the option replay buffers (mixed into both)."""
+
+    buffer_size: int
+    n_envs: int
+    action_masks: np.ndarray | None
+    next_action_masks: np.ndarray | None
+
+    def _init_masks(self, action_space: spaces.Space, enabled: bool) -> None:
+        self.use_action_masks = bool(enabled)
+        self._pending_masks: tuple[np.ndarray, np.ndarray] | None = None
+        if not self.use_action_masks:
+            self.action_masks = self.next_action_masks = None
+            return
+        if not isinstance(action_space, spaces.Discrete):
+            raise ValueError(f"action masks need a Discrete action space, got {action_space}")
+        self.num_actions = int(action_space.n)
+        self.action_masks = np.ones((self.buffer_size, self.n_envs, self.num_actions), dtype=bool)
+        self.next_action_masks = np.ones((self.buffer_size, self.n_envs, self.num_actions), dtype=bool)
+
+    def set_action_masks(self, action_masks: np.ndarray, next_action_masks: np.ndarray) -> None:
+        """The masks of the next ``add``: the actions available at s and at s', each bool [n_envs, n_actions].
+
+        :param action_masks: availability at the observations of the transitions
+        :param next_action_masks: availability at the next observations (the terminal ones at episode ends)
+        """
+        self._pending_masks = (np.asarray(action_masks, dtype=bool), np.asarray(next_action_masks, dtype=bool))
+
+    def _store_pending_masks(self, pos: int) -> None:
+        if not self.use_action_masks:
+            return
+        if self._pending_masks is None:
+            raise RuntimeError("this replay buffer stores action masks: call set_action_masks() before each add()")
+        assert self.action_masks is not None and self.next_action_masks is not None
+        masks, next_masks = self._pending_masks
+        self.action_masks[pos] = masks.reshape(self.n_envs, self.num_actions)
+        self.next_action_masks[pos] = next_masks.reshape(self.n_envs, self.num_actions)
+        self._pending_masks = None
+
+    def _sampled_masks(self, batch_inds: np.ndarray, env_indices: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        if not self.use_action_masks:
+            return None, None
+        assert self.action_masks is not None and self.next_action_masks is not None
+        return self.action_masks[batch_inds, env_indices], self.next_action_masks[batch_inds, env_indices]
+
+
+class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
     """Replay buffer for Box observations with per-sample discounts and termination probabilities.
 
     :param buffer_size: max number of stored transitions (primitive transitions in ``"mdp"`` mode)
@@ -72,6 +127,7 @@ class OptionReplayBuffer(ReplayBuffer):
     :param handle_timeout_termination: bootstrap through time-limit truncations
     :param gamma: per-step discount; used when an info has no ``"discount"`` and for primitive transitions
     :param value_learning: ``"smdp"`` (one row per option step) or ``"mdp"`` (one row per primitive step)
+    :param action_masks: also store the actions available at s and s' (see the module docstring)
     """
 
     def __init__(
@@ -85,6 +141,7 @@ class OptionReplayBuffer(ReplayBuffer):
         handle_timeout_termination: bool = True,
         gamma: float = 0.99,
         value_learning: str = "smdp",
+        action_masks: bool = False,
     ) -> None:
         if optimize_memory_usage:
             raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
@@ -103,6 +160,7 @@ class OptionReplayBuffer(ReplayBuffer):
         )
         self.discounts = np.full((self.buffer_size, self.n_envs), self.gamma, dtype=np.float32)
         self.betas = np.ones((self.buffer_size, self.n_envs), dtype=np.float32)
+        self._init_masks(action_space, action_masks)
 
     def add(
         self,
@@ -121,8 +179,10 @@ class OptionReplayBuffer(ReplayBuffer):
         super().add(obs, next_obs, action, reward, done, infos)
         self.discounts[pos] = _info_discounts(infos, self.gamma)
         self.betas[pos] = 1.0
+        self._store_pending_masks(pos)
 
     def _add_primitive(self, action: np.ndarray, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        self._pending_masks = None  # per-timestep rows take their masks from the recorded transitions
         action = np.asarray(action).reshape((self.num_source_envs, self.action_dim))
         for env_idx, info in enumerate(infos):
             transitions = info.get("primitive_transitions")
@@ -144,6 +204,16 @@ class OptionReplayBuffer(ReplayBuffer):
             self.rewards[rows, 0] = transitions["rewards"]
             self.discounts[rows, 0] = self.gamma
             self.betas[rows, 0] = transitions["betas"]
+            if self.use_action_masks:
+                masks = transitions.get("action_masks")
+                if masks is None:
+                    raise KeyError(
+                        "this replay buffer stores action masks: info['primitive_transitions'] needs 'action_masks' "
+                        "(OptionEnv records them when the options define available(state))"
+                    )
+                assert self.action_masks is not None and self.next_action_masks is not None
+                self.action_masks[rows, 0] = masks[:-1]
+                self.next_action_masks[rows, 0] = masks[1:]
             self.dones[rows, 0] = 0.0
             self.timeouts[rows, 0] = 0.0
             self.dones[rows[-1], 0] = float(done[env_idx])
@@ -164,10 +234,15 @@ class OptionReplayBuffer(ReplayBuffer):
             self.discounts[batch_inds, env_indices].reshape(-1, 1),
             self.betas[batch_inds, env_indices].reshape(-1, 1),
         )
-        return OptionReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        masks, next_masks = self._sampled_masks(batch_inds, env_indices)
+        return OptionReplayBufferSamples(
+            *tuple(map(self.to_torch, data)),
+            action_masks=None if masks is None else th.as_tensor(masks, device=self.device),
+            next_action_masks=None if next_masks is None else th.as_tensor(next_masks, device=self.device),
+        )
 
 
-class OptionDictReplayBuffer(DictReplayBuffer):
+class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
     """Dict-observation replay buffer with per-sample discounts (``"smdp"`` only: OptionEnv states are Boxes).
 
     :param buffer_size: max number of stored transitions
@@ -179,6 +254,7 @@ class OptionDictReplayBuffer(DictReplayBuffer):
     :param handle_timeout_termination: bootstrap through time-limit truncations
     :param gamma: discount used when an info has no ``"discount"``
     :param value_learning: must be ``"smdp"``
+    :param action_masks: also store the actions available at s and s'
     """
 
     def __init__(
@@ -192,6 +268,7 @@ class OptionDictReplayBuffer(DictReplayBuffer):
         handle_timeout_termination: bool = True,
         gamma: float = 0.99,
         value_learning: str = "smdp",
+        action_masks: bool = False,
     ) -> None:
         if _check_mode(value_learning) == "mdp":
             raise ValueError(
@@ -211,6 +288,7 @@ class OptionDictReplayBuffer(DictReplayBuffer):
         self.value_learning = value_learning
         self.gamma = float(gamma)
         self.discounts = np.full((self.buffer_size, self.n_envs), self.gamma, dtype=np.float32)
+        self._init_masks(action_space, action_masks)
 
     def add(  # type: ignore[override]
         self,
@@ -225,6 +303,7 @@ class OptionDictReplayBuffer(DictReplayBuffer):
         pos = self.pos
         super().add(obs, next_obs, action, reward, done, infos)
         self.discounts[pos] = _info_discounts(infos, self.gamma)
+        self._store_pending_masks(pos)
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
@@ -237,6 +316,7 @@ class OptionDictReplayBuffer(DictReplayBuffer):
         assert isinstance(obs, dict) and isinstance(next_obs, dict)
         dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
         rewards = self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)
+        masks, next_masks = self._sampled_masks(batch_inds, env_indices)
         return OptionDictReplayBufferSamples(
             observations={key: self.to_torch(value) for key, value in obs.items()},
             actions=self.to_torch(self.actions[batch_inds, env_indices]),
@@ -245,4 +325,6 @@ class OptionDictReplayBuffer(DictReplayBuffer):
             rewards=self.to_torch(rewards),
             discounts=self.to_torch(self.discounts[batch_inds, env_indices].reshape(-1, 1)),
             betas=self.to_torch(np.ones((len(batch_inds), 1), dtype=np.float32)),
+            action_masks=None if masks is None else th.as_tensor(masks, device=self.device),
+            next_action_masks=None if next_masks is None else th.as_tensor(next_masks, device=self.device),
         )

@@ -16,6 +16,11 @@ Each dual only receives gradient from its own loss, and the dual losses give no 
 MPO are overhead-bound on CPU): the policy terms fold into one soft-target cross-entropy, because
 -sum_a q log pi + alpha sum_a pi' (log pi' - log pi) = -sum_a (q + alpha pi') log pi + const, and the duals'
 gradients are the closed forms above, eps - KL(q || pi') and eps_kl - KL(pi' || pi).
+
+Action masks (option availability, the initiation sets of ``OptionEnv``'s options): with a boolean mask per state,
+pi, pi', q and V(s') are the distributions restricted to the available actions, exactly: masked logits are -inf
+(probability 0), and every product with a log-probability is taken over the available actions only, so that no
+0 * (-inf) appears. With an all-True mask every function gives the unmasked result.
 """
 
 from __future__ import annotations
@@ -71,8 +76,31 @@ def inverse_dual_value(value: float) -> float:
     return float(x + th.log(-th.expm1(-x)))
 
 
+def masked_logits(logits: th.Tensor, action_masks: th.Tensor | None) -> th.Tensor:
+    """Logits with the unavailable actions at -inf (probability exactly 0 after a softmax).
+
+    :param logits: [B, A]
+    :param action_masks: bool [B, A], True where the action is available (at least one per row), or None
+    :return: the masked logits (``logits`` itself when ``action_masks`` is None)
+    """
+    if action_masks is None:
+        return logits
+    return logits.masked_fill(~action_masks, float("-inf"))
+
+
+def _finite_where_masked(log_probs: th.Tensor, action_masks: th.Tensor | None) -> th.Tensor:
+    # log-probabilities with the -inf of unavailable actions replaced by 0, for products with probabilities that are 0
+    if action_masks is None:
+        return log_probs
+    return log_probs.masked_fill(~action_masks, 0.0)
+
+
 def e_step(
-    q_values: th.Tensor, target_log_probs: th.Tensor, temperature: th.Tensor, epsilon: float
+    q_values: th.Tensor,
+    target_log_probs: th.Tensor,
+    temperature: th.Tensor,
+    epsilon: float,
+    action_masks: th.Tensor | None = None,
 ) -> tuple[th.Tensor, th.Tensor]:
     """Exact E-step over all actions and the temperature dual loss.
 
@@ -80,9 +108,11 @@ def e_step(
     :param target_log_probs: log pi_target(a|s), [B, A] (treated as constants)
     :param temperature: eta > 0, a scalar tensor (the only input that gets gradient, from the dual loss)
     :param epsilon: bound on KL(q || pi_target)
-    :return: log q(a|s) [B, A] (no gradient) and the dual loss eta * (epsilon + mean_s log Z(s))
+    :param action_masks: bool [B, A], True where available, or None (q is 0 on unavailable actions)
+    :return: log q(a|s) [B, A] (no gradient; -inf on unavailable actions) and the dual loss
+        eta * (epsilon + mean_s log Z(s))
     """
-    unnormalised = target_log_probs.detach() + q_values.detach() / temperature
+    unnormalised = masked_logits(target_log_probs.detach() + q_values.detach() / temperature, action_masks)
     log_normaliser = th.logsumexp(unnormalised, dim=-1)  # log Z(s)
     loss_temperature = temperature * (epsilon + log_normaliser.mean())
     log_q = (unnormalised - log_normaliser.unsqueeze(-1)).detach()
@@ -97,6 +127,7 @@ def categorical_mpo_loss(
     alpha: th.Tensor,
     epsilon: float,
     epsilon_kl: float,
+    action_masks: th.Tensor | None = None,
 ) -> CategoricalMPOLoss:
     """The categorical MPO policy and dual losses.
 
@@ -107,23 +138,27 @@ def categorical_mpo_loss(
     :param alpha: KL multiplier > 0 (scalar tensor with grad)
     :param epsilon: E-step bound on KL(q || pi_target)
     :param epsilon_kl: M-step trust region bound on KL(pi_target || pi)
+    :param action_masks: bool [B, A], True where the action is available, or None: pi, pi' and q are then the
+        distributions over the available actions
     :return: the loss terms and diagnostics
     """
-    target_log_probs = F.log_softmax(target_logits.detach(), dim=-1)
-    log_q, loss_temperature = e_step(q_values, target_log_probs, temperature, epsilon)
+    target_log_probs = F.log_softmax(masked_logits(target_logits.detach(), action_masks), dim=-1)
+    log_q, loss_temperature = e_step(q_values, target_log_probs, temperature, epsilon, action_masks)
     q_probs = log_q.exp()
+    safe_log_q = _finite_where_masked(log_q, action_masks)
 
-    online_log_probs = F.log_softmax(online_logits, dim=-1)
+    online_log_probs = _finite_where_masked(F.log_softmax(masked_logits(online_logits, action_masks), dim=-1), action_masks)
     loss_policy = -(q_probs * online_log_probs).sum(-1).mean()
 
     target_probs = target_log_probs.exp()
+    target_log_probs = _finite_where_masked(target_log_probs, action_masks)
     kl = (target_probs * (target_log_probs - online_log_probs)).sum(-1).mean()
     loss_kl = alpha.detach() * kl
     loss_alpha = alpha * (epsilon_kl - kl.detach())
 
     with th.no_grad():
-        kl_q = (q_probs * (log_q - target_log_probs)).sum(-1).mean()
-        entropy_q = -(q_probs * log_q).sum(-1).mean()
+        kl_q = (q_probs * (safe_log_q - target_log_probs)).sum(-1).mean()
+        entropy_q = -(q_probs * safe_log_q).sum(-1).mean()
         entropy_pi = -(online_log_probs.exp() * online_log_probs).sum(-1).mean()
     return CategoricalMPOLoss(
         loss_policy=loss_policy,
@@ -158,6 +193,7 @@ def categorical_mpo_update(
     epsilon: float,
     epsilon_kl: float,
     diagnostics: bool = True,
+    action_masks: th.Tensor | None = None,
 ) -> CategoricalMPOUpdate:
     """The categorical MPO update with the same gradients as ``categorical_mpo_loss`` but fewer autograd nodes.
 
@@ -169,19 +205,22 @@ def categorical_mpo_update(
     :param epsilon: E-step KL bound
     :param epsilon_kl: M-step trust region bound
     :param diagnostics: also compute the loss values and entropies (for logging)
+    :param action_masks: bool [B, A], True where the action is available, or None (see ``categorical_mpo_loss``)
     :return: the policy surrogate, the duals' gradients, the two KLs and optional diagnostics
     """
-    online_log_probs = F.log_softmax(online_logits, dim=-1)
+    online_log_probs = _finite_where_masked(F.log_softmax(masked_logits(online_logits, action_masks), dim=-1), action_masks)
     with th.no_grad():
         eta, alpha_value = temperature.detach(), alpha.detach()
-        target_log_probs = F.log_softmax(target_logits.detach(), dim=-1)
+        target_log_probs = F.log_softmax(masked_logits(target_logits.detach(), action_masks), dim=-1)
         target_probs = target_log_probs.exp()
+        target_log_probs = _finite_where_masked(target_log_probs, action_masks)
         scaled_q = q_values.detach() / eta
-        unnormalised = target_log_probs + scaled_q
+        unnormalised = masked_logits(target_log_probs + scaled_q, action_masks)
         log_normaliser = th.logsumexp(unnormalised, dim=-1, keepdim=True)  # log Z(s)
         log_q = unnormalised - log_normaliser
         q_probs = log_q.exp()
-        # KL(q || pi') = E_q[Q] / eta - log Z.
+        log_q = _finite_where_masked(log_q, action_masks)
+        # KL(q || pi') = E_q[Q] / eta - log Z (q is 0 on unavailable actions, whose Q is finite).
         kl_q = ((q_probs * scaled_q).sum(-1, keepdim=True) - log_normaliser).mean()
         online_log_probs_detached = online_log_probs.detach()
         kl = (target_probs * (target_log_probs - online_log_probs_detached)).sum(-1).mean()
@@ -217,6 +256,7 @@ def intra_option_target(
     next_target_logits: th.Tensor,
     actions: th.Tensor,
     betas: th.Tensor | None = None,
+    next_action_masks: th.Tensor | None = None,
 ) -> th.Tensor:
     """TD(0) target with the exact bootstrap V(s') = sum_a pi_target(a|s') Q_target(s', a).
 
@@ -231,9 +271,12 @@ def intra_option_target(
     :param next_target_logits: logits of pi_target(.|s'), [B, A]
     :param actions: the executed option / action indices, [B, 1] (long)
     :param betas: termination probabilities of the executed option at s', [B, 1], or None
+    :param next_action_masks: bool [B, A], the actions available at s' (V(s') is then the value of pi_target
+        restricted to them), or None
     :return: the targets, [B, 1]
     """
-    next_v = (F.softmax(next_target_logits, dim=-1) * next_q_values).sum(-1, keepdim=True)
+    next_probs = F.softmax(masked_logits(next_target_logits, next_action_masks), dim=-1)
+    next_v = (next_probs * next_q_values).sum(-1, keepdim=True)
     if betas is not None:  # the option continues with prob 1 - beta, else the controller picks again at s'
         next_v = next_v + (1.0 - betas) * (next_q_values.gather(1, actions) - next_v)
     return rewards + (1.0 - dones) * discounts * next_v

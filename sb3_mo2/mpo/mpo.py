@@ -9,16 +9,24 @@ categorical controller over frozen options is trained with MPO on ``OptionEnv``.
   ``value_learning="mdp"``, where it is beta(s_{t+1}, o_t) of the executing option (intra-option target).
 - E-step over all actions: q(a|s) proportional to pi'(a|s) exp(Q'(s,a) / eta), eta the dual of KL(q || pi') <= epsilon.
 - M-step: cross-entropy of pi to q plus alpha * KL(pi' || pi), alpha the dual of KL(pi' || pi) <= epsilon_kl.
+
+Option availability (initiation sets): on an ``OptionEnv`` whose options define ``available(state)`` (or any env with
+sb3-contrib's ``action_masks()`` method), the unavailable options are masked out exactly, with probability 0, in
+acting (``predict`` and exploration, the warm-up's uniform draws included), in the E-step and the M-step at s and in
+the bootstrap value V'(s'). Without the mask an MPO controller over scripted corridor options collapses onto options
+that cannot move (benchmarks/RESULTS.md, "Transfer").
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
 import torch.nn.functional as F
 from gymnasium import spaces
+from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
@@ -43,6 +51,19 @@ _STAT_NAMES = ("critic_loss", "q_mean", "eta", "alpha", "kl", "kl_q")
 _MAX_CHUNK_ROWS = 8192
 #: Most replay rows per pass of the target networks in ``train``.
 _TARGET_PASS_ROWS = 256
+#: Option executions shorter than this many primitive steps count as "doing nothing" for the warning below.
+SHORT_EXECUTION_STEPS = 2
+#: After every this many option executions, warn (once per run) if more than half of them were short.
+SHORT_EXECUTION_CHECK = 200
+
+
+def _check_count(name: str, value: Any, low: int) -> int:
+    """An integer setting (integral floats such as yaml's ``!!float 1e6`` accepted), or a one-line error naming it."""
+    if isinstance(value, (float, np.floating)) and float(value).is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"MPO: {name} must be an int >= {low}, got {value!r}")
+    return int(value)
 
 
 def _slice_samples(data: Any, rows: slice) -> Any:
@@ -81,6 +102,12 @@ class MPO(OffPolicyAlgorithm):
     :param critic_loss: ``"mse"`` (0.5 squared TD error) or ``"huber"`` (smooth L1)
     :param value_learning: ``"smdp"`` (one TD(0) step per option execution with discount gamma^k) or ``"mdp"``
         (per primitive step, intra-option target; needs an ``OptionEnv``)
+    :param use_action_masks: mask unavailable actions (options) in acting, the E-step and the bootstrap value. None
+        (default): whenever the env reports masks, i.e. an ``OptionEnv`` whose options define ``available(state)``, or
+        another env with an ``action_masks()`` method (sb3-contrib's convention)
+    :param data_grad_ratio: env steps (option decisions on an ``OptionEnv``) per gradient step, the paper's
+        "data-grad ratio" (its sweep: 50, 500, 5000). When given it sets ``train_freq`` and ``gradient_steps``: a ratio
+        r >= 1 trains one gradient step every round(r) steps, r < 1 trains round(1 / r) gradient steps every step
     :param stats_window_size: window for the rollout logging averages
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: keyword arguments for the policy (``net_arch``, ``activation_fn``, ...)
@@ -124,6 +151,8 @@ class MPO(OffPolicyAlgorithm):
         max_grad_norm: float = 40.0,
         critic_loss: str = "mse",
         value_learning: str = "smdp",
+        use_action_masks: bool | None = None,
+        data_grad_ratio: float | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -132,6 +161,11 @@ class MPO(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
+        batch_size = _check_count("batch_size", batch_size, 1)
+        buffer_size = _check_count("buffer_size", buffer_size, 1)
+        learning_starts = _check_count("learning_starts", learning_starts, 0)
+        if data_grad_ratio is not None:
+            train_freq, gradient_steps = self.ratio_to_schedule(data_grad_ratio)
         super().__init__(
             policy,
             env,
@@ -183,11 +217,30 @@ class MPO(OffPolicyAlgorithm):
         self.max_grad_norm = float(max_grad_norm)
         self.critic_loss = critic_loss
         self.value_learning = value_learning
+        self.use_action_masks = use_action_masks
+        self.data_grad_ratio = None if data_grad_ratio is None else float(data_grad_ratio)
         self.primitive_steps = 0
         self._option_durations: list[int] = []
+        self._executions = 0
+        self._short_executions = 0
+        self._warned_short_executions = False
+        self._mask_fn: Any = None
 
         if _init_setup_model:
             self._setup_model()
+
+    @staticmethod
+    def ratio_to_schedule(data_grad_ratio: float) -> tuple[int, int]:
+        """``(train_freq, gradient_steps)`` for a data-grad ratio (env steps per gradient step).
+
+        :param data_grad_ratio: r > 0; r >= 1: one gradient step every round(r) steps; r < 1: round(1 / r) per step
+        """
+        ratio = float(data_grad_ratio)
+        if not np.isfinite(ratio) or ratio <= 0:
+            raise ValueError(f"MPO: data_grad_ratio must be a finite number > 0, got {data_grad_ratio!r}")
+        if ratio >= 1:
+            return max(1, round(ratio)), 1
+        return 1, max(1, round(1.0 / ratio))
 
     # ------------------------------------------------------------------ setup
 
@@ -207,6 +260,20 @@ class MPO(OffPolicyAlgorithm):
             raise ValueError("MPO: value_learning='mdp' needs the agent to observe OptionEnv's option states (a Box)")
         if self.env is not None:
             self._check_option_env()
+        if self.use_action_masks is None:
+            self.use_action_masks = self.env is not None and self._env_reports_masks()
+        self.use_action_masks = bool(self.use_action_masks)
+        if self.use_action_masks and self.env is not None and not self._env_reports_masks():
+            raise ValueError(
+                "MPO: use_action_masks=True needs an env that reports masks: an OptionEnv whose options define "
+                "available(state), or an env with an action_masks() method"
+            )
+        if issubclass(self.replay_buffer_class, (OptionReplayBuffer, OptionDictReplayBuffer)):
+            self.replay_buffer_kwargs = {"action_masks": self.use_action_masks, **self.replay_buffer_kwargs}
+        elif self.use_action_masks:
+            raise ValueError(
+                "MPO: action masks need OptionReplayBuffer / OptionDictReplayBuffer (leave replay_buffer_class=None)"
+            )
 
         super()._setup_model()
         self._create_aliases()
@@ -256,6 +323,9 @@ class MPO(OffPolicyAlgorithm):
                     "option executions); this env is not wrapped in sb3_mo2.OptionEnv"
                 )
             self.env.env_method("set_record_transitions", True)
+        self._mask_fn = None
+        if any(wrapped) and all(wrapped) and all(self.env.get_attr("has_availability")):
+            self._mask_fn = self.env.get_attr("availability_fn", [0])[0]
         if any(wrapped):
             env_gammas = self.env.get_attr("gamma")
             if any(abs(float(g) - self.gamma) > 1e-12 for g in env_gammas):
@@ -263,6 +333,16 @@ class MPO(OffPolicyAlgorithm):
                     f"MPO: gamma={self.gamma} differs from the OptionEnv's gamma={env_gammas[0]}; the option returns "
                     "and the discounts gamma^k must use the learner's gamma"
                 )
+
+    def _env_reports_masks(self) -> bool:
+        """Whether the env reports action masks (OptionEnv: only when its options define ``available``)."""
+        from sb3_mo2.envs.option_env import OptionEnv
+
+        assert self.env is not None
+        wrapped = self.env.env_is_wrapped(OptionEnv)
+        if any(wrapped):
+            return all(wrapped) and all(self.env.get_attr("has_availability"))
+        return is_masking_supported(self.env)
 
     def _setup_learn(
         self,
@@ -273,7 +353,100 @@ class MPO(OffPolicyAlgorithm):
         progress_bar: bool = False,
     ) -> tuple[int, Any]:
         self._check_option_env()
+        if reset_num_timesteps:
+            self._executions = self._short_executions = 0
+            self._warned_short_executions = False
         return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Set a new env (see SB3's ``set_env``); the option availability used by ``predict`` is read from it.
+
+        :param env: the new environment
+        :param force_reset: reset it at the next ``learn``
+        """
+        super().set_env(env, force_reset)
+        self._check_option_env()
+
+    # ------------------------------------------------------------------ acting with masks
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+        action_masks: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """The policy's action(s), restricted to the available ones.
+
+        :param observation: the observation(s)
+        :param state: unused (no recurrent policy), passed through
+        :param episode_start: unused, passed through
+        :param deterministic: the most probable available action instead of a sample
+        :param action_masks: bool [n_actions] or [n_envs, n_actions], True where available. None: when the model was
+            trained on (or given with ``set_env``) an ``OptionEnv`` whose options define ``available(state)``, the masks
+            are computed from the observations (option states) with it; else no mask
+        :return: the action(s) and ``state``
+        """
+        if action_masks is None and self.use_action_masks:
+            action_masks = self._masks_from_observations(observation)
+        return self.policy.predict(observation, state, episode_start, deterministic, action_masks=action_masks)
+
+    def _masks_from_observations(self, observation: Any) -> np.ndarray | None:
+        if self._mask_fn is None or self._vec_normalize_env is not None or isinstance(observation, dict):
+            if not getattr(self, "_warned_no_mask_fn", False):
+                self._warned_no_mask_fn = True
+                warnings.warn(
+                    "MPO.predict: this model masks unavailable actions, but it has no OptionEnv with available(state) to "
+                    "compute the masks from these observations: acting unmasked. Pass action_masks=..., or load the model "
+                    "with env=... (MPO.load(path, env=env))",
+                    stacklevel=3,
+                )
+            return None
+        obs = np.asarray(observation)
+        rows = obs.reshape(-1, obs.shape[-1]) if obs.ndim > 1 else obs.reshape(1, -1)
+        masks = np.stack([np.asarray(self._mask_fn(row), dtype=bool) for row in rows])
+        return masks if obs.ndim > 1 else masks[0]
+
+    def _sample_action(self, learning_starts: int, action_noise: Any = None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        if not self.use_action_masks:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        assert self.env is not None
+        masks = get_action_masks(self.env).reshape(n_envs, -1).astype(bool)
+        if self.num_timesteps < learning_starts:  # warm-up: uniform over the available actions
+            actions = np.array([self.action_space.np_random.choice(np.flatnonzero(row)) for row in masks])
+        else:
+            assert self._last_obs is not None, "self._last_obs was not set"
+            actions, _ = self.predict(self._last_obs, deterministic=False, action_masks=masks)
+        self._pending_action_masks = masks
+        return actions, actions
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        if self.use_action_masks and isinstance(replay_buffer, (OptionReplayBuffer, OptionDictReplayBuffer)):
+            next_masks = self._next_action_masks(dones, infos)
+            replay_buffer.set_action_masks(self._pending_action_masks, next_masks)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _next_action_masks(self, dones: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:
+        """The masks at the states the step reached (the terminal states of finished episodes)."""
+        if all("action_mask" in info for info in infos):  # OptionEnv reports the mask of the state reached
+            return np.stack([np.asarray(info["action_mask"], dtype=bool) for info in infos])
+        assert self.env is not None
+        # Another maskable env: after the step its current state is s' except where the episode ended and reset; V(s')
+        # of a terminal state is not used, and a time-limit truncation bootstraps with every action available.
+        masks = get_action_masks(self.env).reshape(len(infos), -1).astype(bool)
+        for i, done in enumerate(dones):
+            if done:
+                masks[i] = np.asarray(infos[i].get("action_mask", np.ones(masks.shape[1], dtype=bool)), dtype=bool)
+        return masks
 
     # ------------------------------------------------------------------ duals
 
@@ -340,8 +513,9 @@ class MPO(OffPolicyAlgorithm):
                     else:
                         obs = data.observations[rows]
                     last_step = done_steps + first + i == gradient_steps - 1
+                    masks = None if data.action_masks is None else data.action_masks[rows]
                     step_stats, step_diagnostics = self._update(
-                        obs, actions[rows], td_target[rows], target_logits[rows], target_q[rows], last_step
+                        obs, actions[rows], td_target[rows], target_logits[rows], target_q[rows], last_step, masks
                     )
                     stats.append(step_stats)
                     if last_step:
@@ -379,6 +553,7 @@ class MPO(OffPolicyAlgorithm):
             next_target_logits,
             actions,
             data.betas if self.value_learning == "mdp" else None,
+            next_action_masks=getattr(data, "next_action_masks", None),
         )
         return target_logits, target_q, td_target
 
@@ -390,8 +565,11 @@ class MPO(OffPolicyAlgorithm):
         target_logits: th.Tensor,
         target_q: th.Tensor,
         with_diagnostics: bool,
+        action_masks: th.Tensor | None = None,
     ) -> tuple[th.Tensor, dict[str, th.Tensor] | None]:
         """One gradient step of critic, actor and duals (and the target update when due).
+
+        ``action_masks`` (bool [B, A] or None) restricts pi, pi' and q to the actions available at s.
 
         :return: the step's ``_STAT_NAMES`` values (stacked) and, if ``with_diagnostics``, the policy diagnostics
         """
@@ -414,6 +592,7 @@ class MPO(OffPolicyAlgorithm):
             self.epsilon,
             self.epsilon_kl,
             diagnostics=with_diagnostics,
+            action_masks=action_masks,
         )
         # Critic and actor share no parameters: one backward pass gives each its own gradient.
         loss = critic_loss + mpo.policy_surrogate
@@ -445,13 +624,36 @@ class MPO(OffPolicyAlgorithm):
             if duration is not None:
                 self.primitive_steps += int(duration)
                 self._option_durations.append(int(duration))
+                self._count_execution(int(duration))
         if len(self._option_durations) > self._stats_window_size:
             del self._option_durations[: -self._stats_window_size]
+
+    def _count_execution(self, duration: int) -> None:
+        """Count option executions; warn once per run when most of them do nothing (end within a step or two)."""
+        self._executions += 1
+        self._short_executions += duration < SHORT_EXECUTION_STEPS
+        if self._warned_short_executions or self._executions % SHORT_EXECUTION_CHECK:
+            return
+        fraction = self._short_executions / self._executions
+        if fraction > 0.5:
+            self._warned_short_executions = True
+            hint = (
+                ""
+                if self.use_action_masks
+                else "; if some options cannot move in some states, define available(state) on the options so that MPO "
+                "masks them"
+            )
+            warnings.warn(
+                f"MPO: {fraction:.0%} of the {self._executions} option executions so far lasted fewer than "
+                f"{SHORT_EXECUTION_STEPS} primitive steps: the controller mostly picks options that do nothing{hint}",
+                stacklevel=2,
+            )
 
     def dump_logs(self) -> None:
         """Write the logs, with the option durations and primitive step count when acting on an OptionEnv."""
         if self._option_durations:
             self.logger.record("rollout/option_duration_mean", safe_mean(self._option_durations))
+            self.logger.record("rollout/short_execution_fraction", self._short_executions / max(1, self._executions))
             self.logger.record("time/primitive_steps", self.primitive_steps, exclude="tensorboard")
         super().dump_logs()
 
@@ -487,6 +689,9 @@ class MPO(OffPolicyAlgorithm):
             "_batch_norm_stats",
             "_batch_norm_stats_target",
             "_option_durations",
+            "_mask_fn",
+            "_pending_action_masks",
+            "_warned_no_mask_fn",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
@@ -141,8 +142,12 @@ class CategoricalActor(DiscreteHead):
     head_name: ClassVar[str] = "logits_net"
     logits_net: nn.Sequential
 
-    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+    def _predict(
+        self, observation: PyTorchObs, deterministic: bool = False, action_masks: th.Tensor | None = None
+    ) -> th.Tensor:
         logits = self(observation)
+        if action_masks is not None:  # unavailable actions get probability exactly 0
+            logits = logits.masked_fill(~action_masks, float("-inf"))
         if deterministic:
             return logits.argmax(dim=-1)
         return th.multinomial(th.softmax(logits, dim=-1), 1).squeeze(-1)
@@ -308,8 +313,45 @@ class MPOPolicy(BasePolicy):
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self._predict(obs, deterministic=deterministic)
 
-    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        return self.actor._predict(observation, deterministic=deterministic)
+    def _predict(
+        self, observation: PyTorchObs, deterministic: bool = False, action_masks: th.Tensor | None = None
+    ) -> th.Tensor:
+        return self.actor._predict(observation, deterministic=deterministic, action_masks=action_masks)
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+        action_masks: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict`` with optional action masks (sb3-contrib's ``MaskablePPO`` signature).
+
+        :param observation: the observation(s)
+        :param state: unused, passed through
+        :param episode_start: unused
+        :param deterministic: the most probable available action instead of a sample
+        :param action_masks: bool [n_actions] or [n_envs, n_actions], True where available, or None (no mask)
+        :return: the action(s) and ``state``
+        """
+        if action_masks is None:
+            return super().predict(observation, state, episode_start, deterministic)
+        self.set_training_mode(False)
+        obs_tensor, vectorized_env = self.obs_to_tensor(observation)
+        n_actions = int(self.action_space.n)
+        masks = np.asarray(action_masks, dtype=bool)
+        if masks.shape[-1] != n_actions or masks.size % n_actions:
+            raise ValueError(f"MPOPolicy.predict: action_masks must have {n_actions} entries per row, got shape {masks.shape}")
+        masks = masks.reshape(-1, n_actions)
+        if not masks.any(axis=1).all():
+            raise ValueError("MPOPolicy.predict: every row of action_masks needs at least one available action")
+        with th.no_grad():
+            actions = self._predict(obs_tensor, deterministic, th.as_tensor(masks, device=self.device))
+        actions_np = actions.cpu().numpy().reshape((-1, *self.action_space.shape))
+        if not vectorized_env:
+            actions_np = actions_np.squeeze(axis=0)
+        return actions_np, state
 
     def action_probabilities(self, observation: PyTorchObs) -> th.Tensor:
         """pi(.|s) of the online actor, [B, A].

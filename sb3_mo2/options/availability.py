@@ -1,0 +1,109 @@
+"""Option availability (initiation sets) for options that do not define their own, e.g. options learnt offline.
+
+``OptionEnv`` reports ``options.available(state)`` and ``MPO`` masks the unavailable options (see
+:mod:`sb3_mo2.envs.option_env`). Scripted options know where they can move (:class:`~sb3_mo2.options.corridor.
+CorridorOptions`); learnt options do not, and the offline objective does not define initiation sets. This module gives
+them one rule, chosen to be computable from the options alone:
+
+- ``"controller"`` (controller support): option o is available at s where the offline controller pi^C(o | s) puts at
+  least ``min_prob`` on it (the most probable option always is). pi^C was fitted to the hindsight posterior over the
+  dataset's behaviour, so an option it never picks at s is one the data never executed from there: its pi^L has not
+  been trained for that state and, at the maze's dead ends, it is typically the one pushing into the wall.
+
+``with_availability(options, rule)`` wraps an options object and adds ``available``; everything else is delegated
+unchanged, so executions are identical to those of the unwrapped options.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+#: Default probability threshold of the ``"controller"`` rule.
+DEFAULT_MIN_CONTROLLER_PROB = 0.05
+AVAILABILITY_RULES = ("controller",)
+
+
+class WithAvailability:
+    """An options object plus an ``available(state)`` method; every other attribute is the wrapped object's.
+
+    :param options: the options (anything that follows OptionEnv's options protocol)
+    :param available: ``available(state) -> bool[num_options]``
+    :param description: how the availability is decided (shown in ``repr``)
+    """
+
+    def __init__(self, options: Any, available: Callable[[np.ndarray], np.ndarray], description: str = "custom") -> None:
+        self.options = options
+        self._available_fn = available
+        self.availability_rule = description
+
+    def available(self, state: np.ndarray) -> np.ndarray:
+        """Which options may start at ``state``, bool [num_options]."""
+        return np.asarray(self._available_fn(state), dtype=bool)
+
+    def __getattr__(self, name: str) -> Any:
+        # Only called for attributes not found on the wrapper itself: the whole protocol of the wrapped options.
+        if name == "options":  # not yet set (e.g. during unpickling): avoid infinite recursion
+            raise AttributeError(name)
+        return getattr(self.options, name)
+
+    def __repr__(self) -> str:
+        return f"WithAvailability({self.options!r}, rule={self.availability_rule!r})"
+
+
+def controller_support(options: Any, min_prob: float = DEFAULT_MIN_CONTROLLER_PROB) -> Callable[[np.ndarray], np.ndarray]:
+    """The ``"controller"`` rule: available where pi^C(o | s) >= ``min_prob``, and always the most probable option.
+
+    :param options: options with ``controller_probs(state) -> [num_options]`` (e.g. :class:`OptionPolicy`)
+    :param min_prob: the probability threshold, in (0, 1]
+    :return: ``available(state) -> bool[num_options]``
+    """
+    if not callable(getattr(options, "controller_probs", None)):
+        raise TypeError(
+            f"the 'controller' availability rule needs options with controller_probs(state) (an offline controller pi^C); "
+            f"{type(options).__name__} has none"
+        )
+    if not 0.0 < float(min_prob) <= 1.0:
+        raise ValueError(f"the 'controller' availability rule needs 0 < min_prob <= 1, got {min_prob}")
+    threshold = float(min_prob)
+
+    def available(state: np.ndarray) -> np.ndarray:
+        probs = np.asarray(options.controller_probs(state), dtype=np.float64)
+        mask = probs >= threshold
+        mask[int(np.argmax(probs))] = True
+        return mask
+
+    return available
+
+
+def with_availability(options: Any, rule: str | Callable[[np.ndarray], np.ndarray]) -> WithAvailability:
+    """Wrap ``options`` with an availability rule.
+
+    :param options: the options
+    :param rule: ``"controller"`` or ``"controller:<min_prob>"`` (see the module docstring), or a callable
+        ``available(state) -> bool[num_options]``
+    :return: the wrapped options
+    """
+    if callable(rule):
+        return WithAvailability(options, rule, getattr(rule, "__name__", "custom"))
+    if not isinstance(rule, str):
+        raise TypeError(f"availability must be a rule name or a callable, got {type(rule).__name__}")
+    name, _, argument = rule.partition(":")
+    if name != "controller":
+        raise ValueError(f"unknown availability rule {rule!r}; known: {', '.join(AVAILABILITY_RULES)} (or a callable)")
+    try:
+        min_prob = float(argument) if argument else DEFAULT_MIN_CONTROLLER_PROB
+    except ValueError:
+        raise ValueError(f"availability rule {rule!r}: {argument!r} is not a probability") from None
+    return WithAvailability(options, controller_support(options, min_prob), f"controller:{min_prob:g}")
+
+
+__all__ = [
+    "AVAILABILITY_RULES",
+    "DEFAULT_MIN_CONTROLLER_PROB",
+    "WithAvailability",
+    "controller_support",
+    "with_availability",
+]

@@ -1,0 +1,276 @@
+"""benchmarks/transfer_experiment.py: tiny run / flat / summarise end to end, the zoo hyperparameters, the evaluation."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import importlib.util
+import io
+import json
+import math
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from stable_baselines3.common.monitor import Monitor
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "benchmarks" / "transfer_experiment.py"
+
+
+def _load_script() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("transfer_experiment", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+te = _load_script()
+
+TINY_RUN = [
+    "--env",
+    "point",
+    "--eval-freq",
+    "30",
+    "--eval-episodes",
+    "1",
+    "--train-time-limit",
+    "200",
+    "--learning-starts",
+    "20",
+    "--gamma",
+    "0.999",
+    "--hyperparams",
+    "batch_size=16",
+    "buffer_size=2000",
+    "policy_kwargs=dict(net_arch=[32, 32])",
+]
+RUN_GROUP = "point_pretrained-pointmaze_mo2_smdp"
+FLAT_GROUP = "point_flat-sac"
+
+
+def _main(argv: list[str]) -> str:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert te.main(argv) == 0
+    return out.getvalue()
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        return list(reader.fieldnames or []), list(reader)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """Two seeds of a tiny MPO run over the packaged MO2 options and one tiny flat SAC run, in one output folder."""
+    out = tmp_path_factory.mktemp("transfer")
+    printed = {}
+    for seed in (0, 1):
+        argv = ["run", "--options", "pretrained:pointmaze_mo2", "--decisions", "60", "--seed", str(seed), *TINY_RUN]
+        printed[f"run{seed}"] = _main([*argv, "--out", str(out)])
+    flat_argv = ["flat", "--algo", "sac", "--steps", "60", *TINY_RUN, "--out", str(out)]
+    printed["flat"] = _main(flat_argv)
+    return {"out": out, "printed": printed, "run_argv": argv}
+
+
+def test_run_writes_curve_summary_and_model(runs):
+    run_dir = runs["out"] / f"{RUN_GROUP}_seed1"
+    columns, rows = _read_csv(run_dir / "curve.csv")
+    assert columns == list(te.CURVE_COLUMNS)
+    assert [int(r["decisions"]) for r in rows] == [30, 60]
+    steps = [int(r["primitive_steps"]) for r in rows]
+    assert 30 <= steps[0] < steps[1] <= 60 * 100  # an option runs 1 to max_option_steps primitive steps
+    for row in rows:
+        for mode in ("greedy", "stochastic"):
+            assert 0.0 <= float(row[f"success_{mode}"]) <= 1.0
+            assert 1 <= float(row[f"ep_steps_{mode}"]) <= 800  # the registered evaluation time limit
+        assert 0.0 <= float(row["policy_entropy"]) <= math.log(4) + 1e-6  # 4 packaged options
+        assert float(row["eta"]) > 0
+    assert int(rows[1]["train_episodes"]) >= steps[1] // 200  # training episodes are cut at 200 primitive steps
+    assert "decisions 30 | primitive" in runs["printed"]["run1"]
+
+    summary = json.loads((run_dir / "summary.json").read_text())
+    for key in (
+        "config",
+        "command",
+        "first_rewarded_primitive_step",
+        "first_rewarded_decision",
+        "train_successes",
+        "final_success_greedy",
+        "final_success_stochastic",
+        "final_policy_entropy",
+        "wall_s",
+        "short_option_fraction",
+    ):
+        assert key in summary, key
+    assert summary["name"] == run_dir.name and summary["group"] == RUN_GROUP
+    assert summary["command"].startswith("python benchmarks/transfer_experiment.py run --options pretrained:pointmaze_mo2")
+    assert summary["primitive_steps"] == steps[1] and summary["decisions"] == 60
+    assert summary["final_success_greedy"] == float(rows[1]["success_greedy"])
+    assert 0.0 <= summary["short_option_fraction"] <= 1.0 and summary["option_executions"] == 60
+    hyperparams = summary["config"]["hyperparams"]
+    # zoo values, then the flags, then --hyperparams
+    assert hyperparams["epsilon"] == 1.0 and hyperparams["target_update_interval"] == 100
+    assert hyperparams["gamma"] == 0.999 and hyperparams["learning_starts"] == 20 and hyperparams["batch_size"] == 16
+    assert summary["config"]["option_env"] == {
+        "options": "pretrained:pointmaze_mo2",
+        "gamma": 0.999,
+        "max_option_steps": 100,
+        "availability": None,
+    }
+    assert summary["config"]["eval_time_limit"] == 800 and summary["config"]["train_time_limit"] == 200
+
+    from sb3_mo2 import MPO
+
+    model = MPO.load(run_dir / "model.zip", device="cpu")
+    assert model.gamma == 0.999 and model.num_timesteps == 60 and model.value_learning == "smdp"
+
+
+def test_run_skips_a_finished_run(runs):
+    summary_path = runs["out"] / f"{RUN_GROUP}_seed1" / "summary.json"
+    before = summary_path.read_text()
+    printed = _main([*runs["run_argv"], "--out", str(runs["out"])])
+    assert "nothing to do" in printed
+    assert summary_path.read_text() == before
+
+
+def test_flat_sac_writes_the_same_format(runs):
+    run_dir = runs["out"] / f"{FLAT_GROUP}_seed0"
+    columns, rows = _read_csv(run_dir / "curve.csv")
+    assert columns == list(te.CURVE_COLUMNS)
+    assert [int(r["decisions"]) for r in rows] == [30, 60]
+    assert [int(r["primitive_steps"]) for r in rows] == [30, 60]
+    assert all(float(r["eta"]) > 0 and math.isfinite(float(r["policy_entropy"])) for r in rows)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["kind"] == "flat" and summary["algo"] == "sac" and summary["short_option_fraction"] is None
+    assert summary["config"]["gamma"] == 0.999 and summary["config"]["learning_starts"] == 20
+    assert (run_dir / "model.zip").is_file()
+
+
+def test_summarise_table_plot_and_json(runs, tmp_path):
+    plot, results = tmp_path / "fig4.png", tmp_path / "results" / "transfer.json"
+    printed = _main(["summarise", "--out", str(runs["out"]), "--plot", str(plot), "--json", str(results)])
+    lines = [line for line in printed.splitlines() if line.startswith("|")]
+    assert lines[0].startswith("| run | seeds |") and len(lines) == 4  # header, rule, two groups
+    assert any(line.startswith(f"| {RUN_GROUP} | 0,1 |") for line in lines)
+    assert any(line.startswith(f"| {FLAT_GROUP} | 0 |") for line in lines)
+    assert plot.stat().st_size > 10_000 and plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    groups = {row["group"]: row for row in json.loads(results.read_text())["groups"]}
+    assert set(groups) == {RUN_GROUP, FLAT_GROUP}
+    assert groups[RUN_GROUP]["seeds"] == [0, 1] and len(groups[RUN_GROUP]["success_greedy_per_seed"]) == 2
+    assert 0.0 <= groups[RUN_GROUP]["success_greedy_min5"] <= groups[RUN_GROUP]["success_greedy"] + 1e-12
+
+
+def test_zoo_hyperparams_and_overrides():
+    from torch import nn
+
+    for env_id, max_option_steps in (("sb3_mo2/PointMazeTransfer-v0", 100), ("sb3_mo2/AntMazeTransfer-v0", 300)):
+        hyperparams, option_env = te.load_zoo_hyperparams(env_id)
+        assert not set(te.ZOO_ONLY_KEYS) & set(hyperparams)  # env_kwargs (the training time limit) included
+        assert option_env["options"] == "scripted:corridor" and option_env["max_option_steps"] == max_option_steps
+        assert option_env["gamma"] == hyperparams["gamma"] == 0.999
+        resolved = te.resolve_hyperparams(hyperparams)
+        assert resolved["policy_kwargs"] == {"net_arch": [256, 256], "activation_fn": nn.ELU}
+        assert resolved["epsilon"] == 1.0 and resolved["batch_size"] == 256
+    schedule = te.resolve_hyperparams({"learning_rate": "lin_2e-3"})["learning_rate"]
+    assert schedule(1.0) == pytest.approx(2e-3) and schedule(0.0) == pytest.approx(0.0)
+    assert te.parse_hyperparams(["epsilon=0.5", "net=[64, 64]", "critic_loss=huber"]) == {
+        "epsilon": 0.5,
+        "net": [64, 64],
+        "critic_loss": "huber",
+    }
+    for bad in (["gamma=0.9"], ["policy=MlpPolicy"], ["epsilon"]):
+        with pytest.raises(ValueError):
+            te.parse_hyperparams(bad)
+    with pytest.raises(SystemExit), contextlib.redirect_stderr(io.StringIO()):
+        te.main(["run", "--env", "point", "--decisions", "1", "--eval-freq", "1", "--hyperparams", "gamma=0.9"])
+
+
+def test_options_labels():
+    assert te.options_label("pretrained:pointmaze_mo2") == "pretrained-pointmaze_mo2"
+    assert te.options_label("scripted:corridor") == "scripted-corridor"
+    assert te.options_label("runs/mo2 seed0/options.pt") == "runs-mo2-seed0-options"
+
+
+class CorridorEnv(gym.Env):
+    """x in {0, ..., 3} on a line; +1 and termination at x = 3; action > 0 moves right, else left."""
+
+    observation_space = spaces.Box(0, 3, (1,), np.float32)
+    action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._x = 0
+        return np.array([self._x], np.float32), {}
+
+    def step(self, action):
+        self._x = int(np.clip(self._x + (1 if float(np.asarray(action).reshape(-1)[0]) > 0 else -1), 0, 3))
+        done = self._x == 3
+        return np.array([self._x], np.float32), float(done), done, False, {}
+
+
+class CorridorOptions:
+    """Option 0 walks left, option 1 right; terminates with probability 0.5."""
+
+    num_options = 2
+    observation_space = spaces.Box(0, 3, (1,), np.float32)
+
+    def state(self, obs):
+        return obs
+
+    def act(self, state, option, deterministic=False):
+        return np.array([-1.0 if option == 0 else 1.0], np.float32)
+
+    def termination_prob(self, state, option):
+        return 0.5
+
+
+class ScriptedModel:
+    """Moves right when greedy, left when stochastic."""
+
+    def predict(self, obs, deterministic=False):
+        return np.array([1.0 if deterministic else -1.0], np.float32), None
+
+
+def test_evaluation_counts_successes_returns_and_primitive_steps():
+    env = Monitor(gym.wrappers.TimeLimit(CorridorEnv(), max_episode_steps=10))
+    greedy = te.run_episodes(ScriptedModel(), env, 3, True, 0)
+    stochastic = te.run_episodes(ScriptedModel(), env, 2, False, 0)
+    assert (greedy["success"], greedy["mean_return"], greedy["mean_steps"]) == (1.0, 1.0, 3.0)
+    assert (stochastic["success"], stochastic["mean_return"], stochastic["mean_steps"]) == (0.0, 0.0, 10.0)
+    assert len(greedy["observations"]) == 9
+
+
+def test_callback_counts_training_successes_on_an_option_env(tmp_path):
+    from sb3_mo2 import MPO, OptionEnv
+
+    def make() -> OptionEnv:
+        return OptionEnv(Monitor(gym.wrappers.TimeLimit(CorridorEnv(), max_episode_steps=12)), CorridorOptions(), gamma=0.9)
+
+    model = MPO("MlpPolicy", make(), gamma=0.9, learning_starts=1000, batch_size=8, policy_kwargs={"net_arch": [8]}, seed=0)
+    callback = te.TransferEvalCallback(make(), tmp_path / "curve.csv", 50, 2, 0, "corridor", verbose=0)
+    model.learn(120, callback=callback)  # uniformly random options throughout (learning_starts > 120)
+    summary = callback.summary()
+    assert summary["decisions"] == 120 and summary["n_evaluations"] == 3  # at 50, 100 and the end (120)
+    assert summary["primitive_steps"] == model.primitive_steps
+    assert 0 < summary["train_successes"] <= summary["train_episodes"]
+    assert 1 <= summary["first_rewarded_decision"] <= summary["first_rewarded_primitive_step"] <= model.primitive_steps
+    assert 0.0 < summary["short_option_fraction"] < 1.0  # beta = 0.5: about half the executions last one step
+    _, rows = _read_csv(tmp_path / "curve.csv")
+    assert [int(r["decisions"]) for r in rows] == [50, 100, 120]
+
+    # the entropy of the policy as it acts: over the available options only when the env reports masks
+    states = [np.array([x], np.float32) for x in (0, 1, 2)]
+    unmasked = te.policy_entropy(model, states)
+    assert 0.0 < unmasked <= math.log(2) + 1e-6
+    assert te.policy_entropy(model, states, [np.array([True, True])] * 3) == pytest.approx(unmasked, abs=1e-6)
+    assert te.policy_entropy(model, states, [np.array([False, True])] * 3) == pytest.approx(0.0, abs=1e-6)
