@@ -1,4 +1,9 @@
-"""The ``sb3-mo2`` command line: ``collect``, ``quickstart``, ``train-options`` and ``evaluate-options``."""
+"""The ``sb3-mo2`` command line: ``collect``, ``quickstart``, ``train-options`` and ``evaluate-options``.
+
+Building the parser imports nothing heavy (no torch, no Minari): each command imports what it needs when it runs.
+Every output path is checked before the long part of a command starts (collection, training), and results of an
+earlier run are only replaced with ``--overwrite``.
+"""
 
 from __future__ import annotations
 
@@ -8,14 +13,86 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sb3_mo2.data.collect import DEFAULT_POINTMAZE_DATASET_ID
+# = sb3_mo2.data.collect.DEFAULT_POINTMAZE_DATASET_ID (tests/test_bad_inputs.py keeps the two in step); not imported
+# from there because that module imports gymnasium and torch, which would make `sb3-mo2 --help` slow.
+DEFAULT_POINTMAZE_DATASET_ID = "sb3_mo2/pointmaze-large-v0"
+
+# picture formats matplotlib writes without extra packages
+_PICTURE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Shows each option's default unless its help text already describes it (or it has none worth showing)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if (
+            "default" in text.lower()
+            or not action.option_strings
+            or action.default is None
+            or action.default is False
+            or action.default == argparse.SUPPRESS
+            or isinstance(action, argparse._VersionAction)
+        ):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def _finite_float(text: str) -> float:
+    """argparse type: a finite number (no nan / inf)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def _add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
+    return sub.add_parser(name, help=help_text, description=help_text, formatter_class=_HelpFormatter)
+
+
+def _check_picture_path(path: str, what: str) -> None:
+    from sb3_mo2.offline.outputs import check_output_file
+
+    if Path(path).suffix.lower() not in _PICTURE_SUFFIXES:
+        raise ValueError(f"{what} {path!r} needs a picture suffix ({', '.join(_PICTURE_SUFFIXES)})")
+    check_output_file(path, what=what)
+
+
+# --------------------------------------------------------------------------------------------------------- collect
 def _add_collect(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("collect", help="collect a D4RL-style maze dataset into Minari's format")
+    p = _add_parser(sub, "collect", "collect a D4RL-style maze dataset into Minari's format")
     p.add_argument("env", help="which collector: pointmaze-large (or antmaze-large-diverse, with the ant walker)")
-    p.add_argument("--steps", type=int, default=1_000_000, help="environment steps to collect (D4RL Maze2D: 4000000)")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument(
+        "--steps", type=_positive_int, default=1_000_000, help="environment steps to collect (D4RL Maze2D: 4000000)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seeds the env, the goals and the action noise")
     p.add_argument(
         "--dataset-id",
         default=None,
@@ -23,22 +100,28 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--noise",
-        type=float,
+        type=_finite_float,
         default=None,
         help="std of the Gaussian action noise (default: pointmaze 0.5 as D4RL, antmaze 0.1)",
     )
     p.add_argument(
         "--max-episode-steps",
-        type=int,
+        type=_positive_int,
         default=1000,
         help="pointmaze: truncate a goal-to-goal trip after this many steps; antmaze: the episode length (D4RL: 1000)",
     )
-    p.add_argument("--overwrite", action="store_true", help="replace an existing local dataset with the same id")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing local dataset with the same id (it is kept until the new one is written)",
+    )
     p.add_argument("--plot", default=None, help="also save a picture of the dataset over the maze to this PNG path")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _run_collect(args: argparse.Namespace) -> int:
+    if args.plot:  # before collecting: a bad picture path must not cost a collection
+        _check_picture_path(args.plot, "--plot")
     from sb3_mo2.data.collect import SUPPORTED_COLLECTORS, collect, datasets_root
 
     known = {*SUPPORTED_COLLECTORS, "antmaze-large-diverse"}
@@ -65,6 +148,7 @@ def _run_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------------------------ quickstart
 # The CPU setting of zoo_configs/options_pointmaze_cpu.yml (tests/test_cli.py keeps the two in step), embedded so that
 # the quickstart runs from an installed package too.
 QUICKSTART_TRAINER_SETTINGS: dict[str, Any] = {
@@ -88,12 +172,20 @@ QUICKSTART_TRAINER_SETTINGS: dict[str, Any] = {
 
 
 def _add_quickstart(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("quickstart", help="the main job on an embedded CPU-sized default: collect, train MO2, evaluate, plot")
-    p.add_argument("--output-dir", default="quickstart_output", help="where pictures, options and logs are written")
-    p.add_argument("--steps", type=int, default=100_000, help="dataset size in environment steps")
-    p.add_argument("--train-steps", type=int, default=QUICKSTART_TRAINER_SETTINGS["total_steps"], help="MO2 gradient steps")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
-    p.add_argument("--dataset-id", default="sb3_mo2/pointmaze-large-quickstart-v0", help="Minari id of the quickstart dataset")
+    p = _add_parser(sub, "quickstart", "the main job on an embedded CPU-sized default: collect, train MO2, evaluate, plot")
+    p.add_argument(
+        "--output-dir", default="quickstart_output", help="where pictures, options and logs are written (replaced on reruns)"
+    )
+    p.add_argument("--steps", type=_positive_int, default=100_000, help="dataset size in environment steps")
+    p.add_argument(
+        "--train-steps", type=_positive_int, default=QUICKSTART_TRAINER_SETTINGS["total_steps"], help="MO2 gradient steps"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seeds the collection, the training and the rollouts")
+    p.add_argument(
+        "--dataset-id",
+        default="sb3_mo2/pointmaze-large-quickstart-v0",
+        help="Minari id of the quickstart dataset (reused when it exists)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     _add_num_threads(p)
 
@@ -101,7 +193,7 @@ def _add_quickstart(sub: argparse._SubParsersAction) -> None:
 def _add_num_threads(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--num-threads",
-        type=int,
+        type=_positive_int,
         default=1,
         help="torch CPU threads (default 1: the option networks are small, and more threads mostly contend)",
     )
@@ -116,20 +208,23 @@ def _set_num_threads(n: int) -> None:
 
 
 def _run_quickstart(args: argparse.Namespace) -> int:
+    from sb3_mo2.offline.outputs import check_output_dir
+
+    out = check_output_dir(args.output_dir, what="--output-dir")  # before anything is collected or trained
+
     import minari
     import numpy as np
 
-    from sb3_mo2.data.collect import collect_pointmaze_dataset, datasets_root
+    from sb3_mo2.data.collect import collect_pointmaze_dataset, datasets_root, validate_dataset_id
     from sb3_mo2.data.maze import MazeGraph
     from sb3_mo2.data.plotting import plot_dataset, plot_option_rollout
     from sb3_mo2.envs.registration import make_maze_env
     from sb3_mo2.offline.config import build_trainer
-    from sb3_mo2.offline.metrics import evaluate_options, format_metrics_table
+    from sb3_mo2.offline.metrics import evaluate_options, format_metrics_report
     from sb3_mo2.options.rollout import rollout_options
 
+    validate_dataset_id(args.dataset_id)
     _set_num_threads(args.num_threads)
-    out = Path(args.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     print(f"[1/4] collecting {args.steps} Maze2D-large steps into {args.dataset_id} ({datasets_root()})")
     if args.dataset_id in minari.list_local_datasets():
         print(f"      {args.dataset_id} exists already: reusing it (delete it with `minari delete {args.dataset_id}`)")
@@ -157,15 +252,15 @@ def _run_quickstart(args: argparse.Namespace) -> int:
     )
     trainer.learn(int(total_steps), progress_bar=not args.no_progress)
     options_path = out / "options_mo2.pt"
-    trainer.options.save(options_path)
-    trainer.save(out / "options_mo2_trainer.pt")
+    trainer.save(out / "options_mo2_trainer.pt")  # the checkpoint first: it holds the options too
+    trainer.save_options(options_path)
     print(f"      options: {options_path} (load with OptionPolicy.load, or OptionEnv(env, '{options_path}'))")
 
-    print("[3/4] metrics on held-out snippets and rollouts (DESIGN.md: switch rate, BC, CE, bottleneck lift)")
+    print("[3/4] metrics on held-out snippets and rollouts (docs/metrics.md explains each row)")
     metrics = evaluate_options(
         trainer.options, trainer.transition_model, trainer.dataset, n_rollout_episodes=2, seed=args.seed
     )
-    print(format_metrics_table({"MO2 (quickstart)": metrics}))
+    print(format_metrics_report({"MO2 (quickstart)": metrics}))
 
     env = make_maze_env(trainer.dataset.env_id or "PointMaze_Large-v3")
     rollout = rollout_options(trainer.options, env, np.random.default_rng(args.seed), seed=args.seed, max_steps=800)
@@ -178,39 +273,135 @@ def _run_quickstart(args: argparse.Namespace) -> int:
         rollout.options[starts],
         trainer.options.num_options,
         out / "option_rollout.png",
-        title=f"MO2 options: {len(starts)} terminations in {len(rollout.actions)} steps (dots: next option)",
+        title=f"MO2 options: {len(starts)} terminations in {len(rollout.actions)} steps",
     )
     env.close()
     print(f"[4/4] rollout with option terminations (the paper's Figure 3): {picture}")
     return 0
 
 
+# --------------------------------------------------------------------------------------------------- train-options
 def _add_train_options(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train-options", help="learn options offline with MO2, HO2 or HO2-lim")
+    p = _add_parser(sub, "train-options", "learn options offline with MO2, HO2 or HO2-lim")
     p.add_argument(
         "--method", choices=["mo2", "ho2", "ho2-lim"], default=None, help="objective (default: the config's, else mo2)"
     )
     p.add_argument("--dataset", default=None, help="Minari dataset id (default: the config's)")
-    p.add_argument("--config", default=None, help="YAML config, e.g. zoo_configs/options_pointmaze_cpu.yml")
-    p.add_argument("--steps", type=int, default=None, help="total gradient steps (default: the config's total_steps)")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--alpha", type=float, default=None, help="O_pred weight (MO2)")
-    p.add_argument("--max-switches", type=int, default=None, help="switch cap N (HO2-lim)")
-    p.add_argument("--device", default=None)
-    p.add_argument("--save-path", default=None, help="options file to write (default: options_<method>.pt)")
-    p.add_argument("--resume", default=None, help="continue from a trainer checkpoint")
-    p.add_argument("--tensorboard-log", default=None)
+    p.add_argument(
+        "--config",
+        default=None,
+        help="YAML config: a file, or the name of a packaged one, e.g. zoo_configs/options_pointmaze_cpu.yml or "
+        "options_pointmaze_cpu",
+    )
+    p.add_argument(
+        "--steps",
+        type=_positive_int,
+        default=None,
+        help="total gradient steps to reach, >= 1 (default: the config's total_steps; required with --resume)",
+    )
+    p.add_argument("--seed", type=int, default=None, help="seeds initialisation, data split and sampling (default: 0)")
+    p.add_argument("--alpha", type=_finite_float, default=None, help="O_pred weight (MO2; default: the config's, else 1.0)")
+    p.add_argument("--max-switches", type=_non_negative_int, default=None, help="switch cap N (HO2-lim; default 1)")
+    p.add_argument("--device", default=None, help="torch device: auto, cpu, cuda, cuda:1, ... (default: auto)")
+    p.add_argument(
+        "--save-path",
+        default=None,
+        help="options file to write; the trainer checkpoint goes beside it as <stem>_trainer.pt "
+        "(default: options_<method>.pt)",
+    )
+    p.add_argument("--resume", default=None, help="continue from a trainer checkpoint (<stem>_trainer.pt or a periodic one)")
+    p.add_argument(
+        "--allow-dataset-change",
+        action="store_true",
+        help="with --resume: continue even if the dataset differs from the one the checkpoint was trained on",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the options file and trainer checkpoint of an earlier run (and write over its periodic checkpoints)",
+    )
+    p.add_argument("--checkpoint-dir", default=None, help="where periodic checkpoints go (default: the config's)")
+    p.add_argument(
+        "--tensorboard-log", default=None, help="tensorboard log root; each run gets its own subfolder (default: none)"
+    )
     p.add_argument("--no-eval", action="store_true", help="skip the metrics table at the end")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_num_threads(p)
 
 
+def _run_paths(save_path: str | None, method: str) -> tuple[Path, Path]:
+    """The options file and its trainer checkpoint (``<stem>_trainer.pt`` beside it)."""
+    options = Path(save_path or f"options_{method}.pt")
+    return options, options.with_name(options.stem + "_trainer.pt")
+
+
+def _same_file(a: Path, b: str | None) -> bool:
+    return b is not None and Path(a).resolve() == Path(b).resolve()
+
+
+def _check_result_files(options: Path, checkpoint: Path, overwrite: bool, resume: str | None) -> None:
+    """The two result files can be written and belong to no other run (the resumed run's own files may be replaced)."""
+    from sb3_mo2.offline.outputs import check_output_file
+
+    if options.resolve() == checkpoint.resolve() or _same_file(options, resume):
+        raise ValueError(f"--save-path {str(options)!r} would overwrite the trainer checkpoint; pick another name")
+    own_run = _same_file(checkpoint, resume)
+    check_output_file(checkpoint, "trainer checkpoint", overwrite=overwrite or own_run)
+    check_output_file(options, "options file", overwrite=overwrite or own_run)
+
+
+def _periodic_checkpoints(trainer: Any) -> list[Path]:
+    """The periodic checkpoints of the trainer's run name in its checkpoint directory, oldest first."""
+    import re
+
+    directory = Path(trainer.checkpoint_dir or "checkpoints")
+    pattern = re.compile(rf"{re.escape(trainer.tb_log_name)}_checkpoint_(\d+)_steps\.pt$")
+    found = [(int(m.group(1)), p) for p in directory.glob("*.pt") if (m := pattern.match(p.name))]
+    return [p for _, p in sorted(found)]
+
+
+def _fallback_checkpoint(trainer: Any) -> str | None:
+    """Write the trainer to the temporary directory when its own checkpoint path failed; ``None`` if that fails too."""
+    import os
+    import tempfile
+
+    from sb3_mo2.offline.outputs import OutputError
+
+    path = Path(tempfile.gettempdir()) / f"sb3_mo2_{trainer.tb_log_name}_{trainer.num_steps}_steps_{os.getpid()}.pt"
+    try:
+        return trainer.save(path)
+    except OutputError:
+        return None
+
+
+def _save_checkpoint_or_fallback(trainer: Any, checkpoint: Path) -> tuple[str | None, str | None]:
+    """``(written path, error)``: the checkpoint, else a fallback copy in the temporary directory."""
+    from sb3_mo2.offline.outputs import OutputError
+
+    try:
+        return trainer.save(checkpoint), None
+    except OutputError as exc:
+        return _fallback_checkpoint(trainer), str(exc)
+
+
+def _resume_hint(trainer: Any, path: str | None, steps: str) -> str:
+    if path is not None:
+        return f"resume with: sb3-mo2 train-options --resume {path} --steps {steps}"
+    periodic = _periodic_checkpoints(trainer)
+    if periodic:
+        return f"no checkpoint of step {trainer.num_steps} could be written; the latest periodic one is {periodic[-1]}"
+    return "no checkpoint could be written anywhere (disk full?): the run is lost"
+
+
 def _run_train_options(args: argparse.Namespace) -> int:
-    from sb3_mo2.offline.config import build_trainer, load_trainer_config
-    from sb3_mo2.offline.metrics import evaluate_options, format_metrics_table
-    from sb3_mo2.offline.trainer import OfflineOptionTrainer
+    from sb3_mo2.offline.config import build_trainer, load_trainer_config, validate_trainer_config
+    from sb3_mo2.offline.metrics import evaluate_options, format_metrics_report
+    from sb3_mo2.offline.outputs import check_free_space
+    from sb3_mo2.offline.trainer import OfflineOptionTrainer, TrainingInterrupted, resolve_device
 
     _set_num_threads(args.num_threads)
+    if args.device is not None:
+        resolve_device(args.device)  # before the dataset is loaded
     overrides = {
         key: value
         for key, value in {
@@ -221,46 +412,99 @@ def _run_train_options(args: argparse.Namespace) -> int:
             "max_switches": args.max_switches,
             "device": args.device,
             "tensorboard_log": args.tensorboard_log,
+            "checkpoint_dir": args.checkpoint_dir,
         }.items()
         if value is not None
     }
     if args.method in ("ho2", "ho2-lim") and args.alpha is None:
         overrides["alpha"] = 0.0
     if args.resume:
-        resume_overrides = {k: v for k, v in overrides.items() if k in ("device", "tensorboard_log")}
-        trainer = OfflineOptionTrainer.resume(args.resume, dataset=args.dataset, **resume_overrides)
-        total_steps = args.steps
-        if total_steps is None:
+        if args.steps is None:
             raise ValueError("--resume needs --steps (the total step count to reach)")
+        resume_overrides = {k: v for k, v in overrides.items() if k in ("device", "tensorboard_log", "checkpoint_dir")}
+        trainer = OfflineOptionTrainer.resume(
+            args.resume, dataset=args.dataset, allow_dataset_change=args.allow_dataset_change, **resume_overrides
+        )
+        total_steps = args.steps
+        if total_steps <= trainer.num_steps:
+            raise ValueError(
+                f"{args.resume!r} is at step {trainer.num_steps} already and --steps is the total to reach: "
+                f"give --steps larger than {trainer.num_steps} (nothing was trained)"
+            )
+        options_path, checkpoint_path = _run_paths(args.save_path, trainer.method)
+        _check_result_files(options_path, checkpoint_path, args.overwrite, args.resume)
     else:
+        if args.allow_dataset_change:
+            raise ValueError("--allow-dataset-change only applies with --resume")
         config = load_trainer_config(args.config) if args.config else {}
-        if "dataset" not in {**config, **overrides}:
+        settings = validate_trainer_config({**config, **overrides}, source="settings")
+        if "dataset" not in settings:
             raise ValueError("name a dataset with --dataset or a config that has one")
-        trainer, config_steps = build_trainer(config, **overrides)
-        total_steps = args.steps or config_steps
+        total_steps = args.steps or settings.get("total_steps")
         if total_steps is None:
             raise ValueError("give --steps or a config with total_steps")
+        if total_steps < 1:
+            raise ValueError(f"total_steps must be >= 1, got {total_steps} (nothing would be trained)")
+        options_path, checkpoint_path = _run_paths(args.save_path, settings.get("method") or "mo2")
+        _check_result_files(options_path, checkpoint_path, args.overwrite, None)  # before the dataset is loaded
+        trainer, _ = build_trainer(config, **overrides)
+        earlier = _periodic_checkpoints(trainer) if trainer.checkpoint_interval else []
+        if earlier and not args.overwrite:
+            raise FileExistsError(
+                f"checkpoint directory {str(earlier[0].parent)!r} holds checkpoints of an earlier {trainer.tb_log_name} "
+                f"run ({earlier[-1].name}, ...); pass --overwrite, or another --checkpoint-dir"
+            )
+    trainer.check_outputs()
+    check_free_space(checkpoint_path.parent, 2 * trainer.estimated_checkpoint_bytes(), "options file and trainer checkpoint")
+
     print(f"training {trainer!r} to {total_steps} steps")
-    trainer.learn(int(total_steps), progress_bar=not args.no_progress)
-    save_path = Path(args.save_path or f"options_{trainer.method}.pt")
-    trainer.options.save(save_path)
-    checkpoint = trainer.save(save_path.with_name(save_path.stem + "_trainer.pt"))
-    print(f"options: {save_path}\ntrainer checkpoint (options + p~T + optimisers, resumable): {checkpoint}")
+    try:
+        trainer.learn(int(total_steps), progress_bar=not args.no_progress)
+    except TrainingInterrupted:
+        written, error = _save_checkpoint_or_fallback(trainer, checkpoint_path)
+        note = f" ({error})" if error else ""
+        print(
+            f"interrupted at step {trainer.num_steps} of {total_steps}; checkpoint: {written}{note}; "
+            f"{_resume_hint(trainer, written, str(total_steps))}",
+            file=sys.stderr,
+        )
+        return 130
+    # the checkpoint first: it holds the options too, so a failing options file loses nothing
+    written, error = _save_checkpoint_or_fallback(trainer, checkpoint_path)
+    if error:
+        where = f"the finished run was saved to {written} instead" if written else "no fallback could be written either"
+        print(f"error: {error}; {where}; {_resume_hint(trainer, written, f'<more than {total_steps}>')}", file=sys.stderr)
+        return 1
+    from sb3_mo2.offline.outputs import OutputError
+
+    try:
+        trainer.save_options(options_path)
+    except OutputError as exc:
+        print(
+            f"error: {exc}; the trainer checkpoint {written} holds the options (OptionPolicy.load reads it, "
+            f"OptionEnv accepts it); resume from it with --resume {written}",
+            file=sys.stderr,
+        )
+        return 1
+    print(f"options: {options_path}\ntrainer checkpoint (options + p~T + optimisers, resumable): {written}")
     if not args.no_eval:
         metrics = evaluate_options(trainer.options, trainer.transition_model, trainer.dataset, seed=0)
-        print(format_metrics_table({trainer.method: metrics}))
+        print(format_metrics_report({trainer.method: metrics}))
     return 0
 
 
+# ------------------------------------------------------------------------------------------------ evaluate-options
 def _add_evaluate_options(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate-options", help="switch rate, BC, CE(p~T) and bottleneck lift of saved options")
+    p = _add_parser(sub, "evaluate-options", "switch rate, BC, CE(p~T) and junction (bottleneck) lift of saved options")
     p.add_argument(
         "path", nargs="+", help="options files or trainer checkpoints (p~T, needed for CE, comes from a checkpoint)"
     )
     p.add_argument("--dataset", default=None, help="Minari dataset id (default: the one the options were trained on)")
-    p.add_argument("--val-batches", type=int, default=8)
-    p.add_argument("--rollouts", type=int, default=2, help="CE rollout episodes")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--val-batches", type=_positive_int, default=8, help="held-out batches of 64 snippets for switch rate, BC, lift"
+    )
+    p.add_argument("--rollouts", type=_non_negative_int, default=2, help="CE rollout episodes (0: no CE)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the held-out batches and the rollouts")
 
 
 def _load_options_and_model(path: str) -> tuple[Any, Any]:
@@ -280,8 +524,11 @@ def _load_options_and_model(path: str) -> tuple[Any, Any]:
 
 
 def _run_evaluate_options(args: argparse.Namespace) -> int:
-    from sb3_mo2.offline.metrics import evaluate_options, format_metrics_table
+    from sb3_mo2.offline.metrics import evaluate_options, format_metrics_report
 
+    for path in args.path:  # every file before the first (slow) evaluation
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"options file {path!r} does not exist")
     rows = {}
     for path in args.path:
         options, model = _load_options_and_model(path)
@@ -298,7 +545,7 @@ def _run_evaluate_options(args: argparse.Namespace) -> int:
             n_rollout_episodes=args.rollouts if model else 0,
             seed=args.seed,
         )
-    print(format_metrics_table(rows))
+    print(format_metrics_report(rows))
     return 0
 
 
@@ -306,7 +553,9 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sb3-mo2``."""
     from sb3_mo2.version import __version__
 
-    parser = argparse.ArgumentParser(prog="sb3-mo2", description="MO2 / HO2 options for Stable-Baselines3")
+    parser = argparse.ArgumentParser(
+        prog="sb3-mo2", description="MO2 / HO2 options for Stable-Baselines3", formatter_class=_HelpFormatter
+    )
     parser.add_argument("--version", action="version", version=f"sb3-mo2 {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_collect(sub)
@@ -333,7 +582,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return _COMMANDS[args.command](args)
-    except (FileNotFoundError, FileExistsError, ValueError, NotImplementedError) as exc:
+    except KeyboardInterrupt:
+        print("error: interrupted (Ctrl-C); files written before were kept", file=sys.stderr)
+        return 130
+    except (OSError, ValueError, TypeError, NotImplementedError) as exc:
+        # (OSError covers FileNotFoundError, FileExistsError, NotADirectoryError, PermissionError and OutputError)
         print(f"error: {exc}", file=sys.stderr)
         return 1
 

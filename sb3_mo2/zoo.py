@@ -4,7 +4,9 @@ rl-zoo3 builds its ``--algo`` choices from its ``ALGOS`` dict when the script pa
 way to add an algorithm is to put it in that dict first; this module does that (``"mpo"`` -> ``sb3_mo2.MPO``),
 imports ``sb3_mo2`` so that the transfer envs are registered, and then runs rl-zoo3's own ``train`` or ``enjoy``.
 ``--algo`` defaults to ``mpo``, and for ``train`` ``--conf-file`` defaults to the repository's
-``zoo_configs/mpo.yml``.
+``zoo_configs/mpo.yml`` in a clone (an editable install), else to the copy shipped in the package
+(``sb3_mo2/configs/mpo.yml``, kept identical by the tests), so the launcher works from a wheel too.
+Needs rl-zoo3: ``pip install "sb3-mo2[zoo]"``.
 
 Example::
 
@@ -18,8 +20,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-#: The repository's rl-zoo3 hyperparameters for MPO.
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "mpo.yml"
+#: The repository's rl-zoo3 hyperparameters for MPO (the file that is edited).
+REPO_CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "mpo.yml"
+#: Its copy shipped as package data (used when the package is installed from a wheel).
+PACKAGED_CONFIG = Path(__file__).resolve().parent / "configs" / "mpo.yml"
+#: The ``--conf-file`` used for ``train`` when none is given.
+DEFAULT_CONFIG = REPO_CONFIG if REPO_CONFIG.is_file() else PACKAGED_CONFIG
 
 _COMMANDS = ("train", "enjoy")
 
@@ -49,6 +55,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     if not args or args[0] not in _COMMANDS:
         raise SystemExit(f"usage: python -m sb3_mo2.zoo {{{'|'.join(_COMMANDS)}}} [rl-zoo3 arguments]  (got {args[:1]})")
     command, rest = args[0], args[1:]
+    try:
+        import rl_zoo3  # noqa: F401
+    except ImportError:
+        raise SystemExit('python -m sb3_mo2.zoo needs rl-zoo3, which is not installed: pip install "sb3-mo2[zoo]"') from None
     register_with_rl_zoo()
     if not _has_flag(rest, "--algo"):
         rest = ["--algo", "mpo", *rest]

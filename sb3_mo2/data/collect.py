@@ -7,14 +7,22 @@ uniformly among the other free cells (position jittered inside the cell as gymna
 ``arrival_speed``, since D4RL's controller also waited to come to rest at a goal) and the next trip begins from that state
 with a new goal, as in D4RL/Minari's pointmaze datasets. A trip that takes longer than ``max_episode_steps`` is
 truncated and the point is reset to a random cell; the last trip is truncated when the step budget runs out.
+
+Replacing a dataset (``overwrite=True``, CLI ``--overwrite``) never deletes the old one first: the new data are
+collected in memory, written into a hidden staging folder of the datasets root, and only then swapped in for the old
+dataset (two renames). An interrupted or failed collection leaves the old dataset as it was.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import shutil
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -103,14 +111,23 @@ def validate_dataset_id(dataset_id: str) -> None:
         ) from None
 
 
+# ids that check_new_dataset_id(..., overwrite=True) allowed write_minari_dataset to replace
+_APPROVED_OVERWRITES: set[str] = set()
+
+
 def check_new_dataset_id(dataset_id: str, overwrite: bool) -> None:
-    """Before collecting: a valid id that is not taken locally (or, with ``overwrite``, delete the existing dataset).
+    """Before collecting: a valid id that is not taken locally (or, with ``overwrite``, may be replaced).
+
+    An existing dataset is not touched here: with ``overwrite`` it is replaced by :func:`write_minari_dataset` once
+    the new data are written, so that a failed or interrupted collection loses nothing.
 
     :param dataset_id: the Minari id the collector will write
-    :param overwrite: replace an existing local dataset of that id instead of raising
+    :param overwrite: allow replacing an existing local dataset of that id instead of raising
     """
     import minari
 
+    if not isinstance(dataset_id, str):
+        raise TypeError(f"dataset_id must be a string, got {type(dataset_id).__name__}")
     validate_dataset_id(dataset_id)
     local = minari.list_local_datasets()
     if dataset_id in local:
@@ -119,7 +136,32 @@ def check_new_dataset_id(dataset_id: str, overwrite: bool) -> None:
                 f"dataset {dataset_id!r} already exists in {minari.storage.get_dataset_path()}; "
                 "pick another --dataset-id or pass overwrite=True (CLI: --overwrite)"
             )
-        minari.delete_dataset(dataset_id)
+        _APPROVED_OVERWRITES.add(dataset_id)
+
+
+@contextlib.contextmanager
+def _datasets_path(root: Path) -> Iterator[None]:
+    """Point Minari at another datasets root for the duration of the block."""
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = os.fspath(root)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def _swap_in(new: Path, target: Path, trash: Path) -> None:
+    """Replace the dataset folder ``target`` by ``new`` with two renames; the old folder is restored on failure."""
+    trash.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(target, trash)
+    try:
+        os.replace(new, target)
+    except BaseException:
+        os.replace(trash, target)
+        raise
 
 
 def set_random_goal(
@@ -145,16 +187,51 @@ def set_random_goal(
     return {**obs, "desired_goal": core.goal.copy()}
 
 
-def write_minari_dataset(dataset_id: str, buffers: list[Any], env: gym.Env, algorithm_name: str, description: str) -> Any:
+def write_minari_dataset(
+    dataset_id: str,
+    buffers: list[Any],
+    env: gym.Env,
+    algorithm_name: str,
+    description: str,
+    overwrite: bool | None = None,
+) -> Any:
     """Write collected episodes as a local Minari dataset (hdf5) with sb3-mo2's metadata.
+
+    An existing dataset of the same id is replaced only after the new one is completely written (staging folder,
+    then a swap), and only when allowed.
 
     :param dataset_id: the Minari id
     :param buffers: Minari ``EpisodeBuffer`` objects
     :param env: the env the data were collected in (its spec is stored as env and eval env)
     :param algorithm_name: the data-collecting policy
     :param description: the dataset description
+    :param overwrite: replace an existing dataset of that id; ``None``: only if :func:`check_new_dataset_id`
+        allowed it
     :return: the written ``minari.MinariDataset``
     """
+    import minari
+
+    exists = dataset_id in minari.list_local_datasets()
+    if not exists:
+        _APPROVED_OVERWRITES.discard(dataset_id)
+        return _create_dataset(dataset_id, buffers, env, algorithm_name, description)
+    if not (overwrite or (overwrite is None and dataset_id in _APPROVED_OVERWRITES)):
+        raise FileExistsError(f"dataset {dataset_id!r} already exists in {datasets_root()}; pass overwrite=True to replace it")
+    root = Path(datasets_root())
+    staging = root / f".sb3_mo2_staging_{os.getpid()}"
+    trash = root / f".sb3_mo2_replaced_{os.getpid()}"
+    try:
+        with _datasets_path(staging):
+            _create_dataset(dataset_id, buffers, env, algorithm_name, description)
+        _swap_in(staging / dataset_id, root / dataset_id, trash / dataset_id)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        shutil.rmtree(trash, ignore_errors=True)
+    _APPROVED_OVERWRITES.discard(dataset_id)
+    return minari.load_dataset(dataset_id)
+
+
+def _create_dataset(dataset_id: str, buffers: list[Any], env: gym.Env, algorithm_name: str, description: str) -> Any:
     import minari
 
     from sb3_mo2.version import __version__
@@ -202,10 +279,12 @@ def collect_pointmaze_dataset(
     :param overwrite: replace an existing local dataset of the same id (otherwise that is an error)
     :return: the written ``minari.MinariDataset``
     """
-    if n_steps < 1:
-        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-    if noise < 0:
-        raise ValueError(f"noise must be >= 0, got {noise}")
+    if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
+        raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
+    if not math.isfinite(noise) or noise < 0:
+        raise ValueError(f"noise must be a finite number >= 0, got {noise}")
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or max_episode_steps < 1:
+        raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
     if "PointMaze" not in env_id:
         raise ValueError(f"collect_pointmaze_dataset drives a point mass; {env_id!r} is not a PointMaze env")
     check_new_dataset_id(dataset_id, overwrite)
@@ -260,9 +339,7 @@ def collect_pointmaze_dataset(
         f"D4RL-style Maze2D-large data: goal-to-goal trips along BFS shortest paths, PD waypoint controller "
         f"(p=10, d=1), Gaussian action noise {noise}, {n_steps} steps, seed {seed}. Written by sb3-mo2."
     )
-    dataset = write_minari_dataset(
-        dataset_id, buffers, env, "sb3_mo2.WaypointController (BFS shortest path, PD)", description
-    )
+    dataset = write_minari_dataset(dataset_id, buffers, env, "sb3_mo2.WaypointController (BFS shortest path, PD)", description)
     env.close()
     return dataset
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,13 +23,17 @@ def load_minari_dataset(dataset_id: str) -> Any:
     import minari
     from minari.storage import get_dataset_path
 
+    if not isinstance(dataset_id, str):
+        raise TypeError(f"a Minari dataset id must be a string, got {type(dataset_id).__name__} {dataset_id!r}")
     local = sorted(minari.list_local_datasets())
     if dataset_id not in local:
-        listed = "\n  ".join(local) if local else "(none)"
+        # The ten most similar ids first, so that a typo's intended id is listed even in a crowded dataset root.
+        nearest = difflib.get_close_matches(dataset_id, local, n=10, cutoff=0.0)
+        listed = ", ".join(nearest) + (f", ... ({len(local)} in all)" if len(local) > 10 else "") if local else "none"
         raise DatasetNotFoundError(
-            f"Minari dataset {dataset_id!r} is not in {get_dataset_path()} (set MINARI_DATASETS_PATH to look elsewhere).\n"
-            f"Local datasets:\n  {listed}\n"
-            f"Collect one with:  sb3-mo2 collect pointmaze-large --steps 1000000 --seed 0 --dataset-id {dataset_id}"
+            f"Minari dataset {dataset_id!r} is not in {get_dataset_path()} (local datasets: {listed}; "
+            "MINARI_DATASETS_PATH sets the folder); collect one with: "
+            f"sb3-mo2 collect pointmaze-large --steps 1000000 --seed 0 --dataset-id {dataset_id}"
         )
     return minari.load_dataset(dataset_id)
 
@@ -55,14 +60,59 @@ def _env_id_of(dataset: Any) -> str | None:
     return None if spec is None else spec.id
 
 
+def _space_name(space: Any) -> str:
+    shape = getattr(space, "shape", None)
+    return f"{type(space).__name__}{tuple(shape) if shape else ''}"
+
+
+def check_dataset_spaces(dataset: Any, layout: str) -> None:
+    """Raise one clear error when a dataset's spaces do not fit a state layout (before any episode is read).
+
+    The option state needs dict observations with Box entries (``"observation"``, and ``"achieved_goal"`` for the
+    ant) and continuous (Box) actions: option policies are Gaussian.
+
+    :param dataset: a ``minari.MinariDataset``
+    :param layout: ``"point"`` or ``"ant"``
+    """
+    import gymnasium as gym
+
+    name = getattr(dataset, "id", "?")
+    obs_space, act_space = dataset.observation_space, dataset.action_space
+    needed = _LAYOUT_KEYS[layout]
+    if not isinstance(obs_space, gym.spaces.Dict) or any(key not in obs_space.spaces for key in needed):
+        raise ValueError(
+            f"dataset {name!r} has a {_space_name(obs_space)} observation space; the {layout!r} state layout needs a "
+            f"Dict observation with {' and '.join(repr(k) for k in needed)} (a PointMaze / AntMaze dataset)"
+        )
+    for key in needed:
+        if not isinstance(obs_space[key], gym.spaces.Box):
+            raise ValueError(f"dataset {name!r}: observation {key!r} is {_space_name(obs_space[key])}, expected a Box")
+    dims = sum(int(obs_space[key].shape[-1]) for key in needed)
+    if dims != STATE_LAYOUTS[layout]:
+        raise ValueError(
+            f"dataset {name!r}: the {layout!r} state layout needs {STATE_LAYOUTS[layout]} state dims, "
+            f"its observation gives {dims}"
+        )
+    if not isinstance(act_space, gym.spaces.Box):
+        raise ValueError(
+            f"dataset {name!r} has a {_space_name(act_space)} action space; option policies need continuous (Box) actions"
+        )
+
+
 def _layout_of(dataset: Any, env_id: str | None, state_layout: str | None) -> str:
     if state_layout is not None:
-        if state_layout not in STATE_LAYOUTS:
+        if not isinstance(state_layout, str) or state_layout not in STATE_LAYOUTS:
             raise ValueError(f"unknown state layout {state_layout!r}; known: {sorted(STATE_LAYOUTS)}")
         return state_layout
     if env_id is not None:
         return layout_for_env_id(env_id)
-    obs_dim = dataset.observation_space["observation"].shape[0]
+    obs_space = dataset.observation_space
+    if not hasattr(obs_space, "spaces") or "observation" not in obs_space.spaces:
+        raise ValueError(
+            f"dataset {dataset.id!r} names no env and has a {_space_name(obs_space)} observation space, "
+            "not a maze observation dict"
+        )
+    obs_dim = obs_space["observation"].shape[0]
     guesses = {"point": 4, "ant": 27}
     for layout, dim in guesses.items():
         if obs_dim == dim:
@@ -103,7 +153,7 @@ def _raw_episodes(dataset: Any, layout: str) -> Any:
 
 
 def flatten_episodes(dataset: Any, state_layout: str | None = None, progress_bar: bool = False) -> FlatEpisodes:
-    """Read every episode of a Minari dataset into flat state/action arrays (DESIGN.md state, never the goal).
+    """Read every episode of a Minari dataset into flat state/action arrays (option states as in docs/design.md, no goal).
 
     :param dataset: a ``minari.MinariDataset``
     :param state_layout: ``"point"`` or ``"ant"``; inferred from the dataset's env id when omitted
@@ -113,6 +163,7 @@ def flatten_episodes(dataset: Any, state_layout: str | None = None, progress_bar
 
     env_id = _env_id_of(dataset)
     layout = _layout_of(dataset, env_id, state_layout)
+    check_dataset_spaces(dataset, layout)
     states, actions, lengths, ids = [], [], [], []
     for episode_id, obs, act in tqdm(
         _raw_episodes(dataset, layout), total=dataset.total_episodes, desc=f"load {dataset.id}", disable=not progress_bar

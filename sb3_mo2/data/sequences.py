@@ -11,6 +11,9 @@ is gathered by index, never copied per snippet ahead of time.
 
 from __future__ import annotations
 
+import hashlib
+import numbers
+import os
 import warnings
 from typing import Any, NamedTuple
 
@@ -23,7 +26,7 @@ from sb3_mo2.data.datasets import flatten_episodes, load_minari_dataset
 class SnippetBatch(NamedTuple):
     """A batch of B snippets of T steps.
 
-    :param states: float32 [B, T, D] option states (DESIGN.md; never the goal)
+    :param states: float32 [B, T, D] option states (docs/design.md; never the goal)
     :param actions: float32 [B, T, A] dataset actions
     :param episode_start: bool [B], the snippet starts at its episode's first step
     :param episode_index: int64 [B], position of the snippet's episode in the dataset (``SequenceDataset.episode_ids``)
@@ -61,10 +64,16 @@ class SequenceDataset:
         state_layout: str | None = None,
         progress_bar: bool = False,
     ) -> None:
-        if seq_len < 1:
-            raise ValueError(f"seq_len must be >= 1, got {seq_len}")
-        if not 0.0 <= val_fraction < 1.0:
-            raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+        if isinstance(seq_len, bool) or not isinstance(seq_len, numbers.Integral) or seq_len < 1:
+            raise ValueError(f"seq_len must be an integer >= 1, got {seq_len!r}")
+        if isinstance(val_fraction, bool) or not isinstance(val_fraction, numbers.Real) or not 0.0 <= val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be a number in [0, 1), got {val_fraction!r}")
+        if isinstance(dataset, os.PathLike):
+            dataset = os.fspath(dataset)
+        if not isinstance(dataset, str) and not hasattr(dataset, "iterate_episodes"):
+            raise TypeError(
+                f"dataset must be a Minari dataset id (str) or a minari.MinariDataset, got {type(dataset).__name__}"
+            )
         self.minari_dataset = load_minari_dataset(dataset) if isinstance(dataset, str) else dataset
         self.dataset_id: str = self.minari_dataset.id
         self.seq_len = int(seq_len)
@@ -157,6 +166,28 @@ class SequenceDataset:
         o, n = int(self._flat.offsets[index]), int(self._flat.lengths[index])
         return self._flat.states[o : o + n], self._flat.actions[o : o + n]
 
+    def fingerprint(self, sample_rows: int = 4096) -> dict[str, Any]:
+        """What identifies the data (not the split): episode and step counts and a hash of a sample of the steps.
+
+        A dataset re-collected under the same id (other seed, size or noise) gets a different fingerprint; trainer
+        checkpoints store it so that a resume on other data is refused (see ``OfflineOptionTrainer.resume``).
+
+        :param sample_rows: steps hashed (evenly spaced over the dataset), together with every episode length
+        :return: ``{"dataset_id", "episodes", "steps", "sample_sha256"}``
+        """
+        n = self.total_steps
+        rows = np.unique(np.linspace(0, n - 1, num=min(n, int(sample_rows))).astype(np.int64))
+        digest = hashlib.sha256()
+        digest.update(np.ascontiguousarray(self._flat.lengths, dtype=np.int64).tobytes())
+        digest.update(np.ascontiguousarray(self._flat.states[rows]).tobytes())
+        digest.update(np.ascontiguousarray(self._flat.actions[rows]).tobytes())
+        return {
+            "dataset_id": self.dataset_id,
+            "episodes": self.num_episodes,
+            "steps": n,
+            "sample_sha256": digest.hexdigest(),
+        }
+
     # -------------------------------------------------------------------------------------------- sampling
     def sample(self, batch_size: int, split: str = "train", generator: np.random.Generator | None = None) -> SnippetBatch:
         """B snippets drawn uniformly over the valid start positions of a split (with replacement).
@@ -204,4 +235,3 @@ class SequenceDataset:
             f"episodes={self.num_episodes}, seq_len={self.seq_len}, train/val episodes="
             f"{self.train_episodes.size}/{self.val_episodes.size})"
         )
-

@@ -10,7 +10,9 @@ A config is one flat mapping: ``dataset`` (a Minari id), ``method`` (``mo2`` / `
     m: 13
     batch_size: 256
 
-Unknown keys are an error (a typo would otherwise silently fall back to a default).
+Unknown keys are an error (a typo would otherwise silently fall back to a default). The configs of ``zoo_configs/``
+also ship inside the package (``sb3_mo2/configs/``): :func:`resolve_config_path` finds them by name
+(``options_pointmaze_cpu``) when no such file exists, so they work from a non-editable install too.
 """
 
 from __future__ import annotations
@@ -18,11 +20,22 @@ from __future__ import annotations
 import inspect
 import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import yaml
 
-__all__ = ["CONFIG_KEYS", "build_trainer", "load_trainer_config", "validate_trainer_config"]
+__all__ = [
+    "CONFIG_KEYS",
+    "PACKAGED_CONFIGS",
+    "build_trainer",
+    "load_trainer_config",
+    "resolve_config_path",
+    "validate_trainer_config",
+]
+
+#: The configs shipped with the package (copies of the repository's ``zoo_configs/*.yml``).
+PACKAGED_CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 _RUN_KEYS = ("dataset", "method", "total_steps")
 
@@ -84,15 +97,46 @@ def validate_trainer_config(config: Mapping[str, Any], source: str = "config") -
     return result
 
 
+def resolve_config_path(path: str | os.PathLike) -> Path:
+    """A config file: ``path`` itself when it exists, else the packaged config of that name.
+
+    ``"zoo_configs/options_pointmaze_cpu.yml"``, ``"options_pointmaze_cpu.yml"`` and ``"options_pointmaze_cpu"`` all
+    find the packaged copy when there is no such file (e.g. outside a clone of the repository).
+
+    :param path: a file path or the name of a packaged config
+    :raises FileNotFoundError: neither exists (the message lists the packaged configs)
+    """
+    candidate = Path(path)
+    if candidate.is_file():
+        return candidate
+    if candidate.is_dir():
+        raise ValueError(f"config {os.fspath(path)!r} is a directory, not a YAML file")
+    name = candidate.name if candidate.suffix in (".yml", ".yaml") else f"{candidate.name}.yml"
+    packaged = PACKAGED_CONFIGS / name
+    if packaged.is_file():
+        return packaged
+    available = sorted(p.stem for p in PACKAGED_CONFIGS.glob("*.yml"))
+    raise FileNotFoundError(f"config {os.fspath(path)!r} not found (packaged configs: {', '.join(available) or 'none'})")
+
+
 def load_trainer_config(path: str | os.PathLike) -> dict[str, Any]:
     """Read and validate a YAML option-training config.
 
-    :param path: the YAML file
+    :param path: the YAML file (or the name of a packaged config, see :func:`resolve_config_path`)
     :return: the settings as a dict (``dataset``, ``method``, ``total_steps`` and trainer arguments)
     """
+    resolved = resolve_config_path(path)
     path = os.fspath(path)
-    with open(path, encoding="utf-8") as handle:
-        config = yaml.safe_load(handle)
+    try:
+        with open(resolved, encoding="utf-8") as handle:
+            config = yaml.safe_load(handle)
+    except UnicodeDecodeError:
+        raise ValueError(f"config {path!r} is not a text (UTF-8) YAML file") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ValueError(f"config {path!r} is not valid YAML{where}: {problem}") from None
     if config is None:
         raise ValueError(f"{path!r} is empty")
     return validate_trainer_config(config, source=repr(path))

@@ -1,4 +1,4 @@
-"""Metrics of learnt options (DESIGN.md "Metrics"): switch rate, BC, CE(p~T) and the junction (bottleneck) lift.
+"""Metrics of learnt options (docs/metrics.md): switch rate, BC, CE(p~T) and the junction (bottleneck) lift.
 
 All posterior-based metrics use the unconstrained posterior (``max_switches=None``) for every method: the switch
 limit of HO2-lim is a training-time device, the options run without a counter at transfer.
@@ -19,7 +19,33 @@ from sb3_mo2.options.policy import OptionPolicy
 from sb3_mo2.options.rollout import rollout_options
 from sb3_mo2.options.transition_model import TransitionModel
 
-__all__ = ["evaluate_options", "format_metrics_table", "posterior_metrics", "rollout_metrics"]
+__all__ = [
+    "METRIC_DESCRIPTIONS",
+    "evaluate_options",
+    "format_metrics_report",
+    "format_metrics_table",
+    "posterior_metrics",
+    "rollout_metrics",
+]
+
+#: One line per metric: what it measures and which way is better (docs/metrics.md has the long form).
+METRIC_DESCRIPTIONS: dict[str, str] = {
+    "switch_rate": "switch probability per held-out step (lower: longer options)",
+    "bc": "mean log-likelihood of the held-out actions (higher: better imitation)",
+    "tran_nll": "p~T's NLL of where options end (lower: more predictable)",
+    "junction_visit_share": "share of held-out states in a junction cell (the chance level)",
+    "junction_termination_share": "share of the switch probability in a junction cell",
+    "junction_lift": "bottleneck lift: termination / visit share (> 1: switches at junctions)",
+    "bc_capped": "HO2-lim: BC under the training switch cap",
+    "switch_rate_capped": "HO2-lim: switch rate under the training switch cap",
+    "ce": "CE(p~T), per rollout episode (lower: more predictable options)",
+    "transitions_per_episode": "option executions per rollout episode (mean)",
+    "episode_length": "steps per rollout episode (mean)",
+    "rollout_switch_rate": "option switches per step in the rollouts",
+}
+
+# metrics that are counts (means over episodes): shown without decimals when whole, else with one
+_COUNT_METRICS = {"transitions_per_episode", "episode_length"}
 
 
 @torch.no_grad()
@@ -43,7 +69,7 @@ def posterior_metrics(
     :param transition_model: p~T, or ``None`` to skip ``tran_nll``
     :param batches: snippet batches (``SnippetBatch`` or anything with ``states`` / ``actions``)
     :param maze: the maze graph for the junction lift
-    :param max_switches: the posterior's switch cap (``None`` for the metrics of DESIGN.md)
+    :param max_switches: the posterior's switch cap (``None`` for the metrics of docs/metrics.md)
     :param seed: seeds the sampling inside ``tran_nll``
     """
     device = next(options.parameters()).device
@@ -153,7 +179,7 @@ def evaluate_options(
     rollout_max_steps: int | None = 400,
     seed: int = 0,
 ) -> dict[str, float]:
-    """All metrics of DESIGN.md for a set of options: switch rate, BC, p~T NLL, junction lift, and CE(p~T).
+    """All metrics of docs/metrics.md for a set of options: switch rate, BC, p~T NLL, junction lift, and CE(p~T).
 
     :param options: the (frozen) options
     :param transition_model: p~T (``None``: no ``tran_nll`` and no CE)
@@ -242,4 +268,46 @@ def format_metrics_table(rows: Mapping[str, Mapping[str, float]] | Sequence[Mapp
     widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
     lines = [" | ".join(h.ljust(w) for h, w in zip(header, widths)), "-+-".join("-" * w for w in widths)]
     lines += [" | ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in body]
+    return "\n".join(lines)
+
+
+def format_metrics_report(rows: Mapping[str, Mapping[str, float]], digits: int = 3, describe: bool = True) -> str:
+    """The metrics of one or more runs as a narrow table: one line per metric, one column per run, and a short
+    description of each metric (see ``docs/metrics.md``). Counts are shown as whole numbers when they are.
+
+    :param rows: ``{run name: metrics dict}``
+    :param digits: decimals shown for rates and log-likelihoods
+    :param describe: add the description column
+    :return: the table as a string
+    """
+    runs = [str(name) for name in rows]
+    metrics: list[str] = []
+    for values in rows.values():
+        metrics += [m for m in values if m not in metrics]
+
+    def fmt(metric: str, value: Any) -> str:
+        if value is None or value == "":
+            return "-"
+        if isinstance(value, (int, np.integer)):
+            return str(int(value))
+        value = float(value)
+        if math.isnan(value):
+            return "nan"
+        if metric in _COUNT_METRICS:
+            return str(round(value)) if float(value).is_integer() else f"{value:.1f}"
+        return f"{value:.{digits}f}"
+
+    header = ["metric", *runs, *(["meaning"] if describe else [])]
+    body = [
+        [
+            metric,
+            *(fmt(metric, rows[name].get(metric)) for name in rows),
+            *([METRIC_DESCRIPTIONS.get(metric, "")] if describe else []),
+        ]
+        for metric in metrics
+    ]
+    widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
+    lines = [" | ".join(h.ljust(w) for h, w in zip(header, widths)).rstrip()]
+    lines.append("-+-".join("-" * w for w in widths))
+    lines += [" | ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in body]
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""The offline objectives of HO2 / HO2-lim / MO2 (paper eqs. 5, 7 and 9), as decided in DESIGN.md "Objectives".
+"""The offline objectives of HO2 / HO2-lim / MO2 (paper eqs. 5, 7 and 9), as decided in docs/design.md "Objectives".
 
 - ``O_bc`` = mean over (b, t) of ``log pi(a_t | h_t)`` (the posterior's ``log_likelihood``). Its gradient is the
   hindsight-posterior expectation of ``grad log pi(a_t, o | h_t)``.
@@ -15,7 +15,7 @@
 Censored targets (no termination fires before the snippet ends): ``censored="drop"`` (default) leaves them out of
 O_tran. Using the snippet's last state instead (``censored="last"``) labels a state that the option merely passed
 as its terminal state; those blurred targets widen p~T around every start state, which makes every termination
-look costly under O_pred (DESIGN.md, calibration notes). Dropping them conditions p~T on "the option ended inside
+look costly under O_pred (the project's CPU calibration runs). Dropping them conditions p~T on "the option ended inside
 the snippet", which shortens its predicted horizon slightly but keeps the targets real termination states. The
 fraction dropped is reported as ``censored_frac``.
 """

@@ -8,7 +8,11 @@ optimisers (see :mod:`sb3_mo2.offline.objectives`).
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
+import signal
+import threading
 import time
 import warnings
 from collections import defaultdict
@@ -23,13 +27,15 @@ from tqdm.auto import tqdm
 
 from sb3_mo2.offline.metrics import posterior_metrics
 from sb3_mo2.offline.objectives import CENSORED_MODES, compute_losses
+from sb3_mo2.offline.outputs import atomic_torch_save, check_output_dir
 from sb3_mo2.options.policy import CHECKPOINT_FORMAT, OptionPolicy, load_torch_file, to_safe_metadata
 from sb3_mo2.options.transition_model import TransitionModel
 from sb3_mo2.version import __version__
 
-__all__ = ["HO2", "METHODS", "MO2", "OfflineOptionTrainer"]
+__all__ = ["HO2", "METHODS", "MO2", "DatasetMismatchError", "OfflineOptionTrainer", "TrainingInterrupted"]
 
 METHODS = ("mo2", "ho2", "ho2-lim")
+_TIMING_STEPS = 5  # learn() times this many steps and warns when the whole run would take more than an hour
 CHECKPOINT_FORMAT_VERSION = 1
 
 # the constructor arguments saved in checkpoints (everything but the dataset object)
@@ -66,6 +72,87 @@ _CONFIG_KEYS = (
     "seed",
     "verbose",
 )
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) during :meth:`OfflineOptionTrainer.learn`, raised between two gradient steps.
+
+    The trainer is in a consistent state (``num_steps`` counts the finished steps), so :meth:`~OfflineOptionTrainer.save`
+    writes an exactly resumable checkpoint.
+
+    :param num_steps: the gradient steps done
+    :param total_steps: the step count the interrupted :meth:`~OfflineOptionTrainer.learn` call aimed for
+    """
+
+    def __init__(self, num_steps: int, total_steps: int) -> None:
+        super().__init__(f"interrupted after {num_steps} of {total_steps} gradient steps")
+        self.num_steps = num_steps
+        self.total_steps = total_steps
+
+
+class DatasetMismatchError(ValueError):
+    """A resume on data that differ from the checkpoint's (a dataset re-collected under the same id)."""
+
+
+def _check_int(name: str, value: Any, minimum: int | None = None, allow_none: bool = False) -> int | None:
+    """``value`` as an int; integer-valued floats are accepted, fractions, bools and strings are not."""
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if not isinstance(value, numbers.Integral) and not (math.isfinite(value) and float(value).is_integer()):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_float(
+    name: str, value: Any, minimum: float | None = None, positive: bool = False, allow_none: bool = False
+) -> float | None:
+    """``value`` as a finite float (``nan`` and ``inf`` are rejected), optionally ``> 0`` or ``>= minimum``."""
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value}")
+    if positive and value <= 0:
+        raise ValueError(f"{name} must be > 0, got {value}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return value
+
+
+def _check_layers(name: str, value: Any, minimum: int = 1) -> list[int]:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise ValueError(f"{name} must be a list of integers, got {value!r}")
+    return [int(_check_int(f"{name} entry", v, minimum)) for v in value]
+
+
+def resolve_device(device: str | torch.device) -> torch.device:
+    """The torch device of a ``device`` argument, with one-line errors for unknown or unavailable devices.
+
+    :param device: ``"auto"`` (CUDA when available, else CPU), ``"cpu"``, ``"cuda"``, ``"cuda:1"``, ...
+    """
+    if isinstance(device, str) and device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        resolved = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise ValueError(f"device {device!r} is not a torch device; use 'auto', 'cpu' or 'cuda'") from None
+    if resolved.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"device {str(device)!r} was requested but CUDA is not available (torch {torch.__version__} "
+                "has no CUDA support or sees no GPU); use device 'cpu' or 'auto'"
+            )
+        if resolved.index is not None and resolved.index >= torch.cuda.device_count():
+            raise ValueError(f"device {str(device)!r}: only {torch.cuda.device_count()} CUDA device(s) are visible")
+    elif resolved.type == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
+        raise ValueError(f"device {str(device)!r} was requested but MPS is not available; use device 'cpu' or 'auto'")
+    return resolved
 
 
 class OfflineOptionTrainer:
@@ -146,9 +233,7 @@ class OfflineOptionTrainer:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if method == "mo2":
-            alpha = 1.0 if alpha is None else float(alpha)
-            if alpha < 0:
-                raise ValueError(f"alpha must be >= 0, got {alpha}")
+            alpha = 1.0 if alpha is None else _check_float("alpha", alpha, minimum=0.0)
         else:
             if alpha not in (None, 0, 0.0):
                 raise ValueError(f"method {method!r} trains on O_bc only (alpha = 0); use method='mo2' for alpha={alpha}")
@@ -161,15 +246,45 @@ class OfflineOptionTrainer:
             isinstance(max_switches, bool) or not isinstance(max_switches, int) or max_switches < 0
         ):
             raise ValueError(f"max_switches must be None or an int >= 0, got {max_switches!r}")
-        if not (isinstance(m, str) and m == "auto") and not isinstance(m, (int, float)):
-            raise ValueError(f"m must be a number or 'auto', got {m!r}")
+        if not (isinstance(m, str) and m == "auto"):
+            if isinstance(m, str):
+                raise ValueError(f"m must be a number or 'auto', got {m!r}")
+            m = _check_float("m", m)
         if censored_targets not in CENSORED_MODES:
             raise ValueError(f"censored_targets must be one of {CENSORED_MODES}, got {censored_targets!r}")
-        for name, value in (("batch_size", batch_size), ("num_options", num_options), ("log_interval", log_interval)):
-            if int(value) < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
-        if checkpoint_interval is not None and int(checkpoint_interval) < 1:
-            raise ValueError(f"checkpoint_interval must be >= 1 or None, got {checkpoint_interval}")
+        for name, value in (
+            ("batch_size", batch_size),
+            ("num_options", num_options),
+            ("log_interval", log_interval),
+            ("controller_component_size", controller_component_size),
+            ("n_components", n_components),
+            ("n_eval_batches", n_eval_batches),
+        ):
+            _check_int(name, value, minimum=1)
+        _check_int("seq_len", seq_len, minimum=1, allow_none=True)
+        _check_int("checkpoint_interval", checkpoint_interval, minimum=1, allow_none=True)
+        _check_int("eval_interval", eval_interval, minimum=0, allow_none=True)
+        _check_int("seed", seed)
+        _check_int("verbose", verbose, minimum=0)
+        for name, value in (
+            ("learning_rate", learning_rate),
+            ("transition_learning_rate", transition_learning_rate),
+            ("sigma_min", sigma_min),
+            ("std_min", std_min),
+            ("std_max", std_max),
+        ):
+            _check_float(name, value, positive=True)
+        if std_max <= std_min:
+            raise ValueError(f"std_max ({std_max}) must be larger than std_min ({std_min})")
+        _check_float("max_grad_norm", max_grad_norm, positive=True, allow_none=True)
+        if not 0.0 <= _check_float("val_fraction", val_fraction) < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+        net_arch = _check_layers("net_arch", net_arch)
+        if transition_net_arch is not None:
+            transition_net_arch = _check_layers("transition_net_arch", transition_net_arch)
+        transition_dims = _check_layers("transition_dims", transition_dims, minimum=0)
+        if not transition_dims:
+            raise ValueError("transition_dims must name at least one state dimension")
 
         self.method = method
         self.alpha = float(alpha)
@@ -202,11 +317,13 @@ class OfflineOptionTrainer:
         self.seed = int(seed)
         self.verbose = int(verbose)
         self._device_arg = str(device)
-        self.device = (
-            torch.device("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else torch.device(device)
-        )
+        self.device = resolve_device(device)
 
-        self.dataset = self._make_dataset(dataset, seq_len)
+        self.dataset = self._make_dataset(dataset, None if seq_len is None else int(seq_len))
+        if max(self.transition_dims) >= self.dataset.state_dim:
+            raise ValueError(
+                f"transition_dims {self.transition_dims} name a dimension beyond the {self.dataset.state_dim}-dim state"
+            )
         self.seq_len = int(self.dataset.seq_len)
         self.dataset_id: str | None = dataset if isinstance(dataset, str) else getattr(self.dataset, "dataset_id", None)
 
@@ -263,7 +380,7 @@ class OfflineOptionTrainer:
                     "pass seq_len=None to use the dataset's, or rebuild the dataset"
                 )
             return dataset
-        if isinstance(dataset, (str, os.PathLike)) or hasattr(dataset, "iterate_episodes"):
+        if isinstance(dataset, (str, os.PathLike)) or (hasattr(dataset, "iterate_episodes") and hasattr(dataset, "id")):
             return SequenceDataset(
                 os.fspath(dataset) if isinstance(dataset, os.PathLike) else dataset,
                 seq_len=100 if seq_len is None else int(seq_len),
@@ -370,13 +487,16 @@ class OfflineOptionTrainer:
             ``BaseCallback``; returning ``False`` stops training
         :param reset_logger: start a new logger / tensorboard run even if one is configured
         :return: self
+        :raises TrainingInterrupted: on Ctrl-C (SIGINT, main thread only), after the step under way has finished;
+            a second Ctrl-C interrupts at once
         """
-        total_steps = int(total_steps)
+        total_steps = _check_int("total_steps", total_steps, minimum=1)
         if total_steps <= self.num_steps:
             warnings.warn(
                 f"already trained for {self.num_steps} >= total_steps={total_steps} steps; nothing to do", stacklevel=2
             )
             return self
+        self.check_outputs()
         self._setup_logger(reset_logger)
         assert self.logger is not None
         sb3_callback = _is_sb3_callback(callback)
@@ -386,12 +506,24 @@ class OfflineOptionTrainer:
         accumulated: dict[str, list[float]] = defaultdict(list)
         start_time, start_steps = time.time(), self.num_steps
         bar = tqdm(total=total_steps, initial=self.num_steps, disable=not progress_bar, desc=f"{self.method} offline")
+        interrupted: list[bool] = []
+        previous_handler = None
+        if threading.current_thread() is threading.main_thread():
+
+            def _on_sigint(signum: int, frame: Any) -> None:
+                if interrupted:  # a second Ctrl-C: stop now
+                    raise KeyboardInterrupt
+                interrupted.append(True)
+
+            previous_handler = signal.signal(signal.SIGINT, _on_sigint)
         try:
             while self.num_steps < total_steps:
                 stats = self.train_step()
                 self.num_steps += 1
                 for key, value in stats.items():
                     accumulated[key].append(value)
+                if self.num_steps - start_steps == _TIMING_STEPS:
+                    self._warn_if_slow(time.time() - start_time, total_steps)
                 if self.num_steps % self.log_interval == 0 or self.num_steps == total_steps:
                     self._dump_logs(accumulated, start_time, start_steps)
                     accumulated = defaultdict(list)
@@ -409,12 +541,33 @@ class OfflineOptionTrainer:
                         keep_going = callback(locals(), globals())
                     if keep_going is False:
                         break
+                if interrupted:
+                    self._update_metadata()
+                    raise TrainingInterrupted(self.num_steps, total_steps)
         finally:
+            if previous_handler is not None:
+                signal.signal(signal.SIGINT, previous_handler)
             bar.close()
             if sb3_callback:
                 callback.on_training_end()
         self._update_metadata()
         return self
+
+    def _warn_if_slow(self, elapsed: float, total_steps: int) -> None:
+        """Warn once, early, when the rest of the run will take more than an hour (e.g. the paper's setting on a CPU)."""
+        per_step = elapsed / _TIMING_STEPS
+        remaining = per_step * (total_steps - self.num_steps)
+        if remaining > 3600:
+            hint = (
+                "; on a CPU use the CPU setting (zoo_configs/options_*_cpu.yml: batch_size=32, net_arch=(128, 128))"
+                if self.device.type == "cpu"
+                else ""
+            )
+            warnings.warn(
+                f"{per_step:.2f} s per gradient step (batch {self.batch_size}x{self.seq_len}, net_arch {self.net_arch}): "
+                f"the remaining {total_steps - self.num_steps} steps take about {remaining / 3600:.1f} h{hint}",
+                stacklevel=3,
+            )
 
     def _dump_logs(self, accumulated: Mapping[str, list[float]], start_time: float, start_steps: int) -> None:
         assert self.logger is not None
@@ -458,7 +611,7 @@ class OfflineOptionTrainer:
         return self._maze
 
     def validate(self, log: bool = False) -> dict[str, float]:
-        """Validation metrics on fixed held-out snippets (unconstrained posterior, DESIGN.md "Metrics").
+        """Validation metrics on fixed held-out snippets (unconstrained posterior, docs/metrics.md).
 
         ``val/switch_rate``, ``val/bc``, ``val/tran_nll``, ``val/junction_lift``; for HO2-lim also ``val/bc_capped``,
         the BC under the training switch cap. Uses its own randomness, so it does not change the training run.
@@ -486,21 +639,57 @@ class OfflineOptionTrainer:
         directory = self.checkpoint_dir or "checkpoints"
         return os.path.join(directory, f"{self.tb_log_name}_checkpoint_{step}_steps.pt")
 
+    def check_outputs(self) -> None:
+        """Check, before training, that the periodic checkpoints and tensorboard logs can be written.
+
+        :raises OutputError: one line naming the directory and the problem
+        """
+        if self.checkpoint_interval:
+            check_output_dir(self.checkpoint_dir or "checkpoints", what="checkpoint directory", create=False)
+        if self.tensorboard_log is not None:
+            check_output_dir(self.tensorboard_log, what="tensorboard log directory", create=False)
+
+    def estimated_checkpoint_bytes(self) -> int:
+        """An upper estimate of a checkpoint's size: parameters, Adam's two moments, and 64 KiB of overhead."""
+        n = sum(p.numel() * p.element_size() for p in (*self.options.parameters(), *self.transition_model.parameters()))
+        return 3 * n + 65536
+
+    def dataset_fingerprint(self) -> dict[str, Any] | None:
+        """The training data's fingerprint (:meth:`SequenceDataset.fingerprint`), stored in checkpoints."""
+        if not hasattr(self, "_fingerprint"):  # the data do not change: hash them once
+            fingerprint = getattr(self.dataset, "fingerprint", None)
+            self._fingerprint = fingerprint() if callable(fingerprint) else None
+        return self._fingerprint
+
+    def save_options(self, path: str | os.PathLike) -> str:
+        """Write the options file (as :meth:`OptionPolicy.save`) atomically; nothing is left behind on failure.
+
+        :param path: destination, conventionally ``*.pt``
+        :return: the path
+        :raises OutputError: one line naming the file and the reason
+        """
+        self._update_metadata()
+        return atomic_torch_save(self.options.to_payload(), path, what="options file")
+
     def save(self, path: str | os.PathLike) -> str:
-        """Write a resumable checkpoint atomically (temporary file + ``os.replace``).
+        """Write a resumable checkpoint atomically (temporary file + ``os.replace``, removed again on failure).
 
         It holds the options (loadable with :meth:`OptionPolicy.load`), p~T, both optimisers, the RNG states,
-        the step count and the trainer's configuration.
+        the step count, the trainer's configuration and the fingerprint of the training data.
+
+        :param path: destination
+        :return: the path
+        :raises OutputError: one line naming the file and the reason (disk full, not writable, ...)
         """
         self._update_metadata()
         path = os.fspath(path)
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         payload = {
             "format": CHECKPOINT_FORMAT,
             "format_version": CHECKPOINT_FORMAT_VERSION,
             "sb3_mo2_version": __version__,
             "trainer_config": self.config(),
             "dataset_id": self.dataset_id,
+            "dataset_fingerprint": self.dataset_fingerprint(),
             "num_steps": self.num_steps,
             "options": self.options.to_payload(),
             "transition_model": {
@@ -514,17 +703,22 @@ class OfflineOptionTrainer:
                 "torch": self._torch_gen.get_state().cpu(),
             },
         }
-        tmp = f"{path}.tmp{os.getpid()}"
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-        return path
+        return atomic_torch_save(payload, path, what="trainer checkpoint")
 
     @classmethod
-    def resume(cls, checkpoint_path: str | os.PathLike, dataset: Any = None, **overrides: Any) -> OfflineOptionTrainer:
+    def resume(
+        cls,
+        checkpoint_path: str | os.PathLike,
+        dataset: Any = None,
+        allow_dataset_change: bool = False,
+        **overrides: Any,
+    ) -> OfflineOptionTrainer:
         """Rebuild a trainer from a checkpoint so that further :meth:`learn` calls continue the run exactly.
 
         :param checkpoint_path: a file written by :meth:`save` (or by ``checkpoint_interval``)
         :param dataset: the dataset (default: the Minari id saved in the checkpoint)
+        :param allow_dataset_change: resume even when the data's fingerprint (episodes, steps, hash of a sample)
+            differs from the one in the checkpoint (otherwise a :class:`DatasetMismatchError`)
         :param overrides: constructor arguments to change (e.g. ``device``, ``tensorboard_log``, ``verbose``;
             changing the math, e.g. ``alpha``, gives a different run)
         """
@@ -545,6 +739,21 @@ class OfflineOptionTrainer:
         method = config.pop("method")
         trainer = cls.__new__(cls)
         OfflineOptionTrainer.__init__(trainer, dataset, method, **config)  # presets (MO2, HO2) share this constructor
+        saved = payload.get("dataset_fingerprint")
+        if saved is not None and not allow_dataset_change:
+            current = trainer.dataset_fingerprint()
+            if current is not None:
+                differences = [
+                    f"{key} {str(saved.get(key))[:12]} -> {str(current.get(key))[:12]}"
+                    for key in ("episodes", "steps", "sample_sha256")
+                    if saved.get(key) != current.get(key)
+                ]
+                if differences:
+                    raise DatasetMismatchError(
+                        f"dataset {current.get('dataset_id')!r} is not the data checkpoint {os.fspath(checkpoint_path)!r} "
+                        f"was trained on ({'; '.join(differences)}), e.g. re-collected under the same id; "
+                        "pass allow_dataset_change=True (CLI: --allow-dataset-change) to resume on it anyway"
+                    )
         trainer._load_payload(payload)
         return trainer
 

@@ -1,0 +1,93 @@
+# rl-zoo3 hyperparameters for sb3_mo2's categorical MPO.
+# Run with:  python -m sb3_mo2.zoo train --env CartPole-v1 --seed 0   (this file is the default --conf-file)
+
+# Sanity check on a plain env (no options; the replay buffer falls back to gamma for every transition).
+# DQN-like schedule (rl-zoo3's tuned DQN: bursts of 128 updates every 256 steps, batch 64, (256, 256) ReLU, a hard
+# target copy per burst) with MPO's E-step and trust region loosened (epsilon 0.5, epsilon_kl 0.1) so that the
+# policy becomes decisive: with the defaults (0.1, 0.01) its argmax kept drifting in near-tie states and the
+# deterministic return oscillated between ~200 and 500. lin_ decays both learning rates to 0.
+# Measured: 20 deterministic episodes -> mean 500 for seeds 0, 1 and 2, ~130 s each (see benchmarks/RESULTS.md).
+CartPole-v1:
+  n_timesteps: !!float 5e4
+  policy: 'MlpPolicy'
+  learning_rate: lin_2e-3
+  buffer_size: 100000
+  learning_starts: 1000
+  batch_size: 64
+  gamma: 0.99
+  tau: 1.0
+  target_update_interval: 128
+  train_freq: 256
+  gradient_steps: 128
+  critic_loss: huber
+  epsilon: 0.5
+  epsilon_kl: 0.1
+  policy_kwargs: "dict(net_arch=[256, 256], activation_fn=nn.ReLU)"
+
+# Transfer (paper appendix B.2, table "Online Transfer Learning Setup"): a new categorical controller over frozen
+# options. `options` is an options file saved by `OptionPolicy.save` / the offline trainer (a path relative to the
+# working directory), "pretrained:<name>" for the options shipped with the package (pointmaze_mo2, pointmaze_ho2,
+# pointmaze_ho2-lim, antmaze_mo2, antmaze_ho2, antmaze_ho2-lim; sb3_mo2/options/pretrained/README.md) or
+# "scripted:corridor" for the hand-made corridor options (sb3_mo2/options/corridor.py: the reference upper bound of
+# ideal bottleneck options). For learnt options add `availability: controller` to the OptionEnv kwargs (options the
+# offline controller pi^C gives < 5% at a state are masked there, see sb3_mo2/options/availability.py).
+#
+# What makes MPO learn here (benchmarks/RESULTS.md, "Transfer"; benchmarks/transfer_experiment.py):
+# - option availability: the corridor options define available(state) (no wall ahead); MPO masks unavailable options
+#   in acting, the E-step and V(s'). Without the mask the controller collapses onto options that end after 1-2 steps.
+# - gamma 0.999 per primitive step: at 0.99 the goal is worth gamma^~470 ~ 0.009 from the spawn, the size of the
+#   critic's noise, and greedy evaluations flipped between 100% and 0%.
+# - a 5000-step training time limit (env_kwargs below) with 5000 uniformly random decisions first: a random controller
+#   over the corridor options reaches G in ~0% of 800-step episodes but ~30% of 5000-step ones. rl-zoo3 evaluates
+#   with the same env_kwargs unless told otherwise: pass `--eval-env-kwargs max_episode_steps:800` (point) /
+#   `max_episode_steps:1000` (ant) to evaluate at the task's registered limit.
+# The paper's "data-grad ratio" (5000 Maze2D, 50 AntMaze, swept over [50, 500, 5000]) is MPO's `data_grad_ratio`
+# (option decisions per gradient step; here 1, i.e. train_freq 1, gradient_steps 1).
+# MDP value learning instead of semi-MDP: add `value_learning: mdp`.
+sb3_mo2/PointMazeTransfer-v0:
+  n_timesteps: !!float 3e4
+  policy: 'MlpPolicy'
+  env_kwargs:
+    max_episode_steps: 5000         # training time limit (the task's own is 800)
+  env_wrapper:
+    - sb3_mo2.envs.option_env.OptionEnv:
+        options: scripted:corridor  # or pretrained:pointmaze_mo2 (+ availability: controller), or an options file
+        gamma: 0.999
+        max_option_steps: 100
+  learning_rate: !!float 1e-4       # pi^C learning rate (paper)
+  critic_learning_rate: !!float 1e-4  # Q learning rate (paper)
+  buffer_size: 1000000
+  learning_starts: 5000
+  batch_size: 256                   # paper
+  gamma: 0.999
+  epsilon: 1.0                      # paper
+  epsilon_kl: 1.0                   # paper
+  target_update_interval: 100
+  train_freq: 1
+  gradient_steps: 1
+  value_learning: smdp
+  policy_kwargs: "dict(net_arch=[256, 256], activation_fn=nn.ELU)"
+
+sb3_mo2/AntMazeTransfer-v0:
+  n_timesteps: !!float 2e4
+  policy: 'MlpPolicy'
+  env_kwargs:
+    max_episode_steps: 5000         # training time limit (the task's own is 1000)
+  env_wrapper:
+    - sb3_mo2.envs.option_env.OptionEnv:
+        options: scripted:corridor  # the packaged ant walker driven along the corridors; or pretrained:antmaze_mo2
+        gamma: 0.999
+        max_option_steps: 300       # a 4-cell corridor takes the walker ~190 steps (learnt options: 100)
+  learning_rate: !!float 1e-4
+  critic_learning_rate: !!float 1e-4
+  buffer_size: 1000000
+  learning_starts: 5000
+  batch_size: 256
+  gamma: 0.999
+  epsilon: 1.0
+  epsilon_kl: 1.0
+  target_update_interval: 100
+  train_freq: 1
+  gradient_steps: 1
+  value_learning: smdp
+  policy_kwargs: "dict(net_arch=[256, 256], activation_fn=nn.ELU)"

@@ -1,0 +1,31 @@
+# MO2 on Maze2D-large at CPU scale (DESIGN.md calibration): B = 32, T = 100, hidden (128, 128), 4000 steps.
+# alpha = 1.0 over-compresses at this compute (switch rate ~0.01, lower BC); alpha = 0.2 reaches the paper's rate.
+# Measured with this file on a 300k-step dataset (noise 0.5, seed 0), one shared CPU core, held-out snippets:
+#   HO2 (method: ho2):  switch rate 0.495, BC 1.66, junction lift 0.95   (10 min)
+#   MO2 (alpha 0.2):    switch rate 0.043, BC 1.24, junction lift 0.88   (15 min)
+# (paper, Table 1a: HO2 0.48, MO2 0.03). For the full comparison also run method: ho2-lim (max_switches 1, 5, 10).
+dataset: sb3_mo2/pointmaze-large-v0
+method: mo2
+total_steps: 4000
+alpha: 0.2
+m: auto               # 11.98: log p~T - m <= 0 exactly
+num_options: 4
+batch_size: 32
+seq_len: 100
+learning_rate: 0.0003
+transition_learning_rate: 0.0003
+net_arch: [128, 128]
+controller_component_size: 64
+transition_net_arch: [128, 128]
+n_components: 4
+transition_dims: [0, 1]
+sigma_min: 0.001
+censored_targets: drop
+eval_interval: 500
+n_eval_batches: 4
+log_interval: 100
+checkpoint_interval: 1000
+checkpoint_dir: checkpoints/pointmaze_cpu
+tensorboard_log: runs/options_pointmaze_cpu
+device: cpu
+seed: 0

@@ -1,0 +1,456 @@
+"""Nothing lost, nothing silent (issue #12): failing saves, --overwrite, --steps, clashing runs, re-collected
+datasets, Ctrl-C, and the packaged configs of a wheel install."""
+
+from __future__ import annotations
+
+import filecmp
+import importlib
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import minari
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from sb3_mo2.cli import main
+from sb3_mo2.offline.outputs import OutputError, atomic_torch_save, check_free_space
+from sb3_mo2.offline.trainer import DatasetMismatchError, OfflineOptionTrainer
+from sb3_mo2.options.policy import OptionPolicy
+
+REPO = Path(__file__).resolve().parents[1]
+
+TINY = {
+    "method": "mo2",
+    "total_steps": 3,
+    "seq_len": 20,
+    "batch_size": 8,
+    "net_arch": [16, 16],
+    "controller_component_size": 8,
+    "transition_net_arch": [16, 16],
+    "eval_interval": None,
+    "log_interval": 2,
+    "verbose": 0,
+}
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture
+def tiny_config(pointmaze_dataset_id, tmp_path) -> Path:
+    path = tmp_path / "tiny.yml"
+    path.write_text(yaml.safe_dump({**TINY, "dataset": pointmaze_dataset_id}))
+    return path
+
+
+def train_argv(config: Path, *extra: str) -> list[str]:
+    return ["train-options", "--config", str(config), "--no-progress", "--no-eval", *extra]
+
+
+def one_line_error(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert err and len(err.splitlines()) == 1, err
+    return err
+
+
+def leftovers(directory: Path) -> list[str]:
+    return sorted(str(p) for p in directory.rglob("*.tmp*"))
+
+
+# ------------------------------------------------------------------------------------ 1. a failing final save
+def test_unwritable_save_path_fails_before_training(tiny_config, tmp_path, capsys):
+    assert main(train_argv(tiny_config, "--save-path", "/proc/opts.pt")) == 1
+    captured = capsys.readouterr()
+    assert "/proc" in captured.err and "training" not in captured.out  # refused before the dataset was loaded
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    assert main(train_argv(tiny_config, "--save-path", str(blocker / "opts.pt"))) == 1
+    assert "is a file" in one_line_error(capsys)
+
+
+def _failing_save(monkeypatch, fail_when: str) -> None:
+    """torch.save that writes a few bytes and then fails like a full disk for targets containing ``fail_when``."""
+    real_save = torch.save
+
+    def save(obj, f, *args, **kwargs):
+        if fail_when in os.fspath(f):
+            with open(f, "wb") as handle:
+                handle.write(b"partial")
+            raise OSError(28, "No space left on device")
+        return real_save(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "save", save)
+
+
+def test_failing_options_file_keeps_the_checkpoint(tiny_config, tmp_path, monkeypatch, capsys):
+    save = tmp_path / "run" / "opts.pt"
+    _failing_save(monkeypatch, "opts.pt.tmp")
+    assert main(train_argv(tiny_config, "--save-path", str(save))) == 1
+    err = one_line_error(capsys)
+    checkpoint = tmp_path / "run" / "opts_trainer.pt"
+    assert "No space left on device" in err and str(save) in err and str(checkpoint) in err
+    assert OptionPolicy.load(checkpoint).metadata["num_steps"] == 3  # the options are in the checkpoint
+    assert not save.exists() and leftovers(tmp_path) == []
+
+
+def test_failing_checkpoint_falls_back_and_names_the_resume(tiny_config, tmp_path, monkeypatch, capsys):
+    import tempfile
+
+    fallback_dir = tmp_path / "fallback"
+    fallback_dir.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(fallback_dir))
+    _failing_save(monkeypatch, "opts_trainer.pt.tmp")
+    assert main(train_argv(tiny_config, "--save-path", str(tmp_path / "opts.pt"))) == 1
+    err = one_line_error(capsys)
+    (fallback,) = fallback_dir.glob("sb3_mo2_mo2_3_steps_*.pt")
+    assert "opts_trainer.pt" in err and str(fallback) in err and "--resume" in err
+    assert OfflineOptionTrainer.resume(fallback).num_steps == 3
+    assert leftovers(tmp_path) == []
+
+
+def test_atomic_save_cleans_up_and_says_what_failed(tmp_path, monkeypatch):
+    def broken(obj, f, *args, **kwargs):
+        Path(f).write_bytes(b"x")
+        raise RuntimeError("[enforce fail at inline_container.cc:747] . PytorchStreamWriter failed\nmore detail")
+
+    monkeypatch.setattr(torch, "save", broken)
+    with pytest.raises(OutputError, match=r"could not write the trainer checkpoint .*PytorchStreamWriter failed$"):
+        atomic_torch_save({"a": 1}, tmp_path / "c.pt", what="trainer checkpoint")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_too_little_free_space_is_reported_before_training(tmp_path):
+    with pytest.raises(OutputError, match="not enough free space"):
+        check_free_space(tmp_path, 10**18, "trainer checkpoint")
+
+
+# ----------------------------------------------------------------- 2. collect --overwrite keeps the old dataset
+def test_overwrite_keeps_the_old_dataset_until_the_new_one_is_written(monkeypatch, capsys, minari_root):
+    from sb3_mo2.data.controllers import WaypointController
+
+    collect_module = importlib.import_module("sb3_mo2.data.collect")
+
+    dataset_id = "sb3_mo2_test/overwrite-v0"
+    argv = ["collect", "pointmaze-large", "--steps", "1000", "--dataset-id", dataset_id, "--no-progress"]
+    assert main(argv) == 0
+    real_act = WaypointController.act
+    calls = {"n": 0}
+
+    def act_then_kill(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 500:
+            raise KeyboardInterrupt  # a kill mid-collection
+        return real_act(self, *args, **kwargs)
+
+    monkeypatch.setattr(WaypointController, "act", act_then_kill)
+    assert main([*argv[:3], "1500", *argv[4:], "--overwrite"]) == 130
+    assert minari.load_dataset(dataset_id).total_steps == 1000  # the old one is still there
+    monkeypatch.setattr(WaypointController, "act", real_act)
+
+    def failing_write(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(collect_module, "_create_dataset", failing_write)
+    assert main([*argv[:3], "1500", *argv[4:], "--overwrite"]) == 1
+    assert "No space left" in capsys.readouterr().err
+    assert minari.load_dataset(dataset_id).total_steps == 1000
+    monkeypatch.undo()
+
+    assert main([*argv[:3], "1500", *argv[4:], "--overwrite"]) == 0
+    assert minari.load_dataset(dataset_id).total_steps == 1500
+    assert minari.load_dataset(dataset_id).id == dataset_id
+    assert [p.name for p in Path(minari_root).iterdir() if p.name.startswith(".")] == []  # no staging folders left
+
+
+# ------------------------------------------------------------------------------------ 3. --steps means one thing
+@pytest.mark.parametrize("steps", ["-5", "0", "2.5", "many"])
+def test_non_positive_steps_are_rejected(tiny_config, tmp_path, monkeypatch, capsys, steps):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main(train_argv(tiny_config, "--steps", steps))
+    assert exit_info.value.code == 2
+    assert "--steps: must be an integer >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "options_mo2.pt").exists()
+
+
+def test_config_total_steps_zero_and_resume_below_the_count_are_errors(tiny_config, tmp_path, capsys):
+    config = yaml.safe_load(tiny_config.read_text())
+    zero = tmp_path / "zero.yml"
+    zero.write_text(yaml.safe_dump({**config, "total_steps": 0}))
+    assert main(train_argv(zero, "--save-path", str(tmp_path / "z.pt"))) == 1
+    assert "total_steps must be >= 1" in one_line_error(capsys)
+    assert main(train_argv(tiny_config, "--save-path", str(tmp_path / "a.pt"))) == 0
+    before = (tmp_path / "a_trainer.pt").read_bytes()
+    capsys.readouterr()
+    resume = ["train-options", "--resume", str(tmp_path / "a_trainer.pt"), "--save-path", str(tmp_path / "a.pt")]
+    assert main([*resume, "--steps", "3", "--no-progress", "--no-eval"]) == 1
+    assert "at step 3 already" in one_line_error(capsys)
+    assert (tmp_path / "a_trainer.pt").read_bytes() == before
+
+
+# ------------------------------------------------------------------------- 4. results are not overwritten silently
+def test_a_second_run_in_the_same_folder_is_refused(tiny_config, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(train_argv(tiny_config)) == 0
+    first = (tmp_path / "options_mo2.pt").read_bytes()
+    capsys.readouterr()
+    assert main(train_argv(tiny_config, "--seed", "1")) == 1
+    err = one_line_error(capsys)
+    assert "options_mo2_trainer.pt" in err and "exists already" in err and "--overwrite" in err
+    assert (tmp_path / "options_mo2.pt").read_bytes() == first
+    assert main(train_argv(tiny_config, "--seed", "1", "--overwrite")) == 0
+    assert (tmp_path / "options_mo2.pt").read_bytes() != first
+    # resuming a run may replace that run's own files
+    assert main(["train-options", "--resume", "options_mo2_trainer.pt", "--steps", "4", "--no-progress", "--no-eval"]) == 0
+    assert OptionPolicy.load(tmp_path / "options_mo2.pt").metadata["num_steps"] == 4
+
+
+def test_periodic_checkpoints_of_an_earlier_run_are_not_overwritten(tiny_config, tmp_path, capsys):
+    config = yaml.safe_load(tiny_config.read_text())
+    periodic = tmp_path / "periodic.yml"
+    periodic.write_text(yaml.safe_dump({**config, "checkpoint_interval": 2, "checkpoint_dir": str(tmp_path / "ckpt")}))
+    assert main(train_argv(periodic, "--save-path", str(tmp_path / "a.pt"))) == 0
+    assert (tmp_path / "ckpt" / "mo2_checkpoint_2_steps.pt").is_file()
+    capsys.readouterr()
+    assert main(train_argv(periodic, "--save-path", str(tmp_path / "b.pt"))) == 1
+    err = one_line_error(capsys)
+    assert "ckpt" in err and "mo2_checkpoint_2_steps.pt" in err and "--overwrite" in err
+    assert not (tmp_path / "b.pt").exists()
+    assert main(train_argv(periodic, "--save-path", str(tmp_path / "b.pt"), "--checkpoint-dir", str(tmp_path / "c2"))) == 0
+
+
+# ------------------------------------------------------------------ 5. resume refuses a re-collected dataset
+def _write_random_dataset(writer, dataset_id: str, seed: int, n_episodes: int = 4) -> None:
+    rng = np.random.default_rng(seed)
+    episodes = []
+    for _ in range(n_episodes):
+        xy = np.cumsum(rng.normal(0, 0.05, size=(31, 2)), axis=0)
+        episodes.append(
+            {
+                "observation": np.concatenate([xy, rng.normal(size=(31, 2))], axis=1),
+                "achieved_goal": xy,
+                "actions": rng.uniform(-1, 1, size=(30, 2)),
+            }
+        )
+    writer(dataset_id, episodes)
+
+
+def test_resume_refuses_a_dataset_recollected_under_the_same_id(minari_writer, tmp_path, capsys):
+    dataset_id = "sb3_mo2_test/fingerprint-v0"
+    _write_random_dataset(minari_writer, dataset_id, seed=0)
+    settings = {k: v for k, v in TINY.items() if k not in ("method", "total_steps")}
+    trainer = OfflineOptionTrainer(dataset_id, "mo2", **settings)
+    trainer.learn(2, progress_bar=False)
+    checkpoint = trainer.save(tmp_path / "run_trainer.pt")
+    fingerprint = torch.load(checkpoint, weights_only=False)["dataset_fingerprint"]
+    assert fingerprint["episodes"] == 4 and fingerprint["steps"] == 120 and len(fingerprint["sample_sha256"]) == 64
+    assert OfflineOptionTrainer.resume(checkpoint).num_steps == 2  # the same data: fine
+
+    minari.delete_dataset(dataset_id)
+    _write_random_dataset(minari_writer, dataset_id, seed=1)  # re-collected: same id, same size, other data
+    with pytest.raises(DatasetMismatchError, match=r"sample_sha256 .* allow_dataset_change=True"):
+        OfflineOptionTrainer.resume(checkpoint)
+    argv = ["train-options", "--resume", checkpoint, "--steps", "3", "--no-progress", "--no-eval"]
+    assert main([*argv, "--save-path", str(tmp_path / "run.pt")]) == 1
+    assert "--allow-dataset-change" in one_line_error(capsys)
+    assert not (tmp_path / "run.pt").exists()
+    assert main([*argv, "--save-path", str(tmp_path / "run.pt"), "--allow-dataset-change"]) == 0
+    assert OptionPolicy.load(tmp_path / "run.pt").metadata["num_steps"] == 3
+
+
+# ------------------------------------------------------------------------------- 6. Ctrl-C saves a checkpoint
+def test_ctrl_c_saves_a_checkpoint_and_prints_the_resume_command(tiny_config, tmp_path, monkeypatch, capsys):
+    handler_before = signal.getsignal(signal.SIGINT)
+    config = yaml.safe_load(tiny_config.read_text())
+    five = tmp_path / "five.yml"
+    five.write_text(yaml.safe_dump({**config, "total_steps": 5}))
+    assert main(train_argv(five, "--save-path", str(tmp_path / "straight.pt"))) == 0
+
+    real_step = OfflineOptionTrainer.train_step
+
+    def step_then_ctrl_c(self):
+        stats = real_step(self)
+        if self.num_steps == 2:  # during the third step
+            os.kill(os.getpid(), signal.SIGINT)
+        return stats
+
+    monkeypatch.setattr(OfflineOptionTrainer, "train_step", step_then_ctrl_c)
+    capsys.readouterr()
+    assert main(train_argv(five, "--save-path", str(tmp_path / "cut.pt"))) == 130
+    err = one_line_error(capsys)
+    checkpoint = tmp_path / "cut_trainer.pt"
+    assert "interrupted at step 3 of 5" in err and f"--resume {checkpoint} --steps 5" in err
+    assert OptionPolicy.load(checkpoint).metadata["num_steps"] == 3
+    monkeypatch.undo()
+    resume = ["train-options", "--resume", str(checkpoint), "--steps", "5", "--save-path", str(tmp_path / "cut.pt")]
+    assert main([*resume, "--no-progress", "--no-eval"]) == 0
+    straight = OptionPolicy.load(tmp_path / "straight.pt").state_dict()
+    resumed = OptionPolicy.load(tmp_path / "cut.pt").state_dict()
+    assert all(torch.equal(straight[k], resumed[k]) for k in straight)  # bitwise the same run
+    assert signal.getsignal(signal.SIGINT) is handler_before  # the handler is restored
+
+
+# -------------------------------------------------------------------------------- packaging: configs in the wheel
+def test_packaged_configs_are_copies_of_zoo_configs():
+    packaged = REPO / "sb3_mo2" / "configs"
+    names = sorted(p.name for p in (REPO / "zoo_configs").glob("*.yml"))
+    assert names == sorted(p.name for p in packaged.glob("*.yml"))
+    stale = [n for n in names if not filecmp.cmp(REPO / "zoo_configs" / n, packaged / n, shallow=False)]
+    assert not stale, f"zoo_configs/ is the source: run `cp zoo_configs/*.yml sb3_mo2/configs/` (stale: {stale})"
+
+
+def test_packaged_config_names_resolve(tmp_path, monkeypatch):
+    from sb3_mo2.offline.config import load_trainer_config
+
+    monkeypatch.chdir(tmp_path)  # no zoo_configs/ here
+    assert load_trainer_config("zoo_configs/options_pointmaze_cpu.yml")["total_steps"] == 4000
+    assert load_trainer_config("options_pointmaze_paper")["batch_size"] == 256
+    with pytest.raises(FileNotFoundError, match=r"packaged configs: .*options_pointmaze_cpu"):
+        load_trainer_config("options_nowhere")
+
+
+@pytest.mark.slow
+def test_wheel_install_runs_the_zoo_launcher_with_the_packaged_config(tmp_path):
+    source = tmp_path / "src"
+    files = subprocess.run(
+        ["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO, capture_output=True, text=True, check=True
+    ).stdout.split()
+    for name in files:
+        if (REPO / name).is_file():
+            (source / name).parent.mkdir(parents=True, exist_ok=True)
+            (source / name).write_bytes((REPO / name).read_bytes())
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
+    subprocess.run(
+        [*pip, "wheel", ".", "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "dist")], cwd=source, check=True
+    )
+    (wheel,) = (tmp_path / "dist").glob("sb3_mo2-*.whl")
+    site = tmp_path / "site"
+    subprocess.run([*pip, "install", "--no-deps", "--no-index", "--target", str(site), str(wheel)], check=True)
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(site), "OMP_NUM_THREADS": "1"}
+    argv = [sys.executable, "-m", "sb3_mo2.zoo", "train", "--env", "CartPole-v1", "-n", "64", "--seed", "0", "-f", "logs"]
+    result = subprocess.run([*argv, "--eval-freq", "-1"], cwd=run_dir, env=env, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert f"Loading hyperparameters from: {site / 'sb3_mo2' / 'configs' / 'mpo.yml'}" in result.stdout
+    enjoy = [sys.executable, "-m", "sb3_mo2.zoo", "enjoy", "--env", "CartPole-v1", "-f", "logs", "--no-render", "-n", "20"]
+    result = subprocess.run(enjoy, cwd=run_dir, env=env, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+
+
+# ------------------------------------------------------------------------------------------------- the README
+def readme_blocks(language: str) -> list[str]:
+    text = (REPO / "README.md").read_text()
+    return [block.split("\n", 1)[1] for block in text.split("```")[1::2] if block.startswith(language + "\n")]
+
+
+def test_readme_installs_the_cpu_torch_first():
+    first = readme_blocks("bash")[0].splitlines()
+    assert first[0].startswith('pip install "torch==') and first[1].startswith("pip install -e . && sb3-mo2 quickstart")
+    assert "download.pytorch.org/whl/cpu" in (REPO / "README.md").read_text()
+
+
+def test_readme_points_only_at_files_a_user_has():
+    import re
+
+    text = (REPO / "README.md").read_text()
+    assert "shared/" not in text and "DESIGN.md" not in text
+    for target in re.findall(r"\]\(((?:docs|zoo_configs|sb3_mo2)/[^)#]+)\)", text):
+        assert (REPO / target).is_file(), target
+    for doc in (REPO / "docs").glob("*.md"):
+        assert "shared/" not in doc.read_text() and "DESIGN.md" not in doc.read_text(), doc
+
+
+def test_readme_posterior_snippet_runs_as_written():
+    (block,) = [b for b in readme_blocks("python") if "hindsight_option_posterior(" in b]
+    namespace: dict = {}
+    exec(block, namespace)
+    out = namespace["out"]
+    assert out.log_prior.shape == (8, 100, 4) and out.log_likelihood.shape == (8, 100) and out.init_prob.shape == (8, 100)
+
+
+def test_readme_trainer_snippet_is_the_cpu_setting_and_runs(pointmaze_dataset_id, tmp_path, monkeypatch):
+    (block,) = [b for b in readme_blocks("python") if "MO2(" in b and "learn(" in b]
+    assert "batch_size=32" in block and "total_steps=4000" in block
+    monkeypatch.chdir(tmp_path)
+    block = block.replace("sb3_mo2/pointmaze-large-v0", pointmaze_dataset_id).replace("total_steps=4000", "total_steps=2")
+    exec(block.replace("progress_bar=True", "progress_bar=False"), {})
+    assert OptionPolicy.load(tmp_path / "pointmaze_options.pt").metadata["num_steps"] == 2
+    assert OfflineOptionTrainer.resume(tmp_path / "pointmaze_options_trainer.pt").num_steps == 2
+
+
+def test_metrics_report_is_narrow_named_and_counts_are_whole():
+    from sb3_mo2.offline.metrics import METRIC_DESCRIPTIONS, format_metrics_report
+
+    metrics = {
+        "switch_rate": 0.0312,
+        "bc": 2.71,
+        "tran_nll": -3.2,
+        "junction_visit_share": 0.29,
+        "junction_termination_share": 0.31,
+        "junction_lift": 1.07,
+        "ce": 41.5,
+        "transitions_per_episode": 6.0,
+        "episode_length": 400.0,
+        "rollout_switch_rate": 0.0125,
+    }
+    lines = format_metrics_report({"MO2 (quickstart)": metrics}).splitlines()
+    assert lines[0].split(" | ")[:2] == ["metric                    ", "MO2 (quickstart)"]
+    assert len(lines) == 2 + len(metrics) and max(len(line) for line in lines) <= 127
+    rows = {line.split(" | ")[0].strip(): line.split(" | ") for line in lines[2:]}
+    assert rows["episode_length"][1].strip() == "400" and rows["transitions_per_episode"][1].strip() == "6"
+    assert rows["switch_rate"][1].strip() == "0.031"
+    assert "bottleneck" in rows["junction_lift"][2]
+    assert set(metrics) <= set(METRIC_DESCRIPTIONS)
+    assert all(f"`{name}`" in (REPO / "docs" / "metrics.md").read_text() for name in METRIC_DESCRIPTIONS)
+
+
+def test_pictures_have_legends(tmp_path, monkeypatch):
+    from sb3_mo2.data import plotting
+    from sb3_mo2.data.maze import MazeGraph
+
+    figures = []
+    monkeypatch.setattr(plotting, "_save", lambda fig, path: figures.append(fig) or Path(path))
+    maze = MazeGraph.from_env_id("PointMaze_Large-v3")
+    xy = np.array([[0.0, 0.0], [0.5, 0.2], [1.0, 0.4]])
+    plotting.plot_option_rollout(maze, xy, xy[1:], [0, 1], 2, tmp_path / "r.png", goal_xy=np.array([1.0, 1.0]))
+    plotting.plot_trajectories(maze, [xy], tmp_path / "t.png", goals=[xy[-1]])
+    rollout, trips = ([t.get_text() for t in fig.axes[0].get_legend().get_texts()] for fig in figures)
+    assert {"start", "goal", "junction cell (3+ free neighbours)", "termination, next option 1"} <= set(rollout)
+    assert {"start", "goal", "junction cell (3+ free neighbours)"} <= set(trips)
+
+
+def test_a_run_that_will_take_hours_warns_at_start_up(pointmaze_dataset_id, monkeypatch):
+    import types
+
+    import sb3_mo2.offline.trainer as trainer_module
+
+    clock = iter(range(0, 10**6, 3))  # 3 s per call of time.time()
+    monkeypatch.setattr(trainer_module, "time", types.SimpleNamespace(time=lambda: float(next(clock))))
+    settings = {k: v for k, v in TINY.items() if k not in ("method", "total_steps")}
+    trainer = OfflineOptionTrainer(pointmaze_dataset_id, "mo2", **settings)
+    with pytest.warns(UserWarning, match=r"s per gradient step .*the remaining 9995 steps take about .* h; on a CPU use"):
+        trainer.learn(10_000, progress_bar=False, callback=lambda *_: trainer.num_steps < 6)
+
+
+def test_zoo_extra_and_packaged_configs_are_declared(monkeypatch):
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())
+    zoo = project["project"]["optional-dependencies"]["zoo"]
+    assert any(req.startswith("rl_zoo3") for req in zoo) and "requests" in zoo
+    assert "configs/*.yml" in project["tool"]["setuptools"]["package-data"]["sb3_mo2"]
+    from sb3_mo2 import zoo as launcher
+
+    monkeypatch.setitem(sys.modules, "rl_zoo3", None)  # as if rl-zoo3 were not installed
+    with pytest.raises(SystemExit, match=r'needs rl-zoo3, which is not installed: pip install "sb3-mo2\[zoo\]"'):
+        launcher.main(["train", "--env", "CartPole-v1"])
