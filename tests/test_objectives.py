@@ -202,3 +202,61 @@ def test_compute_losses_methods():
     )
     assert mo2.stats["pred"] < 0 and mo2.options_loss.item() == pytest.approx(-(mo2.stats["bc"] + mo2.stats["pred"]), rel=1e-5)
     assert 0 <= mo2.stats["switch_rate"] <= 1 and 0 <= mo2.stats["censored_frac"] <= 1
+
+
+def _pred_from_leaves(termination_logits, action_mean, model, states, episode_start, log_pi_low, controller_logits, seed):
+    """O_pred as a function of explicit leaf tensors (posterior recomputed from them), with fixed random draws."""
+    post = hindsight_option_posterior(log_pi_low, controller_logits, termination_logits)
+    from sb3_mo2.options.policy import OptionOutputs
+
+    outputs = OptionOutputs(log_pi_low, controller_logits, termination_logits, action_mean, torch.full_like(action_mean, -1.0))
+    value, _ = pred_objective(
+        post, outputs, states, episode_start, model, 1.0, model.max_log_prob, torch.Generator().manual_seed(seed)
+    )
+    return value
+
+
+def test_pred_gradient_wrt_terminations_and_actions_matches_finite_differences():
+    """dO_pred / d(termination logits) and d(action means) equal central differences (same random draws), so neither
+    the path through init_prob / pi^H nor the reparameterised action can be detached unnoticed; and more termination
+    lowers O_pred (every term log p~T - m is <= 0: O_pred acts as a switching cost)."""
+    torch.manual_seed(0)
+    batch, seq_len, num_options = 2, 4, 3
+    model = TransitionModel(4, 2, num_options, net_arch=(8,), n_components=1).double()
+    gen = torch.Generator().manual_seed(3)
+    states = torch.randn(batch, seq_len, 4, generator=gen, dtype=torch.float64)
+    episode_start = torch.tensor([True, False])
+    log_pi_low = torch.randn(batch, seq_len, num_options, generator=gen, dtype=torch.float64)
+    controller_logits = torch.randn(batch, seq_len, num_options, generator=gen, dtype=torch.float64)
+    termination_logits = torch.randn(batch, seq_len, num_options, generator=gen, dtype=torch.float64).requires_grad_(True)
+    action_mean = (0.5 * torch.randn(batch, seq_len, num_options, 2, generator=gen, dtype=torch.float64)).requires_grad_(True)
+    args = (model, states, episode_start, log_pi_low, controller_logits, 11)
+
+    value = _pred_from_leaves(termination_logits, action_mean, *args)
+    grad_beta, grad_action = torch.autograd.grad(value, (termination_logits, action_mean))
+
+    def central(leaf: torch.Tensor, index: tuple[int, ...], other_is_beta: bool) -> float:
+        eps = 1e-6
+        plus, minus = leaf.detach().clone(), leaf.detach().clone()
+        plus[index] += eps
+        minus[index] -= eps
+        if other_is_beta:
+            f_plus = _pred_from_leaves(termination_logits.detach(), plus, *args)
+            f_minus = _pred_from_leaves(termination_logits.detach(), minus, *args)
+        else:
+            f_plus = _pred_from_leaves(plus, action_mean.detach(), *args)
+            f_minus = _pred_from_leaves(minus, action_mean.detach(), *args)
+        return float((f_plus - f_minus) / (2 * eps))
+
+    for index in [(0, 1, 0), (0, 2, 1), (1, 3, 2), (1, 1, 1), (0, 3, 0)]:
+        assert grad_beta[index].item() == pytest.approx(central(termination_logits, index, False), rel=1e-4, abs=1e-8)
+    for index in [(0, 1, 0, 0), (1, 2, 1, 1), (1, 3, 2, 0)]:
+        assert grad_action[index].item() == pytest.approx(central(action_mean, index, True), rel=1e-4, abs=1e-8)
+    assert grad_action.abs().sum() > 0
+    # t = 0 of a snippet that starts mid-episode is not counted; beta at t = 0 is unused by the posterior
+    assert (grad_beta[:, 0] == 0).all()
+    # raising every termination logit (more switching) lowers O_pred
+    with torch.no_grad():
+        higher = _pred_from_leaves(termination_logits + 0.5, action_mean, *args)
+    assert higher.item() < value.item()
+    assert grad_beta[:, 1:].sum().item() < 0
