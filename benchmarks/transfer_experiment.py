@@ -483,6 +483,13 @@ def _run_dir(args: argparse.Namespace, default_name: str) -> tuple[str, Path]:
     return group, Path(args.out) / name
 
 
+def _eval_callback(eval_env: Any, run_dir: Path, args: argparse.Namespace) -> TransferEvalCallback:
+    """The periodic evaluation of a run (its reset seeds depend on the run's seed only)."""
+    return TransferEvalCallback(
+        eval_env, run_dir / "curve.csv", args.eval_freq, args.eval_episodes, EVAL_SEED_OFFSET + 1000 * args.seed, run_dir.name
+    )
+
+
 def _make_env(env_id: str, max_episode_steps: int | None) -> Any:
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
@@ -560,14 +567,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
     train_env = OptionEnv(_make_env(env_id, args.train_time_limit), **option_env_kwargs)
     eval_env = OptionEnv(_make_env(env_id, None), **option_env_kwargs)
     model = MPO("MlpPolicy", train_env, seed=args.seed, device=args.device, verbose=0, **resolve_hyperparams(hyperparams))
-    callback = TransferEvalCallback(
-        eval_env,
-        run_dir / "curve.csv",
-        args.eval_freq,
-        args.eval_episodes,
-        EVAL_SEED_OFFSET + 1000 * args.seed,
-        run_dir.name,
-    )
+    callback = _eval_callback(eval_env, run_dir, args)
     summary = {
         "name": run_dir.name,
         "group": group,
@@ -633,14 +633,7 @@ def flat(args: argparse.Namespace, argv: Sequence[str]) -> None:
     model = algo_class(
         "MultiInputPolicy", train_env, seed=args.seed, device=args.device, verbose=0, **resolve_hyperparams(hyperparams)
     )
-    callback = TransferEvalCallback(
-        eval_env,
-        run_dir / "curve.csv",
-        args.eval_freq,
-        args.eval_episodes,
-        EVAL_SEED_OFFSET + 1000 * args.seed,
-        run_dir.name,
-    )
+    callback = _eval_callback(eval_env, run_dir, args)
     summary = {
         "name": run_dir.name,
         "group": group,
