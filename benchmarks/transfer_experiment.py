@@ -800,13 +800,17 @@ def plot_success(groups: dict[str, list[dict[str, Any]]], path: str | os.PathLik
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    # One panel per maze (point, ant), as the paper's Figure 4.
+    envs = sorted({str(runs[0].get("env", "?")) for runs in groups.values() if runs}, key=lambda e: (e != "point", e))
+    fig, axes = plt.subplots(1, max(1, len(envs)), figsize=(6.5 * max(1, len(envs)), 4.5), squeeze=False)
+    panels = dict(zip(envs, axes[0]))
     for group, runs in groups.items():
         curves = [
             (r["curve"]["primitive_steps"], r["curve"][f"success_{mode}"]) for r in runs if r["curve"]["primitive_steps"].size
         ]
         if not curves:
             continue
+        ax = panels[str(runs[0].get("env", "?"))]
         lo = max(float(x[0]) for x, _ in curves)
         hi = min(float(x[-1]) for x, _ in curves)
         if len(curves) == 1 or hi <= lo:
@@ -819,11 +823,13 @@ def plot_success(groups: dict[str, list[dict[str, Any]]], path: str | os.PathLik
         marker = "o" if x.size <= 30 else None  # the evaluation points themselves, when they are few
         (line,) = ax.plot(x, mean, marker=marker, markersize=3, label=f"{group} (n={len(curves)})")
         ax.fill_between(x, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1), color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("primitive environment steps")
-    ax.set_ylabel(f"success rate ({mode})")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    for env, ax in panels.items():
+        ax.set_title(ENV_IDS.get(env, env))
+        ax.set_xlabel("primitive environment steps")
+        ax.set_ylabel(f"success rate ({mode})")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -41,6 +41,10 @@ CartPole-v1:
 #   over the corridor options reaches G in ~0% of 800-step episodes but ~30% of 5000-step ones. rl-zoo3 evaluates
 #   with the same env_kwargs unless told otherwise: pass `--eval-env-kwargs max_episode_steps:800` (point) /
 #   `max_episode_steps:1000` (ant) to evaluate at the task's registered limit.
+# Measured with these entries' settings (benchmarks/transfer_experiment.py, benchmarks/RESULTS.md "Transfer that learns"):
+# PointMazeTransfer, 30k decisions: greedy and sampled success 1.00 at every evaluation from 7.5k decisions on, seeds 0-2,
+# ~5 min a run; AntMazeTransfer, 20k decisions: greedy 0.75-1.00 over the last 5 evaluations, seeds 0-1, 30-40 min a run.
+# The packaged learnt options (pretrained:*) earn no reward with them yet (the option-quality issue).
 # The paper's "data-grad ratio" (5000 Maze2D, 50 AntMaze, swept over [50, 500, 5000]) is MPO's `data_grad_ratio`
 # (option decisions per gradient step; here 1, i.e. train_freq 1, gradient_steps 1).
 # MDP value learning instead of semi-MDP: add `value_learning: mdp`.
