@@ -27,8 +27,10 @@ def load_minari_dataset(dataset_id: str) -> Any:
         raise TypeError(f"a Minari dataset id must be a string, got {type(dataset_id).__name__} {dataset_id!r}")
     local = sorted(minari.list_local_datasets())
     if dataset_id not in local:
-        # The ten most similar ids first, so that a typo's intended id is listed even in a crowded dataset root.
-        nearest = difflib.get_close_matches(dataset_id, local, n=10, cutoff=0.0)
+        # Ids of the same namespace first, then by similarity, so that the intended id is listed in a crowded root.
+        namespace = dataset_id.rsplit("/", 1)[0] if "/" in dataset_id else None
+        similar = difflib.get_close_matches(dataset_id, local, n=len(local), cutoff=0.0)
+        nearest = sorted(similar, key=lambda name: namespace is None or not name.startswith(namespace + "/"))[:10]
         listed = ", ".join(nearest) + (f", ... ({len(local)} in all)" if len(local) > 10 else "") if local else "none"
         raise DatasetNotFoundError(
             f"Minari dataset {dataset_id!r} is not in {get_dataset_path()} (local datasets: {listed}; "

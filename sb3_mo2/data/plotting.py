@@ -14,7 +14,8 @@ from sb3_mo2.data.maze import MazeGraph
 def _pyplot() -> Any:
     import matplotlib
 
-    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
+    # Headless by default, but never take Jupyter's inline backend away (matplotlib >= 3.9 may report it as "inline").
+    if matplotlib.get_backend().lower() not in ("agg", "inline", "module://matplotlib_inline.backend_inline"):
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
