@@ -30,8 +30,11 @@ def load_minari_dataset(dataset_id: str) -> Any:
         # Ids of the same namespace first, then by similarity, so that the intended id is listed in a crowded root.
         namespace = dataset_id.rsplit("/", 1)[0] if "/" in dataset_id else None
         similar = difflib.get_close_matches(dataset_id, local, n=len(local), cutoff=0.0)
-        nearest = sorted(similar, key=lambda name: namespace is None or not name.startswith(namespace + "/"))[:10]
-        listed = ", ".join(nearest) + (f", ... ({len(local)} in all)" if len(local) > 10 else "") if local else "none"
+        nearest = sorted(similar, key=lambda name: namespace is None or not name.startswith(namespace + "/"))
+        shown = 40
+        listed = ", ".join(nearest[:shown]) if local else "none"
+        if len(local) > shown:
+            listed += f", ... ({len(local)} in all)"
         raise DatasetNotFoundError(
             f"Minari dataset {dataset_id!r} is not in {get_dataset_path()} (local datasets: {listed}; "
             "MINARI_DATASETS_PATH sets the folder); collect one with: "
