@@ -158,6 +158,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._start_execution = start if callable(start) else None
         self._available = available if callable(available) else None
         self._all_available = np.ones(self.num_options, dtype=bool)
+        self._state_mask = self._all_available  # the mask of self._state, set with it in reset() and step()
 
         self.action_space = spaces.Discrete(self.num_options)
         self.observation_space = options.observation_space
@@ -262,7 +263,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, info = self.env.reset(seed=seed, options=options)
         self._state = self._to_state(obs)
         if self._available is not None:
-            info = {**info, "action_mask": self._mask(self._state)}
+            self._state_mask = self._mask(self._state)
+            info = {**info, "action_mask": self._state_mask.copy()}
         return self._state.copy(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -291,7 +293,9 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["discount"] = self.gamma**k
         info["option_terminated"] = fired
         if self._available is not None:
-            info["action_mask"] = recorded["action_masks"][-1].copy() if recorded is not None else self._mask(state)
+            # Kept for action_masks(): availability is a function of the state, computed once per state reached.
+            self._state_mask = recorded["action_masks"][-1].copy() if recorded is not None else self._mask(state)
+            info["action_mask"] = self._state_mask.copy()
         if recorded is not None:
             info["primitive_transitions"] = recorded
         return state.copy(), option_return, bool(terminated), bool(truncated), info
@@ -332,7 +336,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise gym.error.ResetNeeded("OptionEnv: call reset() before action_masks()")
         if self._available is None:
             return self._all_available.copy()
-        return self._mask(self._state)
+        return self._state_mask.copy()
 
     # Two versions of the execution loop of the module docstring: the per-step work is a few microseconds, so each
     # keeps its locals and skips what it does not need.
