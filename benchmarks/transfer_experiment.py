@@ -490,6 +490,47 @@ def _eval_callback(eval_env: Any, run_dir: Path, args: argparse.Namespace) -> Tr
     )
 
 
+def _summary_header(
+    args: argparse.Namespace,
+    argv: Sequence[str],
+    run_dir: Path,
+    group: str,
+    kind: str,
+    algo: str,
+    env_id: str,
+    options: str | None,
+    value_learning: str | None,
+) -> dict[str, Any]:
+    """The identifying fields of a run's ``summary.json`` (``run`` and ``flat`` alike)."""
+    return {
+        "name": run_dir.name,
+        "group": group,
+        "kind": kind,
+        "algo": algo,
+        "env": args.env,
+        "env_id": env_id,
+        "options": options,
+        "value_learning": value_learning,
+        "seed": args.seed,
+        "command": _command_line(argv),
+        "argv": list(argv),
+        "cwd": os.getcwd(),
+    }
+
+
+def _run_settings(args: argparse.Namespace, eval_env: Any, callback: TransferEvalCallback, model: Any) -> dict[str, Any]:
+    """The time limits, evaluation and machine settings shared by every run's ``summary["config"]``."""
+    return {
+        "train_time_limit": args.train_time_limit,
+        "eval_time_limit": eval_env.spec.max_episode_steps if eval_env.spec is not None else None,
+        "eval_freq": args.eval_freq,
+        "eval_episodes": args.eval_episodes,
+        "eval_seed": callback.eval_seed,
+        "threads": args.threads,
+        "device": str(model.device),
+    }
+
+
 def _make_env(env_id: str, max_episode_steps: int | None) -> Any:
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
@@ -568,32 +609,13 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
     eval_env = OptionEnv(_make_env(env_id, None), **option_env_kwargs)
     model = MPO("MlpPolicy", train_env, seed=args.seed, device=args.device, verbose=0, **resolve_hyperparams(hyperparams))
     callback = _eval_callback(eval_env, run_dir, args)
-    summary = {
-        "name": run_dir.name,
-        "group": group,
-        "kind": "transfer",
-        "algo": "mpo",
-        "env": args.env,
-        "env_id": env_id,
-        "options": options,
-        "value_learning": args.value_learning,
-        "seed": args.seed,
-        "command": _command_line(argv),
-        "argv": list(argv),
-        "cwd": os.getcwd(),
-        "config": {
-            "hyperparams": hyperparams,
-            "option_env": option_env_kwargs,
-            "zoo_config": os.path.relpath(args.zoo_config, REPO),
-            "total_decisions": args.decisions,
-            "train_time_limit": args.train_time_limit,
-            "eval_time_limit": eval_env.spec.max_episode_steps if eval_env.spec is not None else None,
-            "eval_freq": args.eval_freq,
-            "eval_episodes": args.eval_episodes,
-            "eval_seed": callback.eval_seed,
-            "threads": args.threads,
-            "device": str(model.device),
-        },
+    summary = _summary_header(args, argv, run_dir, group, "transfer", "mpo", env_id, options, args.value_learning)
+    summary["config"] = {
+        "hyperparams": hyperparams,
+        "option_env": option_env_kwargs,
+        "zoo_config": os.path.relpath(args.zoo_config, REPO),
+        "total_decisions": args.decisions,
+        **_run_settings(args, eval_env, callback, model),
     }
     summary = _finish(model, callback, run_dir, summary, start, args.decisions)
     if int(model.primitive_steps) != summary["primitive_steps"]:
@@ -634,32 +656,13 @@ def flat(args: argparse.Namespace, argv: Sequence[str]) -> None:
         "MultiInputPolicy", train_env, seed=args.seed, device=args.device, verbose=0, **resolve_hyperparams(hyperparams)
     )
     callback = _eval_callback(eval_env, run_dir, args)
-    summary = {
-        "name": run_dir.name,
-        "group": group,
-        "kind": "flat",
-        "algo": args.algo,
-        "env": args.env,
-        "env_id": env_id,
-        "options": None,
-        "value_learning": None,
-        "seed": args.seed,
-        "command": _command_line(argv),
-        "argv": list(argv),
-        "cwd": os.getcwd(),
-        "config": {
-            "hyperparams": hyperparams,
-            "gamma": float(model.gamma),
-            "learning_starts": int(model.learning_starts),
-            "total_steps": args.steps,
-            "train_time_limit": args.train_time_limit,
-            "eval_time_limit": eval_env.spec.max_episode_steps if eval_env.spec is not None else None,
-            "eval_freq": args.eval_freq,
-            "eval_episodes": args.eval_episodes,
-            "eval_seed": callback.eval_seed,
-            "threads": args.threads,
-            "device": str(model.device),
-        },
+    summary = _summary_header(args, argv, run_dir, group, "flat", args.algo, env_id, None, None)
+    summary["config"] = {
+        "hyperparams": hyperparams,
+        "gamma": float(model.gamma),
+        "learning_starts": int(model.learning_starts),
+        "total_steps": args.steps,
+        **_run_settings(args, eval_env, callback, model),
     }
     _finish(model, callback, run_dir, summary, start, args.steps)
 
