@@ -25,6 +25,16 @@ def minari_root(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         os.environ["MINARI_DATASETS_PATH"] = old
 
 
+@pytest.fixture
+def restore_torch_threads() -> Iterator[None]:
+    """Give back torch's thread count after a test that changes it (e.g. through ``--num-threads``)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(autouse=True)
 def _isolated_minari_root(minari_root: str, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("MINARI_DATASETS_PATH", minari_root)
