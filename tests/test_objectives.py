@@ -56,20 +56,17 @@ def test_pred_objective_matches_loop_reference():
     alpha, m = 0.7, model.max_log_prob
     value, _ = pred_objective(post, out, states, episode_start, model, alpha, m, torch.Generator().manual_seed(5))
 
-    # reference: replay the same random draws (action noise, component, Gaussian noise) and compute term by term
+    # reference: replay the same random draws (action noise, then one Gaussian draw per component) term by term
     gen = torch.Generator().manual_seed(5)
     batch, seq_len, num_options = post.log_prior.shape
     action_noise = torch.randn(out.action_mean.shape, generator=gen)
-    acts = out.action_mean + out.action_log_std.exp() * action_noise
+    acts = (out.action_mean + out.action_log_std.exp() * action_noise).clamp(-1.0, 1.0)  # clipped like the env
     logits, means, sigmas = model._params(
         states.unsqueeze(-2).expand(-1, -1, num_options, -1),
         torch.eye(num_options).expand(batch, seq_len, -1, -1),
         acts,
     )
-    component = torch.multinomial(torch.softmax(logits, -1).reshape(-1, 2), 1, generator=gen).reshape(
-        batch, seq_len, num_options
-    )
-    gauss = torch.randn(batch, seq_len, num_options, 2, generator=gen)
+    gauss = torch.randn(means.shape, generator=gen)
     total, count = 0.0, 0
     for b in range(batch):
         for t in range(seq_len):
@@ -78,13 +75,16 @@ def test_pred_objective_matches_loop_reference():
             count += 1
             inner = 0.0
             for o in range(num_options):
-                k = component[b, t, o]
-                s_f = means[b, t, o, k] + sigmas[b, t, o, k] * gauss[b, t, o]
                 mix = torch.distributions.MixtureSameFamily(
                     torch.distributions.Categorical(logits=logits[b, t, o]),
                     torch.distributions.Independent(torch.distributions.Normal(means[b, t, o], sigmas[b, t, o]), 1),
                 )
-                inner = inner + post.log_prior[b, t, o].exp() * (mix.log_prob(s_f) - m)
+                weights = torch.softmax(logits[b, t, o], -1)
+                expected = sum(
+                    weights[k] * mix.log_prob(means[b, t, o, k] + sigmas[b, t, o, k] * gauss[b, t, o, k])
+                    for k in range(model.n_components)
+                )
+                inner = inner + post.log_prior[b, t, o].exp() * (expected - m)
             total = total + post.init_prob[b, t] * inner
     torch.testing.assert_close(value, alpha * total / count, rtol=1e-5, atol=1e-5)
     assert value.item() <= 0.0  # log p~T - m <= 0 with m = max_log_prob

@@ -161,6 +161,31 @@ class SequenceDataset:
             raise ValueError(f"the {split!r} split of {self.dataset_id!r} is empty (val_fraction=0, or too few episodes)")
         return starts
 
+    def clipped_action_fraction(self, split: str = "train", tolerance: float = 1e-6) -> float:
+        """Share of a split's steps with at least one action dimension at a bound of the action space.
+
+        Data recorded after clipping a behaviour policy's actions (D4RL's Maze2D PD controller plus noise) has many;
+        the trainer's ``likelihood="auto"`` models such actions with the censored Gaussian.
+
+        :param split: ``"train"``, ``"val"`` or ``"all"``
+        :param tolerance: an action within ``tolerance * (high - low)`` of a bound counts as at the bound
+        """
+        if split == "all":
+            actions = self._flat.actions
+        else:
+            if split not in self._starts:
+                raise ValueError(f"split must be 'train', 'val' or 'all', got {split!r}")
+            episodes = self.train_episodes if split == "train" else self.val_episodes
+            if episodes.size == 0:
+                return 0.0
+            rows = np.isin(np.repeat(np.arange(self._flat.lengths.size), self._flat.lengths), episodes)
+            actions = self._flat.actions[rows]
+        if actions.shape[0] == 0:
+            return 0.0
+        margin = tolerance * (self.action_high - self.action_low)
+        at_bound = (actions >= self.action_high - margin) | (actions <= self.action_low + margin)
+        return float(at_bound.any(axis=1).mean())
+
     def episode(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """States and actions of the dataset's ``index``-th episode (as in :attr:`episode_ids`)."""
         o, n = int(self._flat.offsets[index]), int(self._flat.lengths[index])

@@ -57,11 +57,12 @@ _INT_KEYS = {
     "controller_component_size",
     "n_components",
     "n_eval_batches",
+    "eval_exploration_episodes",
     "log_interval",
     "seed",
     "verbose",
 }
-_FLOAT_KEYS = {"learning_rate", "transition_learning_rate", "sigma_min", "std_min", "std_max", "val_fraction"}
+_FLOAT_KEYS = {"learning_rate", "transition_learning_rate", "sigma_min", "std_min", "std_max", "val_fraction", "mean_range"}
 _LIST_KEYS = {"net_arch", "transition_net_arch", "transition_dims"}
 
 
@@ -92,6 +93,8 @@ def validate_trainer_config(config: Mapping[str, Any], source: str = "config") -
         raise ValueError(f"{source}: alpha must be a number, got {result['alpha']!r}")
     if "m" in result and not (result["m"] == "auto" or isinstance(result["m"], (int, float))):
         raise ValueError(f"{source}: m must be a number or 'auto', got {result['m']!r}")
+    if "likelihood" in result and result["likelihood"] not in ("auto", "gaussian", "censored"):
+        raise ValueError(f"{source}: likelihood must be one of auto, gaussian, censored, got {result['likelihood']!r}")
     if "method" in result and result["method"] not in ("mo2", "ho2", "ho2-lim"):
         raise ValueError(f"{source}: method must be one of mo2, ho2, ho2-lim, got {result['method']!r}")
     return result

@@ -3,9 +3,12 @@
 - ``O_bc`` = mean over (b, t) of ``log pi(a_t | h_t)`` (the posterior's ``log_likelihood``). Its gradient is the
   hindsight-posterior expectation of ``grad log pi(a_t, o | h_t)``.
 - ``O_pred`` (eq. 9) = ``alpha`` * mean over (b, t >= 1, and t = 0 only at true episode starts) of
-  ``init_prob[b, t] * sum_o pi^H(o | h_t) * (log p~T(s_f | s_t, o, a) - m)`` with ``a ~ pi^L(. | s_t, o)``
-  reparameterised and ``s_f ~ p~T(. | s_t, o, a)`` (component sampled, Gaussian part reparameterised). The sum over
-  o is exact. p~T's parameters get no gradient from it; the options get it through init_prob, pi^H and a.
+  ``init_prob[b, t] * sum_o pi^H(o | h_t) * (log p~T(s_f | s_t, o, a) - m)`` with ``a = clip(a~)``,
+  ``a~ ~ pi^L(. | s_t, o)`` reparameterised and clipped to the action bounds like the env (and the dataset p~T was
+  trained on) clips it, and ``s_f ~ p~T(. | s_t, o, a)``: the expectation over p~T's mixture component is exact and
+  each component's Gaussian draw is reparameterised (``TransitionModel.expected_log_prob``), so the gradient through
+  the mixture weights is kept. The sum over o is exact. p~T's parameters get no gradient from it; the options get it
+  through init_prob, pi^H and a.
   At t = 0 of a snippet that starts mid-episode, init_prob = 1 is an artefact of cutting the snippet, so it is
   left out.
 - ``O_tran`` (eq. 7) trains p~T only: ``o ~ pi^H(o_t | h_t)`` (sampled, no gradient), the termination time ``k > t``
@@ -87,6 +90,8 @@ def pred_objective(
     alpha: float,
     m: float,
     generator: torch.Generator | None = None,
+    action_low: torch.Tensor | None = None,
+    action_high: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """O_pred of eq. 9 (with ``alpha`` applied) and the unweighted per-step predictability for logging.
 
@@ -98,15 +103,19 @@ def pred_objective(
     :param alpha: predictability weight
     :param m: the log-density offset (``transition_model.max_log_prob`` makes ``log p~T - m <= 0``)
     :param generator: randomness for the reparameterised action and terminal-state samples
+    :param action_low: lower action bounds ``[A]``: the sampled actions are clipped to them (``None``: not clipped)
+    :param action_high: upper action bounds ``[A]``
     :return: ``(O_pred, mean over counted (b, t) of sum_o pi^H (log p~T - m))``
     """
     batch, seq_len, num_options = posterior.log_prior.shape
     mean, log_std = outputs.action_mean, outputs.action_log_std
     noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
-    actions = mean + torch.exp(log_std) * noise  # a ~ pi^L(. | s_t, o), [B, T, M, A]
+    actions = mean + torch.exp(log_std) * noise  # a~ ~ pi^L(. | s_t, o), [B, T, M, A]
+    if action_low is not None and action_high is not None:
+        actions = torch.maximum(torch.minimum(actions, action_high), action_low)  # what the env executes
     onehot = torch.eye(num_options, dtype=states.dtype, device=states.device).expand(batch, seq_len, -1, -1)
     states_o = states.unsqueeze(-2).expand(-1, -1, num_options, -1)
-    _, log_p = transition_model.sample_and_log_prob(states_o, onehot, actions, generator=generator, detach_params=True)
+    log_p = transition_model.expected_log_prob(states_o, onehot, actions, generator=generator, detach_params=True)
     predictability = (posterior.log_prior.exp() * (log_p - m)).sum(-1)  # [B, T]
     mask = pred_mask(episode_start, seq_len).to(predictability.dtype)
     count = mask.sum().clamp(min=1.0)
@@ -212,7 +221,16 @@ def compute_losses(
     stats: dict[str, float] = {"bc": o_bc.item(), "switch_rate": switch_rate(posterior).item()}
     if alpha != 0.0:
         o_pred, predictability = pred_objective(
-            posterior, outputs, states, episode_start, transition_model, alpha, m, generator
+            posterior,
+            outputs,
+            states,
+            episode_start,
+            transition_model,
+            alpha,
+            m,
+            generator,
+            action_low=options.low_level.action_low,
+            action_high=options.low_level.action_high,
         )
         stats["pred"] = o_pred.item()
         stats["predictability"] = predictability.item()

@@ -7,9 +7,21 @@ activations and a linear output; tanh / softmax are applied where an output rang
   a 128-unit ELU layer on the torso features followed by a linear unit giving that option's logit. The M component
   layers are one ``[H, M * 128]`` matmul plus a per-option dot product; a softmax over the M logits gives pi^C.
 - pi^L (:class:`LowLevelNetwork`): one independent torso per option (the options share no weights), each giving a
-  diagonal Gaussian over actions: mean = tanh(.) scaled to the action bounds, std from a log-std head squashed
-  smoothly into ``[log std_min, log std_max]`` (the floor keeps the likelihood of clipped dataset actions finite).
-  The M torsos run as batched matrix products (weights ``[M, in, out]``), not as a Python loop.
+  diagonal Gaussian over actions: mean = tanh(.) scaled to ``mean_range`` times the action bounds' half-width around
+  their centre, std from a log-std head squashed smoothly into ``[log std_min, log std_max]``. The M torsos run as
+  batched matrix products (weights ``[M, in, out]``), not as a Python loop.
+
+  Two likelihoods (:data:`LIKELIHOODS`) score a dataset action under that Gaussian:
+
+  - ``"gaussian"``: the density of the Gaussian itself (the paper's model; mean range 1).
+  - ``"censored"``: the law of ``clip(a, low, high)`` with ``a`` Gaussian, which is how the data was made when the
+    behaviour policy's actions were clipped to the bounds (D4RL's PD controller plus noise: 82% of Maze2D steps have a
+    dimension exactly at +-1). Per dimension an action strictly inside the bounds scores the Gaussian density, an
+    action at a bound scores the Gaussian's tail mass beyond it, ``log Phi((mu - high) / sigma)`` or
+    ``log Phi((low - mu) / sigma)`` (a Tobit likelihood). Under the plain Gaussian those clipped steps drive the std
+    onto its floor (every clipped step then scores ~+2.5 nats) and spend the option switches on modelling clipping
+    noise; the censored model puts the mass where the data has it, and a mean range above 1 lets a policy that
+    commands beyond the bound (the PD law does) say so. Acting is the same for both: ``clip(mean + std * noise)``.
 - beta (:class:`TerminationNetwork`): one torso with M outputs, the termination logits of the M options.
 
 All networks map states ``[..., D]`` to ``[..., M]`` (pi^L: mean and std ``[..., M, A]``). An optional input
@@ -26,7 +38,22 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["ControllerNetwork", "LowLevelNetwork", "StateNormalizer", "TerminationNetwork", "mlp"]
+__all__ = [
+    "LIKELIHOODS",
+    "ControllerNetwork",
+    "LowLevelNetwork",
+    "StateNormalizer",
+    "TerminationNetwork",
+    "censored_gaussian_log_prob",
+    "diag_gaussian_log_prob",
+    "mlp",
+]
+
+#: pi^L's likelihood models (see the module docstring)
+LIKELIHOODS = ("gaussian", "censored")
+#: default ``mean_range`` per likelihood: the censored model's mean may lie beyond the bounds (measured best at 5,
+#: benchmarks/RESULTS.md "A likelihood that fits clipped actions")
+DEFAULT_MEAN_RANGE = {"gaussian": 1.0, "censored": 5.0}
 
 
 def mlp(input_dim: int, net_arch: Sequence[int], output_dim: int | None = None) -> nn.Sequential:
@@ -113,10 +140,13 @@ class LowLevelNetwork(nn.Module):
     :param action_dim: A
     :param num_options: M
     :param net_arch: hidden layers of each option's torso
-    :param action_low: lower action bounds (the tanh mean is scaled into ``[low, high]``)
+    :param action_low: lower action bounds (the tanh mean is scaled into ``[low, high]``, widened by ``mean_range``)
     :param action_high: upper action bounds
     :param std_min: floor of the standard deviation
     :param std_max: ceiling of the standard deviation
+    :param likelihood: ``"gaussian"`` or ``"censored"`` (see the module docstring)
+    :param mean_range: the mean lies in ``centre +- mean_range * half-width`` of the bounds (default: 1 for
+        ``"gaussian"``, 5 for ``"censored"``)
     """
 
     def __init__(
@@ -129,10 +159,19 @@ class LowLevelNetwork(nn.Module):
         action_high: Sequence[float] | torch.Tensor,
         std_min: float = 0.01,
         std_max: float = 2.0,
+        likelihood: str = "gaussian",
+        mean_range: float | None = None,
     ) -> None:
         super().__init__()
         if not 0 < std_min < std_max:
             raise ValueError(f"need 0 < std_min < std_max, got std_min={std_min}, std_max={std_max}")
+        if likelihood not in LIKELIHOODS:
+            raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
+        mean_range = DEFAULT_MEAN_RANGE[likelihood] if mean_range is None else float(mean_range)
+        if not (math.isfinite(mean_range) and mean_range > 0):
+            raise ValueError(f"mean_range must be a positive number, got {mean_range!r}")
+        self.likelihood = likelihood
+        self.mean_range = mean_range
         self.num_options = num_options
         self.action_dim = action_dim
         low = torch.as_tensor(action_low, dtype=torch.float32).reshape(action_dim)
@@ -141,6 +180,8 @@ class LowLevelNetwork(nn.Module):
             raise ValueError(f"action bounds must be finite with high > low, got low={low.tolist()}, high={high.tolist()}")
         self.register_buffer("action_scale", (high - low) / 2)
         self.register_buffer("action_bias", (high + low) / 2)
+        self.register_buffer("action_low", low.clone(), persistent=False)
+        self.register_buffer("action_high", high.clone(), persistent=False)
         self.log_std_min = math.log(std_min)
         self.log_std_max = math.log(std_max)
         widths = list(net_arch)
@@ -162,7 +203,7 @@ class LowLevelNetwork(nn.Module):
             h = F.elu(layer(h))
         out = self.out(h).transpose(0, 1)  # [N, M, 2A]
         mean_raw, log_std_raw = out.chunk(2, dim=-1)
-        mean = torch.tanh(mean_raw) * self.action_scale + self.action_bias
+        mean = torch.tanh(mean_raw) * (self.mean_range * self.action_scale) + self.action_bias
         log_std = self.log_std_min + (self.log_std_max - self.log_std_min) * torch.sigmoid(log_std_raw)
         shape = (*lead, self.num_options, self.action_dim)
         return mean.reshape(shape), log_std.reshape(shape)
@@ -170,13 +211,56 @@ class LowLevelNetwork(nn.Module):
     def log_prob(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """``log pi^L(a | s, o)`` for every option: states ``[..., D]``, actions ``[..., A]`` -> ``[..., M]``."""
         mean, log_std = self(states)
-        return diag_gaussian_log_prob(actions.unsqueeze(-2), mean, log_std)
+        return self.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
+
+    def log_prob_from_params(self, actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+        """The likelihood of ``actions`` (broadcast against ``mean``) under this network's model, summed over A."""
+        if self.likelihood == "censored":
+            return censored_gaussian_log_prob(actions, mean, log_std, self.action_low, self.action_high)
+        return diag_gaussian_log_prob(actions, mean, log_std)
+
+    def clip_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """``clip(actions, low, high)``: what the env executes, and what a clipped dataset records."""
+        return torch.maximum(torch.minimum(actions, self.action_high), self.action_low)
 
 
 def diag_gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
     """Log density of a diagonal Gaussian, summed over the last dim (cheaper than building a Distribution)."""
     z = (x - mean) * torch.exp(-log_std)
     return -0.5 * (z * z).sum(-1) - log_std.sum(-1) - 0.5 * x.shape[-1] * math.log(2 * math.pi)
+
+
+def censored_gaussian_log_prob(
+    x: torch.Tensor,
+    mean: torch.Tensor,
+    log_std: torch.Tensor,
+    low: torch.Tensor,
+    high: torch.Tensor,
+    tolerance: float = 1e-6,
+) -> torch.Tensor:
+    """Log-likelihood of ``x = clip(a, low, high)`` with ``a ~ N(mean, diag(exp(log_std)^2))``, summed over the last dim.
+
+    The law is a mixed measure per dimension: point masses ``Phi((low - mu) / sigma)`` at ``low`` and
+    ``Phi((mu - high) / sigma)`` at ``high``, the Gaussian density in between; the likelihood takes the mass at a bound
+    and the density inside (the Tobit likelihood). Tail masses use ``log_ndtr``, accurate far into the tails.
+
+    :param x: actions, broadcastable against ``mean``
+    :param mean: Gaussian means ``[..., A]``
+    :param log_std: log standard deviations ``[..., A]``
+    :param low: lower bounds ``[A]``
+    :param high: upper bounds ``[A]``
+    :param tolerance: an action within ``tolerance * (high - low)`` of a bound counts as clipped there
+    """
+    std_inv = torch.exp(-log_std)
+    z = (x - mean) * std_inv
+    inside = -0.5 * z * z - log_std - 0.5 * math.log(2 * math.pi)
+    margin = tolerance * (high - low)
+    at_high = x >= high - margin
+    at_low = x <= low + margin
+    upper = torch.special.log_ndtr((mean - high) * std_inv)
+    lower = torch.special.log_ndtr((low - mean) * std_inv)
+    per_dim = torch.where(at_high, upper, torch.where(at_low, lower, inside))
+    return per_dim.sum(-1)
 
 
 class TerminationNetwork(nn.Module):

@@ -19,7 +19,6 @@ from sb3_mo2.options.networks import (
     LowLevelNetwork,
     StateNormalizer,
     TerminationNetwork,
-    diag_gaussian_log_prob,
 )
 from sb3_mo2.options.pretrained import resolve_options_path
 from sb3_mo2.version import __version__
@@ -27,7 +26,9 @@ from sb3_mo2.version import __version__
 __all__ = ["OPTIONS_FORMAT", "OptionOutputs", "OptionPolicy", "load_torch_file", "to_safe_metadata"]
 
 OPTIONS_FORMAT = "sb3_mo2.options"
-OPTIONS_FORMAT_VERSION = 1
+OPTIONS_FORMAT_VERSION = 2
+# version 2 added pi^L's ``likelihood`` and ``mean_range``; files of the paper's Gaussian model are still written as
+# version 1 (without those keys), so that older sb3-mo2 releases keep loading them
 # trainer checkpoints hold an options payload under "options"; OptionPolicy.load accepts them too
 CHECKPOINT_FORMAT = "sb3_mo2.offline_checkpoint"
 
@@ -96,6 +97,11 @@ class OptionPolicy(nn.Module):
     :param controller_component_size: width of pi^C's per-option component layer (paper: 128)
     :param std_min: floor of pi^L's standard deviation
     :param std_max: ceiling of pi^L's standard deviation
+    :param likelihood: pi^L's likelihood of dataset actions, ``"gaussian"`` (the paper's) or ``"censored"`` (for data
+        whose actions were clipped at the bounds; :func:`sb3_mo2.options.networks.censored_gaussian_log_prob`).
+        Acting is the same for both: the Gaussian sample, clipped to the bounds
+    :param mean_range: pi^L's mean lies within ``mean_range`` half-widths of the bounds' centre (default: 1 for
+        ``"gaussian"``, 5 for ``"censored"``)
     :param state_mean: per-dimension state mean for input normalisation (``None``: no normalisation)
     :param state_std: per-dimension state std for input normalisation
     :param state_layout: ``"point"`` or ``"ant"``: how :meth:`state` turns an env observation into an option state
@@ -114,6 +120,8 @@ class OptionPolicy(nn.Module):
         controller_component_size: int = 128,
         std_min: float = 0.01,
         std_max: float = 2.0,
+        likelihood: str = "gaussian",
+        mean_range: float | None = None,
         state_mean: Sequence[float] | np.ndarray | None = None,
         state_std: Sequence[float] | np.ndarray | None = None,
         state_layout: str = "point",
@@ -153,7 +161,11 @@ class OptionPolicy(nn.Module):
             self.action_high,
             std_min,
             std_max,
+            likelihood=likelihood,
+            mean_range=mean_range,
         )
+        self.likelihood = self.low_level.likelihood
+        self.mean_range = self.low_level.mean_range
         self.termination = TerminationNetwork(self.state_dim, self._num_options, self.net_arch)
 
         self._observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.state_dim,), dtype=np.float32)
@@ -255,7 +267,7 @@ class OptionPolicy(nn.Module):
         out_w, out_b = layers[-1]
         out = np.dot(out_w, h) + out_b
         a_dim = self.action_dim
-        mean = np.tanh(out[:a_dim]) * cache["action_scale"] + cache["action_bias"]
+        mean = np.tanh(out[:a_dim]) * cache["mean_scale"] + cache["action_bias"]
         if deterministic:
             action = mean
         else:
@@ -344,7 +356,7 @@ class OptionPolicy(nn.Module):
             raise ValueError(f"actions must have {self.action_dim} dims in the last axis, got shape {tuple(actions.shape)}")
         x = self.normalizer(states)
         mean, log_std = self.low_level(x)
-        log_pi_low = diag_gaussian_log_prob(actions.unsqueeze(-2), mean, log_std)
+        log_pi_low = self.low_level.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
         return OptionOutputs(log_pi_low, self.controller(x), self.termination(x), mean, log_std)
 
     def posterior(
@@ -360,7 +372,7 @@ class OptionPolicy(nn.Module):
     # -------------------------------------------------------------------------------------------- save / load
     def config(self) -> dict[str, Any]:
         """The constructor arguments (without weights) as plain Python values."""
-        return {
+        config = {
             "state_dim": self.state_dim,
             "action_dim": self.action_dim,
             "action_low": self.action_low.tolist(),
@@ -374,12 +386,18 @@ class OptionPolicy(nn.Module):
             "state_layout": self.state_layout,
             "env_id": self.env_id,
         }
+        if not self._is_version_1_model():
+            config.update(likelihood=self.likelihood, mean_range=self.mean_range)
+        return config
+
+    def _is_version_1_model(self) -> bool:
+        return self.likelihood == "gaussian" and self.mean_range == 1.0
 
     def to_payload(self) -> dict[str, Any]:
         """What :meth:`save` writes: format tag, package version, config, metadata and CPU weights."""
         return {
             "format": OPTIONS_FORMAT,
-            "format_version": OPTIONS_FORMAT_VERSION,
+            "format_version": 1 if self._is_version_1_model() else OPTIONS_FORMAT_VERSION,
             "sb3_mo2_version": __version__,
             "config": self.config(),
             "metadata": dict(self.metadata),
@@ -515,7 +533,7 @@ class OptionPolicy(nn.Module):
         ]
         cache = {
             "low": low_layers,
-            "action_scale": arr(low.action_scale).astype(np.float32),
+            "mean_scale": (low.mean_range * arr(low.action_scale)).astype(np.float32),
             "action_bias": arr(low.action_bias).astype(np.float32),
             "log_std_min": np.float32(low.log_std_min),
             "log_std_range": np.float32(low.log_std_max - low.log_std_min),

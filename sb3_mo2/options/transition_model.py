@@ -192,6 +192,41 @@ class TransitionModel(nn.Module):
         )
         return samples, dist.log_prob(samples)
 
+    def expected_log_prob(
+        self,
+        states: torch.Tensor,
+        options_onehot: torch.Tensor,
+        actions: torch.Tensor,
+        generator: torch.Generator | None = None,
+        detach_params: bool = False,
+    ) -> torch.Tensor:
+        """An unbiased, fully differentiable estimate of ``E_{s_f ~ p~T(. | s, o, a)}[log p~T(s_f | s, o, a)]``.
+
+        The expectation over the mixture component is taken exactly, ``sum_k w_k(s, o, a) E_{N_k}[log p~T(s_f)]``,
+        with one reparameterised draw from each component k. Sampling the component instead (as :meth:`sample` does)
+        drops the gradient through the mixture weights ``w_k`` (the score-function term of the discrete choice), which
+        biases O_pred's gradient whenever p~T has more than one component; this estimator keeps that term at the cost
+        of K log-density evaluations per input.
+
+        :param states: ``[..., D]`` option start states
+        :param options_onehot: ``[..., M]``
+        :param actions: ``[..., A]``
+        :param generator: randomness of the K Gaussian draws
+        :param detach_params: block gradients into the model's parameters (they still reach the inputs)
+        :return: ``[...]``
+        """
+        logits, means, sigmas = self._params(states, options_onehot, actions, detach_params)
+        noise = torch.randn(means.shape, generator=generator, dtype=means.dtype, device=means.device)
+        draws = means + sigmas * noise  # [..., K, d]: one draw per component
+        dist = MixtureSameFamily(
+            Categorical(logits=logits, validate_args=False),
+            Independent(Normal(means, sigmas, validate_args=False), 1, validate_args=False),
+            validate_args=False,
+        )
+        # log p~T of every component's draw under the whole mixture: move the draws' K axis ahead of the batch
+        log_p = dist.log_prob(draws.movedim(-2, 0)).movedim(0, -1)  # [..., K]
+        return (torch.softmax(logits, dim=-1) * log_p).sum(-1)
+
     def config(self) -> dict[str, Any]:
         """The constructor arguments (without weights) as plain Python values."""
         return {
