@@ -581,6 +581,11 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
     availability = zoo_option_env.get("availability") if args.availability is None else args.availability
     availability = None if availability in (None, "none") else str(availability)
     label = options_label(options) + ("" if availability is None else f"-avail-{sanitize(availability)}")
+    stall = None
+    if args.stall_termination:
+        window, distance = args.stall_termination.split(",")
+        stall = [int(window), float(distance)]
+        label += f"-stall{stall[0]}"
     group, run_dir = _run_dir(args, f"{args.env}_{label}_{args.value_learning}")
     if (run_dir / "summary.json").exists():
         print(f"{run_dir / 'summary.json'} exists: nothing to do")
@@ -603,6 +608,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
         "max_option_steps": max_option_steps,
         "availability": availability,
     }
+    if stall is not None:
+        option_env_kwargs["stall_termination"] = stall
 
     start = time.time()
     train_env = OptionEnv(_make_env(env_id, args.train_time_limit), **option_env_kwargs)
@@ -895,6 +902,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--decisions", type=int, required=True, help="option decisions to train for")
     r.add_argument("--max-option-steps", dest="max_option_steps", type=int, help="default: the zoo entry's (100)")
     r.add_argument("--zoo-config", dest="zoo_config", default=str(DEFAULT_ZOO_CONFIG))
+    r.add_argument(
+        "--stall-termination",
+        dest="stall_termination",
+        default=None,
+        metavar="WINDOW,DISTANCE",
+        help="OptionEnv stall termination, e.g. 50,0.05 (an execution ends after moving < DISTANCE in WINDOW steps)",
+    )
     r.add_argument(
         "--availability",
         help="OptionEnv availability rule for options without their own, e.g. controller or controller:0.05 ('none': off; "

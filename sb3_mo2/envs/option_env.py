@@ -106,6 +106,9 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         theirs: ``"controller"`` / ``"controller:<min_prob>"`` (available where the offline controller pi^C(o | s) >=
         min_prob, default 0.05; see :mod:`sb3_mo2.options.availability`) or a callable ``available(state) -> bool[M]``.
         None (default): the options' own ``available`` if they define one, else every option is always available
+    :param stall_termination: ``(window, min_distance)`` or ``True`` for ``(50, 0.05)``: an execution also
+        terminates once the agent's xy has moved less than ``min_distance`` over its last ``window`` primitive steps
+        (:mod:`sb3_mo2.options.stall`; an execution-time addition, not part of the paper). None (default): off
     :param record_transitions: if True, ``info["primitive_transitions"]`` holds the per-timestep execution:
         ``states`` [k+1, D] (s_t, ..., s_{t+k}), ``actions`` [k, A], ``rewards`` [k] and ``betas`` [k] with
         ``betas[i] = beta(s_{t+i+1}, o)``, the termination probability at each state reached (also at the last
@@ -123,6 +126,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         deterministic_actions: bool = False,
         record_transitions: bool = False,
         availability: Any = None,
+        stall_termination: Any = None,
     ) -> None:
         # Recorded so that ``env.spec`` can rebuild the wrapper (``gymnasium.make`` / the env checker's re-creation).
         gym.utils.RecordConstructorArgs.__init__(
@@ -133,6 +137,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             deterministic_actions=deterministic_actions,
             record_transitions=record_transitions,
             availability=availability,
+            stall_termination=stall_termination,
         )
         gym.Wrapper.__init__(self, env)
         if isinstance(options, (str, os.PathLike)):
@@ -142,6 +147,10 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             from sb3_mo2.options.availability import with_availability
 
             options = with_availability(options, availability)
+        if stall_termination is not None and stall_termination is not False:
+            from sb3_mo2.options.stall import with_stall_termination
+
+            options = with_stall_termination(options, stall_termination)
         if not 0.0 < float(gamma) <= 1.0:
             raise ValueError(f"OptionEnv: gamma must be in (0, 1], got {gamma}")
         if isinstance(max_option_steps, bool) or not isinstance(max_option_steps, (int, np.integer)) or max_option_steps < 1:
