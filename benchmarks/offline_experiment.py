@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> None:
         "tensorboard_log": str(run_dir / "tb"),
         "verbose": 0,
     }
-    for key in ("method", "alpha", "max_switches", "dataset", "batch_size"):
+    for key in ("method", "alpha", "max_switches", "dataset", "batch_size", "likelihood"):
         value = getattr(args, key)
         if value is not None:
             overrides[key] = value
@@ -80,6 +80,8 @@ def run(args: argparse.Namespace) -> None:
         max_switches=trainer.max_switches,
         seed=args.seed,
         config=os.path.basename(args.config),
+        likelihood=trainer.likelihood,
+        clipped_action_fraction=trainer.clipped_action_fraction,
     )
     metrics_path.write_text(json.dumps(metrics, indent=2))
     print(json.dumps(metrics, indent=2))
@@ -103,6 +105,82 @@ def summarise(args: argparse.Namespace) -> None:
         print(f"| {name} | {seeds} | {rows[0]['steps']} | " + " | ".join(cells) + f" | {minutes:.0f} |")
 
 
+def exploration_depths(
+    options_path: str, env_id: str, n_episodes: int, seed: int, variants: dict[str, dict]
+) -> dict[str, dict[str, float]]:
+    """``random_controller_depth`` of one options file under each OptionEnv variant (availability / stall rules)."""
+    from sb3_mo2.envs.exploration import random_controller_depth
+    from sb3_mo2.envs.option_env import OptionEnv
+    from sb3_mo2.envs.registration import make_maze_env
+
+    results = {}
+    for variant, kwargs in variants.items():
+        env = OptionEnv(make_maze_env(env_id), options_path, **kwargs)
+        try:
+            results[variant] = random_controller_depth(env, n_episodes=n_episodes, seed=seed)
+        finally:
+            env.close()
+    return results
+
+
+#: OptionEnv settings under which exploration depth is measured; the selection rule uses ``plain``
+DEPTH_VARIANTS = {
+    "plain": {},
+    "controller": {"availability": "controller"},
+    "controller+stall": {"availability": "controller", "stall_termination": True},
+}
+
+
+def select(args: argparse.Namespace) -> None:
+    """The paper's rule for what gets packaged (appendix B.2): per method, the seed that traverses the maze deepest.
+
+    Depth is the mean deepest BFS cell distance from the transfer spawn reached by a uniformly random controller over
+    the options (``sb3_mo2.envs.exploration.random_controller_depth``), without availability or stall rules. Ties go
+    to the lower seed. Writes ``<out>/selection.json`` (every seed's depth under every variant) and, with
+    ``--package DIR``, copies each selected ``options.pt`` to ``DIR/<prefix>_<method>.pt`` with the selection recorded
+    in its metadata.
+    """
+    import torch
+
+    from sb3_mo2.options.policy import OptionPolicy
+
+    torch.set_num_threads(args.threads)
+    selection: dict = {"rule": "max mean exploration depth (plain OptionEnv), ties to the lower seed", "runs": {}}
+    selection.update(env_id=args.env, episodes=args.episodes, seed=args.seed, variants=DEPTH_VARIANTS)
+    for name in args.names:
+        runs = sorted(glob.glob(os.path.join(args.out, f"{name}_seed*", "options.pt")))
+        if not runs:
+            raise FileNotFoundError(f"no {name}_seed*/options.pt under {args.out}")
+        per_seed = {}
+        for path in runs:
+            seed = int(Path(path).parent.name.rsplit("_seed", 1)[1])
+            start = time.time()
+            per_seed[seed] = exploration_depths(path, args.env, args.episodes, args.seed, DEPTH_VARIANTS)
+            print(
+                f"{name} seed {seed}: "
+                + ", ".join(f"{v} {r['depth_mean']:.2f}" for v, r in per_seed[seed].items())
+                + f" ({time.time() - start:.0f} s)",
+                flush=True,
+            )
+        best = max(sorted(per_seed), key=lambda s: (per_seed[s]["plain"]["depth_mean"], -s))
+        selection["runs"][name] = {"selected_seed": best, "depths": per_seed}
+        if args.package:
+            options = OptionPolicy.load(os.path.join(args.out, f"{name}_seed{best}", "options.pt"))
+            options.metadata["selection"] = {
+                "rule": selection["rule"],
+                "env_id": args.env,
+                "episodes": args.episodes,
+                "depth_by_seed": {str(s): r["plain"]["depth_mean"] for s, r in per_seed.items()},
+            }
+            method = options.metadata.get("method", name)
+            target = Path(args.package) / f"{args.prefix}_{method}.pt"
+            options.save(target)
+            print(f"{name}: seed {best} -> {target}")
+    (Path(args.out) / "selection.json").write_text(json.dumps(selection, indent=2))
+    if args.results:
+        Path(args.results).write_text(json.dumps(selection, indent=2))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -116,6 +194,7 @@ def main() -> None:
     p.add_argument("--max-switches", dest="max_switches", type=int)
     p.add_argument("--dataset")
     p.add_argument("--batch-size", dest="batch_size", type=int)
+    p.add_argument("--likelihood", choices=["auto", "gaussian", "censored"], help="pi^L's likelihood (default: the config's)")
     p.add_argument("--steps", type=int, help="gradient steps (default: the config's total_steps)")
     p.add_argument("--val-batches", type=int, default=16)
     p.add_argument("--rollouts", type=int, default=4, help="CE rollout episodes")
@@ -123,8 +202,18 @@ def main() -> None:
     p.add_argument("--no-progress", action="store_true")
     s = sub.add_parser("summarise")
     s.add_argument("--out", required=True)
+    c = sub.add_parser("select", help="per method, the seed whose options carry a random controller deepest")
+    c.add_argument("--out", required=True)
+    c.add_argument("--names", nargs="+", required=True, help="run names (e.g. mo2_a0.2 ho2 ho2-lim_N1)")
+    c.add_argument("--env", default="sb3_mo2/PointMazeTransfer-v0", help="the maze whose spawn depth is measured from")
+    c.add_argument("--episodes", type=int, default=30)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--package", default=None, help="copy the selected options here (e.g. sb3_mo2/options/pretrained)")
+    c.add_argument("--prefix", default="pointmaze", help="packaged file name prefix: <prefix>_<method>.pt")
+    c.add_argument("--results", default=None, help="also write the selection JSON here (benchmarks/results/...)")
+    c.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
-    run(args) if args.command == "run" else summarise(args)
+    {"run": run, "summarise": summarise, "select": select}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ earlier run are only replaced with ``--overwrite``.
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -70,8 +71,15 @@ def _finite_float(text: str) -> float:
     return value
 
 
-def _add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
-    return sub.add_parser(name, help=help_text, description=help_text, formatter_class=_HelpFormatter)
+class _EpilogHelpFormatter(argparse.RawDescriptionHelpFormatter, _HelpFormatter):
+    """:class:`_HelpFormatter` that keeps the line breaks of the description and the epilog (a list of columns)."""
+
+
+def _add_parser(
+    sub: argparse._SubParsersAction, name: str, help_text: str, epilog: str | None = None
+) -> argparse.ArgumentParser:
+    formatter = _EpilogHelpFormatter if epilog else _HelpFormatter
+    return sub.add_parser(name, help=help_text, description=help_text, epilog=epilog, formatter_class=formatter)
 
 
 def _check_picture_path(path: str, what: str) -> None:
@@ -492,7 +500,14 @@ def _run_train_options(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------------------ evaluate-options
 def _add_evaluate_options(sub: argparse._SubParsersAction) -> None:
-    p = _add_parser(sub, "evaluate-options", "switch rate, BC, CE(p~T) and junction (bottleneck) lift of saved options")
+    from sb3_mo2.offline.metric_descriptions import metrics_epilog  # no torch: the parser stays light
+
+    p = _add_parser(
+        sub,
+        "evaluate-options",
+        "switch rate, BC, CE(p~T), junction (bottleneck) and turn lifts, and exploration metrics of saved options",
+        epilog=metrics_epilog(width=min(max(shutil.get_terminal_size().columns - 2, 60), 120)),
+    )
     p.add_argument(
         "path", nargs="+", help="options files or trainer checkpoints (p~T, needed for CE, comes from a checkpoint)"
     )
@@ -501,7 +516,38 @@ def _add_evaluate_options(sub: argparse._SubParsersAction) -> None:
         "--val-batches", type=_positive_int, default=8, help="held-out batches of 64 snippets for switch rate, BC, lift"
     )
     p.add_argument("--rollouts", type=_non_negative_int, default=2, help="CE rollout episodes (0: no CE)")
-    p.add_argument("--seed", type=int, default=0, help="seeds the held-out batches and the rollouts")
+    p.add_argument(
+        "--exploration-episodes",
+        type=_non_negative_int,
+        default=None,
+        metavar="N",
+        help="episodes of a uniformly random controller over the options from the transfer spawn, for "
+        "exploration_depth (0: skip; default: 10 for point options, 3 for ant options, whose episodes take ~2 s each)",
+    )
+    p.add_argument(
+        "--exploration-steps",
+        type=_positive_int,
+        default=None,
+        metavar="STEPS",
+        help="primitive steps per exploration episode (default: the env's own limit, 800 on PointMazeTransfer, "
+        "1000 on AntMazeTransfer, as for the reference values of docs/metrics.md)",
+    )
+    p.add_argument(
+        "--exploration-env",
+        default=None,
+        metavar="ENV_ID",
+        help="maze of the exploration metrics (default: the transfer maze of the options' family, "
+        "sb3_mo2/PointMazeTransfer-v0 or sb3_mo2/AntMazeTransfer-v0)",
+    )
+    p.add_argument(
+        "--stall-resets",
+        type=_non_negative_int,
+        default=None,
+        metavar="K",
+        help="spawn resets from which every option is run alone, for stalled_options and stall_fraction "
+        "(0: skip; default: 5 for point options, 2 for ant options)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seeds the held-out batches, the rollouts and the exploration")
 
 
 def _load_options_and_model(path: str) -> tuple[Any, Any]:
@@ -541,6 +587,10 @@ def _run_evaluate_options(args: argparse.Namespace) -> int:
             n_val_batches=args.val_batches,
             n_rollout_episodes=args.rollouts if model else 0,
             seed=args.seed,
+            n_exploration_episodes=args.exploration_episodes,
+            exploration_env_id=args.exploration_env,
+            exploration_max_steps=args.exploration_steps,
+            n_stall_resets=args.stall_resets,
         )
     print(format_metrics_report(rows))
     return 0

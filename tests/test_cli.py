@@ -67,9 +67,11 @@ def test_train_then_evaluate_options(pointmaze_dataset_id, tmp_path, capsys):
     assert main(argv) == 0
     assert save.is_file() and (tmp_path / "opts_trainer.pt").is_file()
     capsys.readouterr()
-    assert main(["evaluate-options", str(save), "--val-batches", "1", "--rollouts", "1"]) == 0
+    exploration = ["--exploration-episodes", "1", "--exploration-steps", "100", "--stall-resets", "1"]
+    assert main(["evaluate-options", str(save), "--val-batches", "1", "--rollouts", "1", *exploration]) == 0
     table = capsys.readouterr().out
     assert "switch_rate" in table and "ce" in table
+    assert "turn_lift" in table and "exploration_depth" in table and "stalled_options" in table
     # resuming continues the count
     assert (
         main(

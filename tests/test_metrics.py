@@ -127,14 +127,14 @@ def test_evaluate_options_end_to_end(pointmaze_dataset_id):
 
     options, model = make_models()
     dataset = SequenceDataset(pointmaze_dataset_id, seq_len=20, val_fraction=0.1)
-    result = evaluate_options(
-        options, model, dataset, n_val_batches=2, batch_size=8, n_rollout_episodes=1, rollout_max_steps=30, seed=0
-    )
+    # (the exploration metrics are tested in tests/test_exploration_metrics.py)
+    kwargs = {"n_val_batches": 2, "batch_size": 8, "seed": 0, "n_exploration_episodes": 0, "n_stall_resets": 0}
+    result = evaluate_options(options, model, dataset, n_rollout_episodes=1, rollout_max_steps=30, **kwargs)
     for key in ("switch_rate", "bc", "tran_nll", "junction_lift", "ce", "transitions_per_episode"):
         assert np.isfinite(result[key]), key
     assert 0.0 < result["junction_visit_share"] < 1.0
     # the same held-out snippets for the same seed
-    again = evaluate_options(options, model, dataset, n_val_batches=2, batch_size=8, n_rollout_episodes=0, seed=0)
+    again = evaluate_options(options, model, dataset, n_rollout_episodes=0, **kwargs)
     assert again["switch_rate"] == result["switch_rate"] and "ce" not in again
 
 

@@ -202,3 +202,51 @@ def test_config_rejects_unknown_keys(tmp_path):
     bad.write_text("method: ppo\n")
     with pytest.raises(ValueError, match="method must be one of"):
         load_trainer_config(bad)
+
+
+def test_likelihood_is_chosen_from_the_data_and_recorded(pointmaze_dataset_id, tmp_path):
+    # the collector clips PD actions + noise at the bounds, as D4RL: most steps have a dimension at +-1
+    trainer = MO2(pointmaze_dataset_id, **TINY)
+    assert trainer.clipped_action_fraction > 0.5
+    assert trainer.likelihood == "censored" and trainer.options.likelihood == "censored"
+    assert trainer.options.mean_range == 5.0
+    meta = trainer.options.metadata
+    assert meta["likelihood"] == "censored"
+    assert meta["clipped_action_fraction"] == pytest.approx(trainer.clipped_action_fraction)
+    trainer.learn(2)
+    path = trainer.save_options(tmp_path / "options.pt")
+    assert OptionPolicy.load(path).likelihood == "censored"
+    # an explicit choice wins, and resuming keeps it
+    gaussian = MO2(trainer.dataset, seq_len=None, likelihood="gaussian", **{k: v for k, v in TINY.items() if k != "seq_len"})
+    assert gaussian.options.likelihood == "gaussian" and gaussian.options.mean_range == 1.0
+    gaussian.learn(2)
+    checkpoint = gaussian.save(tmp_path / "ckpt.pt")
+    assert OfflineOptionTrainer.resume(checkpoint).likelihood == "gaussian"
+    with pytest.raises(ValueError, match="likelihood"):
+        MO2(trainer.dataset, seq_len=None, likelihood="tobit", verbose=0)
+
+
+def test_checkpoints_from_before_the_censored_likelihood_resume_as_gaussian(pointmaze_dataset_id, tmp_path):
+    trainer = HO2(pointmaze_dataset_id, likelihood="gaussian", **TINY)
+    trainer.learn(2)
+    path = trainer.save(tmp_path / "old.pt")
+    payload = torch.load(path, weights_only=True)
+    for key in ("likelihood", "mean_range"):
+        del payload["trainer_config"][key]
+    torch.save(payload, path)
+    resumed = OfflineOptionTrainer.resume(path)
+    assert resumed.likelihood == "gaussian" and resumed.num_steps == 2
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+def test_training_on_cuda_matches_the_cpu_math(pointmaze_dataset_id, tmp_path):
+    trainer = MO2(pointmaze_dataset_id, device="cuda", **TINY)
+    assert next(trainer.options.parameters()).is_cuda and next(trainer.transition_model.parameters()).is_cuda
+    trainer.learn(3)
+    assert trainer.num_steps == 3
+    path = trainer.save_options(tmp_path / "options.pt")
+    options = OptionPolicy.load(path)  # loads on the CPU
+    batch = trainer.dataset.sample(4, "val")
+    cpu = options.posterior(batch.states, batch.actions)[0].log_likelihood
+    gpu = trainer.options.posterior(batch.states.cuda(), batch.actions.cuda())[0].log_likelihood.cpu()
+    torch.testing.assert_close(cpu, gpu, rtol=1e-4, atol=1e-4)

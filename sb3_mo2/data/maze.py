@@ -1,4 +1,5 @@
-"""Maze utilities for the gymnasium-robotics mazes: cell <-> xy, the free-cell graph, junctions, shortest paths.
+"""Maze utilities for the gymnasium-robotics mazes: cell <-> xy, the free-cell graph, junctions and turn cells,
+shortest paths.
 
 Everything is read from the environment's own :class:`gymnasium_robotics.envs.maze.maze_v4.Maze` (its map,
 ``maze_size_scaling`` and map centre), so the same code serves PointMaze (1 m cells) and AntMaze (4 m cells).
@@ -22,6 +23,16 @@ _MOVES: tuple[Cell, ...] = ((-1, 0), (1, 0), (0, -1), (0, 1))
 def _is_free(entry: Any) -> bool:
     # gymnasium-robotics maps hold 0 (free), 1 (wall) or the strings "g", "r", "c" (free cells with a role).
     return not (isinstance(entry, (int, np.integer)) and int(entry) == 1)
+
+
+def _is_turn(cell: Cell, neighbours: Sequence[Cell]) -> bool:
+    # A junction (3 or 4 free neighbours) or a corner (2 free neighbours that are not opposite each other).
+    if len(neighbours) >= 3:
+        return True
+    if len(neighbours) != 2:
+        return False
+    (r0, c0), (r1, c1) = neighbours
+    return (r0 + r1, c0 + c1) != (2 * cell[0], 2 * cell[1])
 
 
 class MazeGraph:
@@ -60,6 +71,10 @@ class MazeGraph:
         self._junction_mask = np.zeros_like(self.free_mask)
         for r, c in self.junction_cells:
             self._junction_mask[r, c] = True
+        self.turn_cells: frozenset[Cell] = frozenset(c for c, nb in self._neighbours.items() if _is_turn(c, nb))
+        self._turn_mask = np.zeros_like(self.free_mask)
+        for r, c in self.turn_cells:
+            self._turn_mask[r, c] = True
         self._dist, self._next_hop = self._all_pairs_bfs()
 
     # ----------------------------------------------------------------------------------------- construction
@@ -112,6 +127,11 @@ class MazeGraph:
         cells = self.xy_to_cells(xy)
         return self._junction_mask[cells[..., 0], cells[..., 1]]
 
+    def in_turn(self, xy: np.ndarray) -> np.ndarray:
+        """Boolean mask ``[...]``: whether each point ``[..., 2]`` lies in a turn cell (see :meth:`is_turn`)."""
+        cells = self.xy_to_cells(xy)
+        return self._turn_mask[cells[..., 0], cells[..., 1]]
+
     # ---------------------------------------------------------------------------------------------- graph
     def is_free(self, cell: Sequence[int]) -> bool:
         """Whether (row, col) is inside the map and not a wall."""
@@ -121,6 +141,12 @@ class MazeGraph:
     def is_junction(self, cell: Sequence[int]) -> bool:
         """Whether a cell is a junction: a free cell with three or more free neighbours."""
         return (int(cell[0]), int(cell[1])) in self.junction_cells
+
+    def is_turn(self, cell: Sequence[int]) -> bool:
+        """Whether a cell is a turn cell, where shortest paths through it turn or branch: a free cell that is a
+        junction (three or more free neighbours) or a corner (exactly two free neighbours, not opposite each other).
+        Straight corridor cells and dead ends are not turn cells."""
+        return (int(cell[0]), int(cell[1])) in self.turn_cells
 
     def neighbours(self, cell: Sequence[int]) -> list[Cell]:
         """The free 4-neighbours of a free cell."""

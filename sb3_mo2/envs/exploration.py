@@ -6,6 +6,11 @@ episode, the deepest shortest-path (BFS) cell distance from the spawn cell that 
 through corridors to the next decision point carry a random controller deep; options that stall at the spawn or undo
 each other do not. On ``sb3_mo2/PointMazeTransfer-v0`` the goal is 19 cells from the spawn, on
 ``sb3_mo2/AntMazeTransfer-v0`` 11.
+
+``option_stall_metrics`` runs each option alone from the spawn and counts the executions that *stall*: the agent moves
+less than a few centimetres over many primitive steps while the option does not terminate (typically an option pushing
+into a wall with beta close to 0), which wastes a controller's time. ``exploration_metrics`` bundles both on the
+transfer maze of the options' maze family, the ``exploration_depth`` / ``stall`` columns of ``docs/metrics.md``.
 """
 
 from __future__ import annotations
@@ -15,6 +20,23 @@ from typing import Any
 import numpy as np
 
 from sb3_mo2.data.maze import MazeGraph
+from sb3_mo2.envs.option_env import DEFAULT_MAX_OPTION_STEPS, OptionEnv
+from sb3_mo2.envs.registration import ANT_MAZE_TRANSFER_ID, POINT_MAZE_TRANSFER_ID, make_maze_env
+from sb3_mo2.options.stall import DEFAULT_STALL
+
+#: The transfer maze of each maze family (the options' state layout).
+TRANSFER_ENV_IDS: dict[str, str] = {"point": POINT_MAZE_TRANSFER_ID, "ant": ANT_MAZE_TRANSFER_ID}
+
+#: Stall defaults: an execution stalls when the agent moves less than ``STALL_DISTANCE`` (env xy units: metres) over
+#: ``STALL_WINDOW`` consecutive primitive steps without the option terminating (the rule ``sb3_mo2.options.stall``'s
+#: stall termination applies with the same numbers).
+STALL_WINDOW, STALL_DISTANCE = DEFAULT_STALL
+
+#: Default random-controller episodes and stall resets of :func:`exploration_metrics` per maze family: an ant episode
+#: of 1000 steps takes about 2 s on one CPU core with learnt options (5 s with the scripted corridor options), a point
+#: episode of 800 steps about 0.4 s.
+DEFAULT_EXPLORATION_EPISODES: dict[str, int] = {"point": 10, "ant": 3}
+DEFAULT_STALL_RESETS: dict[str, int] = {"point": 5, "ant": 2}
 
 
 def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> dict[str, float]:
@@ -68,4 +90,172 @@ def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> di
     }
 
 
-__all__ = ["random_controller_depth"]
+def transfer_env_id(options: Any) -> str:
+    """The transfer maze of the options' maze family: ``sb3_mo2/PointMazeTransfer-v0`` or ``sb3_mo2/AntMazeTransfer-v0``.
+
+    :param options: an options object with ``state_layout`` (``OptionPolicy``) or ``layout`` (``CorridorOptions``)
+        ``"point"`` / ``"ant"``, or else an ``env_id`` naming a PointMaze / AntMaze env
+    :return: the transfer env id
+    """
+    layout = getattr(options, "state_layout", None) or getattr(options, "layout", None)
+    if layout is None:
+        env_id = str(getattr(options, "env_id", None) or "")
+        layout = "ant" if "Ant" in env_id else "point" if "Point" in env_id else None
+    if layout not in TRANSFER_ENV_IDS:
+        raise ValueError(
+            f"cannot tell the maze family of {type(options).__name__} (no state_layout 'point' / 'ant'); "
+            f"name the env, one of {sorted(TRANSFER_ENV_IDS.values())}"
+        )
+    return TRANSFER_ENV_IDS[layout]
+
+
+def _stalls(xy: np.ndarray, window: int, distance: float, fired: bool) -> bool:
+    """Whether an execution's positions ``[k + 1, 2]`` (s_0 ... s_k) moved less than ``distance`` between some s_t and
+    s_{t + window} while the option kept running: a window that ends at s_k counts only if the execution ended there
+    for another reason than its termination firing (``fired``: the step cap or the episode's end)."""
+    last = len(xy) - 1 - window - int(fired)  # the last window start t that counts
+    if last < 0:
+        return False
+    moved = np.linalg.norm(xy[window : window + last + 1] - xy[: last + 1], axis=-1)
+    return bool((moved < distance).any())
+
+
+def option_stall_metrics(
+    env: Any,
+    options: Any,
+    n_resets: int = 5,
+    max_steps: int = 300,
+    window: int = STALL_WINDOW,
+    distance: float = STALL_DISTANCE,
+    seed: int = 0,
+    deterministic: bool = False,
+) -> dict[str, float]:
+    """How many options stall when executed alone from the env's spawn.
+
+    For each reset (seeds ``seed``, ``seed + 1``, ...; the spawn has the env's reset noise) every option is executed
+    once from the reset state, call-and-return as in ``OptionEnv``: until a termination drawn with beta fires (each
+    execution has its own seeded termination draws), the inner episode ends, or ``max_steps`` primitive steps. The
+    execution *stalls* if over ``window`` consecutive primitive steps the agent's xy (the option state's first two
+    dims) moves less than ``distance`` (from the window's first state to its last) and the termination does not fire
+    in them: the option neither moves nor hands control back (typically it pushes into a wall with beta close to 0).
+    A window that ends in a termination does not count, so options wrapped in ``sb3_mo2.options.stall``'s stall
+    termination with the same window and distance count no stalls. When the options define ``available`` (initiation
+    sets, e.g. the scripted corridor options), only the options available at the reset state are executed: an
+    unavailable option is never started by a controller that respects the mask.
+
+    :param env: a maze env id (made with ``make_maze_env`` and closed again) or a gymnasium maze env with primitive actions
+    :param options: the options (an object of the ``OptionEnv`` protocol, or a spec ``OptionEnv`` loads, e.g.
+        ``"pretrained:pointmaze_mo2"`` or ``"scripted:corridor"``)
+    :param n_resets: resets (spawn states) to execute every option from
+    :param max_steps: cap on the primitive steps of one execution (>= ``window``)
+    :param window: primitive steps without moving that make a stall (default 50)
+    :param distance: how far (env xy units; metres in both mazes) the agent may get in the window and still stall
+        (default 0.05)
+    :param seed: seeds the resets, the termination draws and the options' action noise
+    :param deterministic: execute pi^L's mean actions
+    :return: ``stalled_options`` (mean over resets of the number of options that stalled), ``stall_fraction`` (share
+        of all executions that stalled), ``options_executed`` (mean options executed per reset: all, or the available
+        ones) and ``execution_steps_mean`` (primitive steps per execution)
+    """
+    if n_resets < 1:
+        raise ValueError(f"option_stall_metrics: n_resets must be >= 1, got {n_resets}")
+    if window < 1 or distance <= 0:
+        raise ValueError(f"option_stall_metrics: window must be >= 1 and distance > 0, got {window} and {distance}")
+    if max_steps < window:
+        raise ValueError(f"option_stall_metrics: max_steps ({max_steps}) < window ({window}): no execution could stall")
+    owned = isinstance(env, str)
+    base = make_maze_env(env) if owned else env
+    try:
+        option_env = OptionEnv(
+            base, options, max_option_steps=max_steps, record_transitions=True, deterministic_actions=deterministic
+        )
+        num_options = option_env.num_options
+        stalled_per_reset, executed_per_reset, durations = [], [], []
+        for reset in range(n_resets):
+            stalled = executed = 0
+            _, info = option_env.reset(seed=seed + reset)
+            mask = np.asarray(info.get("action_mask", np.ones(num_options, dtype=bool)), dtype=bool)
+            for option in np.flatnonzero(mask):
+                if executed:  # the same spawn state for every option (the first one starts from the reset above)
+                    option_env.reset(seed=seed + reset)
+                option_env.np_random = np.random.default_rng([seed, reset, int(option)])
+                _, _, _, _, info = option_env.step(int(option))
+                xy = np.asarray(info["primitive_transitions"]["states"], dtype=np.float64)[:, :2]
+                stalled += _stalls(xy, window, distance, fired=bool(info["option_terminated"]))
+                executed += 1
+                durations.append(int(info["option_duration"]))
+            stalled_per_reset.append(stalled)
+            executed_per_reset.append(executed)
+    finally:
+        if owned:
+            base.close()
+    return {
+        "stalled_options": float(np.mean(stalled_per_reset)),
+        "stall_fraction": float(np.sum(stalled_per_reset) / max(1, np.sum(executed_per_reset))),
+        "options_executed": float(np.mean(executed_per_reset)),
+        "execution_steps_mean": float(np.mean(durations)),
+    }
+
+
+def exploration_metrics(
+    options: Any,
+    env_id: str | None = None,
+    n_episodes: int | None = None,
+    episode_steps: int | None = None,
+    n_stall_resets: int | None = None,
+    seed: int = 0,
+    max_option_steps: int = DEFAULT_MAX_OPTION_STEPS,
+) -> dict[str, float]:
+    """The exploration columns of ``docs/metrics.md`` for a set of options, on a maze with a fixed spawn.
+
+    - ``exploration_depth`` / ``exploration_depth_max``: :func:`random_controller_depth` over ``n_episodes`` episodes
+      of an ``OptionEnv`` (options run until beta fires, at most ``max_option_steps`` steps);
+    - ``stalled_options`` / ``stall_fraction``: :func:`option_stall_metrics` from ``n_stall_resets`` resets.
+
+    :param options: the options (``OptionPolicy``, ``CorridorOptions`` or any object of the ``OptionEnv`` protocol)
+    :param env_id: the maze (default: the transfer maze of the options' family, :func:`transfer_env_id`)
+    :param n_episodes: random-controller episodes (0: no depth columns; default: 10 in point mazes, 3 in ant mazes,
+        :data:`DEFAULT_EXPLORATION_EPISODES`)
+    :param episode_steps: primitive steps per episode (default: the env's registered limit, 800 on
+        PointMazeTransfer and 1000 on AntMazeTransfer; the reference values of ``docs/metrics.md`` use it)
+    :param n_stall_resets: resets for the stall count (0: no stall columns; default: 5 in point mazes, 2 in ant
+        mazes, :data:`DEFAULT_STALL_RESETS`)
+    :param seed: seeds the episodes, the controller and the stall executions
+    :param max_option_steps: cap on one execution in the depth episodes
+    :return: a flat dict of floats (empty when both counts are 0)
+    """
+    if (n_episodes is not None and n_episodes < 0) or (n_stall_resets is not None and n_stall_resets < 0):
+        raise ValueError(f"exploration_metrics: counts must be >= 0, got {n_episodes} and {n_stall_resets}")
+    result: dict[str, float] = {}
+    if n_episodes == 0 and n_stall_resets == 0:
+        return result
+    env_id = env_id or transfer_env_id(options)
+    family = "ant" if "Ant" in env_id else "point"
+    n_episodes = DEFAULT_EXPLORATION_EPISODES[family] if n_episodes is None else int(n_episodes)
+    n_stall_resets = DEFAULT_STALL_RESETS[family] if n_stall_resets is None else int(n_stall_resets)
+    if n_episodes > 0:
+        env = OptionEnv(make_maze_env(env_id, max_episode_steps=episode_steps), options, max_option_steps=max_option_steps)
+        try:
+            depth = random_controller_depth(env, n_episodes=n_episodes, seed=seed)
+        finally:
+            env.close()
+        result["exploration_depth"] = depth["depth_mean"]
+        result["exploration_depth_max"] = depth["depth_max"]
+    if n_stall_resets > 0:
+        stalls = option_stall_metrics(env_id, options, n_resets=n_stall_resets, seed=seed)
+        result["stalled_options"] = stalls["stalled_options"]
+        result["stall_fraction"] = stalls["stall_fraction"]
+    return result
+
+
+__all__ = [
+    "DEFAULT_EXPLORATION_EPISODES",
+    "DEFAULT_STALL_RESETS",
+    "STALL_DISTANCE",
+    "STALL_WINDOW",
+    "TRANSFER_ENV_IDS",
+    "exploration_metrics",
+    "option_stall_metrics",
+    "random_controller_depth",
+    "transfer_env_id",
+]

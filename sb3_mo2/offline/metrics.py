@@ -1,4 +1,5 @@
-"""Metrics of learnt options (docs/metrics.md): switch rate, BC, CE(p~T) and the junction (bottleneck) lift.
+"""Metrics of learnt options (docs/metrics.md): switch rate, BC, CE(p~T), the junction (bottleneck) and turn lifts, and
+the exploration metrics of the transfer maze (random-controller depth, stalled options).
 
 All posterior-based metrics use the unconstrained posterior (``max_switches=None``) for every method: the switch
 limit of HO2-lim is a training-time device, the options run without a counter at transfer.
@@ -14,6 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from sb3_mo2.offline.metric_descriptions import METRIC_DESCRIPTIONS
 from sb3_mo2.offline.objectives import tran_objective
 from sb3_mo2.options.policy import OptionPolicy
 from sb3_mo2.options.rollout import rollout_options
@@ -28,24 +30,8 @@ __all__ = [
     "rollout_metrics",
 ]
 
-#: One line per metric: what it measures and which way is better (docs/metrics.md has the long form).
-METRIC_DESCRIPTIONS: dict[str, str] = {
-    "switch_rate": "switch probability per held-out step (lower: longer options)",
-    "bc": "mean log-likelihood of the held-out actions (higher: better imitation)",
-    "tran_nll": "p~T's NLL of where options end (lower: more predictable)",
-    "junction_visit_share": "share of held-out states in a junction cell (the chance level)",
-    "junction_termination_share": "share of the switch probability in a junction cell",
-    "junction_lift": "bottleneck lift: termination / visit share (> 1: switches at junctions)",
-    "bc_capped": "HO2-lim: BC under the training switch cap",
-    "switch_rate_capped": "HO2-lim: switch rate under the training switch cap",
-    "ce": "CE(p~T), per rollout episode (lower: more predictable options)",
-    "transitions_per_episode": "option executions per rollout episode (mean)",
-    "episode_length": "steps per rollout episode (mean)",
-    "rollout_switch_rate": "option switches per step in the rollouts",
-}
-
 # metrics that are counts (means over episodes): shown without decimals when whole, else with one
-_COUNT_METRICS = {"transitions_per_episode", "episode_length"}
+_COUNT_METRICS = {"transitions_per_episode", "episode_length", "exploration_depth_max", "stalled_options"}
 
 
 @torch.no_grad()
@@ -63,12 +49,14 @@ def posterior_metrics(
     - ``bc``: mean ``log pi(a_t | h_t)`` (paper Table 1b);
     - ``tran_nll``: p~T's negative O_tran on the snippets (terminations sampled, censored targets dropped);
     - with a ``maze`` (:class:`~sb3_mo2.data.maze.MazeGraph`): ``junction_lift`` = (init_prob-weighted share of
-      states s_t, t >= 1, that lie in a junction cell) / (share of those states in a junction cell), plus both shares.
+      states s_t, t >= 1, that lie in a junction cell) / (share of those states in a junction cell), plus both shares;
+      and the same for turn cells (junctions and corners, :meth:`~sb3_mo2.data.maze.MazeGraph.is_turn`):
+      ``turn_lift``, ``turn_visit_share``, ``turn_termination_share`` (when the maze has ``in_turn``).
 
     :param options: the options
     :param transition_model: p~T, or ``None`` to skip ``tran_nll``
     :param batches: snippet batches (``SnippetBatch`` or anything with ``states`` / ``actions``)
-    :param maze: the maze graph for the junction lift
+    :param maze: the maze graph for the junction and turn lifts
     :param max_switches: the posterior's switch cap (``None`` for the metrics of docs/metrics.md)
     :param seed: seeds the sampling inside ``tran_nll``
     """
@@ -76,7 +64,9 @@ def posterior_metrics(
     generator = torch.Generator(device=device).manual_seed(seed)
     sums = {"init": 0.0, "steps": 0, "bc": 0.0, "bc_steps": 0, "tran": 0.0, "tran_batches": 0}
     junction_weight = junction_visits = total_weight = 0.0
+    turn_weight = turn_visits = 0.0
     visits = 0
+    in_turn_fn = getattr(maze, "in_turn", None)
     for batch in batches:
         states = batch.states.to(device)
         actions = batch.actions.to(device)
@@ -98,6 +88,10 @@ def posterior_metrics(
             total_weight += float(weight.sum())
             junction_visits += float(in_junction.sum())
             visits += in_junction.size
+            if in_turn_fn is not None:
+                in_turn = np.asarray(in_turn_fn(xy), dtype=np.float64)
+                turn_weight += float((weight * in_turn).sum())
+                turn_visits += float(in_turn.sum())
     if sums["bc_steps"] == 0:
         raise ValueError("posterior_metrics needs at least one batch")
     result = {
@@ -112,6 +106,12 @@ def posterior_metrics(
         result["junction_visit_share"] = visit_share
         result["junction_termination_share"] = term_share
         result["junction_lift"] = term_share / visit_share if visit_share > 0 else float("nan")
+        if in_turn_fn is not None:
+            turn_visit_share = turn_visits / visits
+            turn_term_share = turn_weight / total_weight if total_weight > 0 else float("nan")
+            result["turn_visit_share"] = turn_visit_share
+            result["turn_termination_share"] = turn_term_share
+            result["turn_lift"] = turn_term_share / turn_visit_share if turn_visit_share > 0 else float("nan")
     return result
 
 
@@ -178,8 +178,13 @@ def evaluate_options(
     n_rollout_episodes: int = 2,
     rollout_max_steps: int | None = 400,
     seed: int = 0,
+    n_exploration_episodes: int | None = None,
+    exploration_env_id: str | None = None,
+    exploration_max_steps: int | None = None,
+    n_stall_resets: int | None = None,
 ) -> dict[str, float]:
-    """All metrics of docs/metrics.md for a set of options: switch rate, BC, p~T NLL, junction lift, and CE(p~T).
+    """All metrics of docs/metrics.md for a set of options: switch rate, BC, p~T NLL, junction and turn lifts,
+    CE(p~T), and the exploration metrics (random-controller depth and stalled options from the transfer spawn).
 
     :param options: the (frozen) options
     :param transition_model: p~T (``None``: no ``tran_nll`` and no CE)
@@ -191,7 +196,16 @@ def evaluate_options(
     :param batch_size: snippets per held-out batch
     :param n_rollout_episodes: CE rollouts (0 to skip)
     :param rollout_max_steps: step cap per rollout episode (``None``: the env's time limit)
-    :param seed: seeds the held-out batches, the sampling and the rollouts
+    :param seed: seeds the held-out batches, the sampling, the rollouts and the exploration episodes
+    :param n_exploration_episodes: random-controller episodes for ``exploration_depth`` / ``exploration_depth_max``
+        (0 to skip; default: 10 in point mazes, 3 in the slower ant mazes; see
+        :func:`sb3_mo2.envs.exploration.random_controller_depth`)
+    :param exploration_env_id: the maze of the exploration metrics (default: the transfer maze of the options'
+        family, ``sb3_mo2/PointMazeTransfer-v0`` or ``sb3_mo2/AntMazeTransfer-v0``)
+    :param exploration_max_steps: primitive steps per exploration episode (default: the env's registered limit, 800
+        on PointMazeTransfer and 1000 on AntMazeTransfer, as for the reference values of docs/metrics.md)
+    :param n_stall_resets: spawn resets for ``stalled_options`` / ``stall_fraction`` (0 to skip; default: 5 in point
+        mazes, 2 in ant mazes; see :func:`sb3_mo2.envs.exploration.option_stall_metrics`)
     :return: a flat dict of floats
     """
     from sb3_mo2.data.maze import MazeGraph
@@ -226,6 +240,19 @@ def evaluate_options(
         options.train(was_training)
     finally:
         env.close()
+    if n_exploration_episodes != 0 or n_stall_resets != 0:
+        from sb3_mo2.envs.exploration import exploration_metrics
+
+        result.update(
+            exploration_metrics(
+                options,
+                exploration_env_id,
+                n_episodes=n_exploration_episodes,
+                episode_steps=exploration_max_steps,
+                n_stall_resets=n_stall_resets,
+                seed=seed,
+            )
+        )
     return result
 
 

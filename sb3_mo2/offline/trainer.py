@@ -28,6 +28,7 @@ from tqdm.auto import tqdm
 from sb3_mo2.offline.metrics import posterior_metrics
 from sb3_mo2.offline.objectives import CENSORED_MODES, compute_losses
 from sb3_mo2.offline.outputs import atomic_torch_save, check_output_dir
+from sb3_mo2.options.networks import DEFAULT_MEAN_RANGE, LIKELIHOODS
 from sb3_mo2.options.policy import CHECKPOINT_FORMAT, OptionPolicy, load_torch_file, to_safe_metadata
 from sb3_mo2.options.transition_model import TransitionModel
 from sb3_mo2.version import __version__
@@ -35,6 +36,9 @@ from sb3_mo2.version import __version__
 __all__ = ["HO2", "METHODS", "MO2", "DatasetMismatchError", "OfflineOptionTrainer", "TrainingInterrupted"]
 
 METHODS = ("mo2", "ho2", "ho2-lim")
+#: ``likelihood="auto"`` picks the censored model when more than this share of training steps has an action dimension
+#: exactly at a bound (D4RL-style Maze2D data: 82%; unclipped data: 0)
+CLIPPED_ACTION_THRESHOLD = 0.01
 _TIMING_STEPS = 5  # learn() times this many steps and warns when the whole run would take more than an hour
 CHECKPOINT_FORMAT_VERSION = 1
 
@@ -57,12 +61,15 @@ _CONFIG_KEYS = (
     "sigma_min",
     "std_min",
     "std_max",
+    "likelihood",
+    "mean_range",
     "normalize_states",
     "censored_targets",
     "max_grad_norm",
     "val_fraction",
     "eval_interval",
     "n_eval_batches",
+    "eval_exploration_episodes",
     "log_interval",
     "checkpoint_interval",
     "checkpoint_dir",
@@ -177,12 +184,20 @@ class OfflineOptionTrainer:
     :param sigma_min: p~T's standard deviation floor (paper: 1e-3)
     :param std_min: pi^L's standard deviation floor
     :param std_max: pi^L's standard deviation ceiling
+    :param likelihood: pi^L's likelihood of the dataset actions: ``"gaussian"`` (the paper's), ``"censored"`` (a
+        Gaussian clipped at the action bounds, :func:`sb3_mo2.options.networks.censored_gaussian_log_prob`) or
+        ``"auto"``: censored when more than 1% of the training steps have an action dimension exactly at a bound
+        (the choice and that share are recorded in the options' metadata)
+    :param mean_range: pi^L's mean range in half-widths of the action bounds (default: 1 for ``"gaussian"``, 5 for
+        ``"censored"``)
     :param normalize_states: normalise network inputs with the training split's state mean / std
     :param censored_targets: O_tran's treatment of options that do not terminate inside a snippet (``"drop"`` / ``"last"``)
     :param max_grad_norm: clip each optimiser's gradient norm (``None``: no clipping; the paper does not clip)
     :param val_fraction: share of episodes held out for validation
     :param eval_interval: steps between validations (0 / ``None``: never)
     :param n_eval_batches: held-out batches per validation
+    :param eval_exploration_episodes: at each validation also run this many episodes of a uniformly random controller
+        over the options in the transfer maze (exploration depth, stalled options; 0: off, they are slow)
     :param log_interval: steps between logger dumps (losses are averaged over the interval)
     :param checkpoint_interval: steps between checkpoints (``None``: only when :meth:`save` is called)
     :param checkpoint_dir: where checkpoints go (default ``"checkpoints"`` when ``checkpoint_interval`` is set)
@@ -214,12 +229,15 @@ class OfflineOptionTrainer:
         sigma_min: float = 1e-3,
         std_min: float = 0.01,
         std_max: float = 2.0,
+        likelihood: str = "auto",
+        mean_range: float | None = None,
         normalize_states: bool = True,
         censored_targets: str = "drop",
         max_grad_norm: float | None = None,
         val_fraction: float = 0.05,
         eval_interval: int | None = 1000,
         n_eval_batches: int = 4,
+        eval_exploration_episodes: int = 0,
         log_interval: int = 100,
         checkpoint_interval: int | None = None,
         checkpoint_dir: str | None = None,
@@ -264,6 +282,10 @@ class OfflineOptionTrainer:
         _check_int("seq_len", seq_len, minimum=1, allow_none=True)
         _check_int("checkpoint_interval", checkpoint_interval, minimum=1, allow_none=True)
         _check_int("eval_interval", eval_interval, minimum=0, allow_none=True)
+        _check_int("eval_exploration_episodes", eval_exploration_episodes, minimum=0)
+        if likelihood not in ("auto", *LIKELIHOODS):
+            raise ValueError(f"likelihood must be 'auto' or one of {LIKELIHOODS}, got {likelihood!r}")
+        _check_float("mean_range", mean_range, positive=True, allow_none=True)
         _check_int("seed", seed)
         _check_int("verbose", verbose, minimum=0)
         for name, value in (
@@ -307,6 +329,7 @@ class OfflineOptionTrainer:
         self.val_fraction = float(val_fraction)
         self.eval_interval = int(eval_interval) if eval_interval else 0
         self.n_eval_batches = int(n_eval_batches)
+        self.eval_exploration_episodes = int(eval_exploration_episodes)
         self.log_interval = int(log_interval)
         self.checkpoint_interval = None if checkpoint_interval is None else int(checkpoint_interval)
         self.checkpoint_dir = (
@@ -326,6 +349,11 @@ class OfflineOptionTrainer:
             )
         self.seq_len = int(self.dataset.seq_len)
         self.dataset_id: str | None = dataset if isinstance(dataset, str) else getattr(self.dataset, "dataset_id", None)
+        self.clipped_action_fraction = float(self.dataset.clipped_action_fraction())
+        if likelihood == "auto":
+            likelihood = "censored" if self.clipped_action_fraction > CLIPPED_ACTION_THRESHOLD else "gaussian"
+        self.likelihood = likelihood
+        self.mean_range = DEFAULT_MEAN_RANGE[likelihood] if mean_range is None else float(mean_range)
 
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
@@ -340,6 +368,8 @@ class OfflineOptionTrainer:
                 controller_component_size=self.controller_component_size,
                 std_min=self.std_min,
                 std_max=self.std_max,
+                likelihood=self.likelihood,
+                mean_range=self.mean_range,
                 state_layout=self.dataset.state_layout,
                 env_id=self.dataset.env_id,
                 **stats,
@@ -418,6 +448,8 @@ class OfflineOptionTrainer:
                 "seed": self.seed,
                 "seq_len": self.seq_len,
                 "val_fraction": self.val_fraction,
+                "likelihood": self.likelihood,
+                "clipped_action_fraction": self.clipped_action_fraction,
                 "hyperparameters": self.config(),
                 "transition_model": self.transition_model.config(),
             }
@@ -613,19 +645,29 @@ class OfflineOptionTrainer:
     def validate(self, log: bool = False) -> dict[str, float]:
         """Validation metrics on fixed held-out snippets (unconstrained posterior, docs/metrics.md).
 
-        ``val/switch_rate``, ``val/bc``, ``val/tran_nll``, ``val/junction_lift``; for HO2-lim also ``val/bc_capped``,
-        the BC under the training switch cap. Uses its own randomness, so it does not change the training run.
+        ``val/switch_rate``, ``val/bc``, ``val/tran_nll``, ``val/junction_lift``, ``val/turn_lift`` (with their visit
+        and termination shares); for HO2-lim also ``val/bc_capped``, the BC under the training switch cap. With
+        ``eval_exploration_episodes > 0`` also the exploration metrics of the transfer maze of the options' family:
+        ``val/exploration_depth``, ``val/exploration_depth_max`` (that many random-controller episodes) and
+        ``val/stalled_options``, ``val/stall_fraction`` (5 spawn resets in point mazes, 2 in ant mazes). Uses its own
+        randomness, so it does not change the training run.
         """
         batches = self._validation_batches()
         self.options.eval()
         self.transition_model.eval()
-        metrics = posterior_metrics(self.options, self.transition_model, batches, maze=self._maze_graph(), seed=self.seed)
-        if self.max_switches is not None:
-            capped = posterior_metrics(self.options, None, batches, max_switches=self.max_switches)
-            metrics["bc_capped"] = capped["bc"]
-            metrics["switch_rate_capped"] = capped["switch_rate"]
-        self.options.train()
-        self.transition_model.train()
+        try:
+            metrics = posterior_metrics(self.options, self.transition_model, batches, maze=self._maze_graph(), seed=self.seed)
+            if self.max_switches is not None:
+                capped = posterior_metrics(self.options, None, batches, max_switches=self.max_switches)
+                metrics["bc_capped"] = capped["bc"]
+                metrics["switch_rate_capped"] = capped["switch_rate"]
+            if self.eval_exploration_episodes > 0:
+                from sb3_mo2.envs.exploration import exploration_metrics
+
+                metrics.update(exploration_metrics(self.options, n_episodes=self.eval_exploration_episodes, seed=self.seed))
+        finally:
+            self.options.train()
+            self.transition_model.train()
         self.last_validation = metrics
         if log and self.logger is not None:
             for key, value in metrics.items():
@@ -728,6 +770,7 @@ class OfflineOptionTrainer:
                 f"{os.fspath(checkpoint_path)!r} is not an sb3-mo2 trainer checkpoint (format tag {payload.get('format')!r})"
             )
         config = dict(payload["trainer_config"])
+        config.setdefault("likelihood", "gaussian")  # checkpoints of releases before the censored likelihood
         unknown = set(overrides) - set(_CONFIG_KEYS)
         if unknown:
             raise TypeError(f"unknown trainer arguments {sorted(unknown)}")
