@@ -80,6 +80,8 @@ def run(args: argparse.Namespace) -> None:
         max_switches=trainer.max_switches,
         seed=args.seed,
         config=os.path.basename(args.config),
+        batch_size=int(trainer.batch_size),
+        seq_len=int(trainer.seq_len),
         likelihood=trainer.likelihood,
         clipped_action_fraction=trainer.clipped_action_fraction,
     )

@@ -20,6 +20,7 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 #: notebook -> the least number of pictures (image/png outputs) its smoke run draws
 EXPECTED_FIGURES = {
     "00_quickstart.ipynb": 4,  # dataset, metrics bars, option rollout, MPO controller rollout
+    "01_offline_options.ipynb": 3,  # Figure 3 (termination dots), the alpha sweep, the N sweep
     "02_transfer.ipynb": 4,  # Figure 4, the smdp-vs-mdp ablation, other settings, the controller rollouts
 }
 
