@@ -89,14 +89,32 @@ def run(args: argparse.Namespace) -> None:
     print(json.dumps(metrics, indent=2))
 
 
+SUMMARY_KEYS = [
+    "switch_rate",
+    "bc",
+    "junction_lift",
+    "turn_lift",
+    "ce",
+    "tran_nll",
+    "exploration_depth",
+    "stalled_options",
+]
+
+
 def summarise(args: argparse.Namespace) -> None:
+    """A markdown table (mean ± std over seeds per run name); with ``--results DIR`` also copy every run's
+    ``metrics.json`` there as ``<name>_seed<S>.json`` (the small files the notebooks and RESULTS.md read)."""
     groups: dict[str, list[dict]] = defaultdict(list)
     for path in sorted(glob.glob(os.path.join(args.out, "*", "metrics.json"))):
-        name = os.path.basename(os.path.dirname(path)).rsplit("_seed", 1)[0]
-        groups[name].append(json.loads(Path(path).read_text()))
-    keys = ["switch_rate", "bc", "junction_lift", "ce", "tran_nll"]
-    print("| run | seeds | steps | " + " | ".join(keys) + " | train min |")
-    print("|---|---|---|" + "---|" * len(keys) + "---|")
+        name, seed = os.path.basename(os.path.dirname(path)).rsplit("_seed", 1)
+        metrics = json.loads(Path(path).read_text())
+        groups[name].append(metrics)
+        if args.results:
+            Path(args.results).mkdir(parents=True, exist_ok=True)
+            (Path(args.results) / f"{name}_seed{seed}.json").write_text(json.dumps(metrics, indent=2))
+    keys = SUMMARY_KEYS
+    print("| run | likelihood | seeds | steps | " + " | ".join(keys) + " | train min |")
+    print("|---|---|---|---|" + "---|" * len(keys) + "---|")
     for name, rows in groups.items():
         cells = []
         for key in keys:
@@ -104,7 +122,8 @@ def summarise(args: argparse.Namespace) -> None:
             cells.append("n/a" if values.size == 0 else f"{values.mean():.3f} ± {values.std():.3f}")
         minutes = np.mean([r["train_minutes"] for r in rows])
         seeds = ",".join(str(r["seed"]) for r in rows)
-        print(f"| {name} | {seeds} | {rows[0]['steps']} | " + " | ".join(cells) + f" | {minutes:.0f} |")
+        likelihood = ",".join(sorted({str(r.get("likelihood", "gaussian")) for r in rows}))
+        print(f"| {name} | {likelihood} | {seeds} | {rows[0]['steps']} | " + " | ".join(cells) + f" | {minutes:.0f} |")
 
 
 def exploration_depths(
@@ -157,7 +176,13 @@ def select(args: argparse.Namespace) -> None:
         for path in runs:
             seed = int(Path(path).parent.name.rsplit("_seed", 1)[1])
             start = time.time()
-            per_seed[seed] = exploration_depths(path, args.env, args.episodes, args.seed, DEPTH_VARIANTS)
+            # cached beside the run: a later select (more seeds finished) does not recompute the finished ones
+            cache = Path(path).parent / f"depth_{Path(args.env).name}_{args.episodes}eps_seed{args.seed}.json"
+            if cache.exists() and json.loads(cache.read_text()).keys() == DEPTH_VARIANTS.keys():
+                per_seed[seed] = json.loads(cache.read_text())
+            else:
+                per_seed[seed] = exploration_depths(path, args.env, args.episodes, args.seed, DEPTH_VARIANTS)
+                cache.write_text(json.dumps(per_seed[seed], indent=2))
             print(
                 f"{name} seed {seed}: "
                 + ", ".join(f"{v} {r['depth_mean']:.2f}" for v, r in per_seed[seed].items())
@@ -204,6 +229,7 @@ def main() -> None:
     p.add_argument("--no-progress", action="store_true")
     s = sub.add_parser("summarise")
     s.add_argument("--out", required=True)
+    s.add_argument("--results", default=None, help="copy each run's metrics.json here as <name>_seed<S>.json")
     c = sub.add_parser("select", help="per method, the seed whose options carry a random controller deepest")
     c.add_argument("--out", required=True)
     c.add_argument("--names", nargs="+", required=True, help="run names (e.g. mo2_a0.2 ho2 ho2-lim_N1)")

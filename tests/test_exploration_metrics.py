@@ -146,11 +146,15 @@ def test_scripted_corridor_options_never_stall():
     assert anywhere["stall_fraction"] == 0.0 and anywhere["options_executed"] > 1
 
 
-@pytest.mark.parametrize("name", ["pointmaze_ho2", "pointmaze_ho2-lim"])
-def test_packaged_ho2_options_stall_at_the_point_spawn(name):
-    # the failure the metric exists to expose: some options push into the spawn's walls and never hand control back
-    result = option_stall_metrics(POINT_TRANSFER, f"pretrained:{name}", n_resets=5, seed=0)
-    assert result["stalled_options"] > 0 and 0 < result["stall_fraction"] < 1
+@pytest.mark.parametrize("name", ["pointmaze_mo2", "pointmaze_ho2", "pointmaze_ho2-lim"])
+def test_stall_termination_removes_every_stall_the_metric_counts(name):
+    # OptionEnv(stall_termination=True) and the stalled-option metric use the same rule (50 steps, 5 cm)
+    from sb3_mo2.options.policy import OptionPolicy
+    from sb3_mo2.options.stall import with_stall_termination
+
+    wrapped = with_stall_termination(OptionPolicy.load(f"pretrained:{name}"), True)
+    result = option_stall_metrics(POINT_TRANSFER, wrapped, n_resets=3, seed=0)
+    assert result["stalled_options"] == 0 and result["stall_fraction"] == 0.0
 
 
 def test_transfer_env_of_the_options_family():

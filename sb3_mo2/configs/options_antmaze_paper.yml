@@ -17,6 +17,7 @@ n_components: 4
 transition_dims: [0, 1]
 sigma_min: 0.001
 censored_targets: drop
+likelihood: auto      # pi^L: censored Gaussian when > 1% of the steps have an action at a bound (Maze2D: 82%), else the paper's Gaussian
 eval_interval: 10000
 log_interval: 1000
 checkpoint_interval: 50000
