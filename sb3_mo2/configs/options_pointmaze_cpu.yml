@@ -1,9 +1,11 @@
-# MO2 on Maze2D-large at CPU scale (DESIGN.md calibration): B = 32, T = 100, hidden (128, 128), 4000 steps.
+# MO2 on Maze2D-large at CPU scale (calibration runs, benchmarks/RESULTS.md): B = 32, T = 100, hidden (128, 128), 4000 steps.
 # alpha = 1.0 over-compresses at this compute (switch rate ~0.01, lower BC); alpha = 0.2 reaches the paper's rate.
-# Measured with this file on a 300k-step dataset (noise 0.5, seed 0), one shared CPU core, held-out snippets:
-#   HO2 (method: ho2):  switch rate 0.495, BC 1.66, junction lift 0.95   (10 min)
-#   MO2 (alpha 0.2):    switch rate 0.043, BC 1.24, junction lift 0.88   (15 min)
-# (paper, Table 1a: HO2 0.48, MO2 0.03). For the full comparison also run method: ho2-lim (max_switches 1, 5, 10).
+# Measured with this file (likelihood auto -> censored) on the 1M-step dataset (noise 0.5, seed 0), one shared CPU core,
+# held-out snippets, mean over seeds (benchmarks/RESULTS.md, "Options that travel"):
+#   HO2 (method: ho2, seeds 0-1):      switch rate 0.265, turn lift 0.80   (24 min)
+#   HO2-lim (ho2-lim, N 1, seeds 0-1): switch rate 0.018, turn lift 1.24   (27 min)
+#   MO2 (alpha 0.2, seeds 0-2):        switch rate 0.029, turn lift 0.73   (38 min)
+# (paper, Table 1a: HO2 0.48, HO2-lim 0.15, MO2 0.03). The paper also sweeps HO2-lim's max_switches over 1, 5, 10.
 dataset: sb3_mo2/pointmaze-large-v0
 method: mo2
 total_steps: 4000

@@ -1,4 +1,4 @@
-"""The option state (DESIGN.md, "Environments and states"): what the option networks see, never the goal.
+"""The option state (docs/design.md, "Environments and states"): what the option networks see, never the goal.
 
 - ``"point"`` (PointMaze / Maze2D): ``obs["observation"]`` = (x, y, vx, vy), 4 dims.
 - ``"ant"`` (AntMaze): ``concat(obs["achieved_goal"], obs["observation"])`` = xy + 27 proprioceptive dims = 29 (D4RL layout).

@@ -38,7 +38,7 @@ _REQUIRED_METHODS = ("state", "act", "termination_prob")
 
 @runtime_checkable
 class OptionSet(Protocol):
-    """What ``OptionEnv`` needs from a set of options (DESIGN.md, "OptionEnv: the public contract").
+    """What ``OptionEnv`` needs from a set of options (docs/design.md, "OptionEnv and the options protocol").
 
     Trained options (``sb3_mo2.options.policy.OptionPolicy``) implement it, and so can a hand-written double.
     An object may also define ``seed(seed: int)``: ``OptionEnv.reset(seed=...)`` then calls it so that the

@@ -49,7 +49,7 @@ def make_maze_env(env_id: str, **kwargs: Any) -> gym.Env:
     """``gym.make`` for maze ids, making sure gymnasium-robotics and the transfer envs are registered first.
 
     For AntMaze v5 ids the proprioceptive observation is kept at 27 dims (``include_cfrc_ext_in_observation=False``)
-    unless the caller says otherwise, as DESIGN.md requires.
+    unless the caller says otherwise, as docs/design.md requires.
     """
     ensure_robotics_registered()
     register_envs()
