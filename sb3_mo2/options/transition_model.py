@@ -113,12 +113,7 @@ class TransitionModel(nn.Module):
         :param actions: ``[..., A]`` actions
         :param detach_params: block gradients into the model's parameters (they still reach the inputs)
         """
-        logits, means, sigmas = self._params(states, options_onehot, actions, detach_params)
-        return MixtureSameFamily(
-            Categorical(logits=logits, validate_args=False),
-            Independent(Normal(means, sigmas, validate_args=False), 1, validate_args=False),
-            validate_args=False,
-        )
+        return _mixture(*self._params(states, options_onehot, actions, detach_params))
 
     def log_prob(
         self,
@@ -185,12 +180,7 @@ class TransitionModel(nn.Module):
         sigma_k = sigmas.gather(-2, component).squeeze(-2)
         noise = torch.randn(mean_k.shape, generator=generator, dtype=mean_k.dtype, device=mean_k.device)
         samples = mean_k + sigma_k * noise
-        dist = MixtureSameFamily(
-            Categorical(logits=logits, validate_args=False),
-            Independent(Normal(means, sigmas, validate_args=False), 1, validate_args=False),
-            validate_args=False,
-        )
-        return samples, dist.log_prob(samples)
+        return samples, _mixture(logits, means, sigmas).log_prob(samples)
 
     def expected_log_prob(
         self,
@@ -218,11 +208,7 @@ class TransitionModel(nn.Module):
         logits, means, sigmas = self._params(states, options_onehot, actions, detach_params)
         noise = torch.randn(means.shape, generator=generator, dtype=means.dtype, device=means.device)
         draws = means + sigmas * noise  # [..., K, d]: one draw per component
-        dist = MixtureSameFamily(
-            Categorical(logits=logits, validate_args=False),
-            Independent(Normal(means, sigmas, validate_args=False), 1, validate_args=False),
-            validate_args=False,
-        )
+        dist = _mixture(logits, means, sigmas)
         # log p~T of every component's draw under the whole mixture: move the draws' K axis ahead of the batch
         log_p = dist.log_prob(draws.movedim(-2, 0)).movedim(0, -1)  # [..., K]
         return (torch.softmax(logits, dim=-1) * log_p).sum(-1)
@@ -250,3 +236,12 @@ class TransitionModel(nn.Module):
         model = cls(**config)
         model.load_state_dict(state_dict)
         return model
+
+
+def _mixture(logits: torch.Tensor, means: torch.Tensor, sigmas: torch.Tensor) -> MixtureSameFamily:
+    """The diagonal Gaussian mixture of :meth:`TransitionModel._params`' outputs (validation off: a hot path)."""
+    return MixtureSameFamily(
+        Categorical(logits=logits, validate_args=False),
+        Independent(Normal(means, sigmas, validate_args=False), 1, validate_args=False),
+        validate_args=False,
+    )
