@@ -219,10 +219,6 @@ class LowLevelNetwork(nn.Module):
             return censored_gaussian_log_prob(actions, mean, log_std, self.action_low, self.action_high)
         return diag_gaussian_log_prob(actions, mean, log_std)
 
-    def clip_actions(self, actions: torch.Tensor) -> torch.Tensor:
-        """``clip(actions, low, high)``: what the env executes, and what a clipped dataset records."""
-        return torch.maximum(torch.minimum(actions, self.action_high), self.action_low)
-
 
 def diag_gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
     """Log density of a diagonal Gaussian, summed over the last dim (cheaper than building a Distribution)."""
