@@ -21,12 +21,14 @@ from typing import Any
 
 import numpy as np
 
+from sb3_mo2.options.wrapping import OptionsWrapper
+
 #: Default probability threshold of the ``"controller"`` rule.
 DEFAULT_MIN_CONTROLLER_PROB = 0.05
 AVAILABILITY_RULES = ("controller",)
 
 
-class WithAvailability:
+class WithAvailability(OptionsWrapper):
     """An options object plus an ``available(state)`` method; every other attribute is the wrapped object's.
 
     :param options: the options (anything that follows OptionEnv's options protocol)
@@ -35,19 +37,13 @@ class WithAvailability:
     """
 
     def __init__(self, options: Any, available: Callable[[np.ndarray], np.ndarray], description: str = "custom") -> None:
-        self.options = options
+        super().__init__(options)
         self._available_fn = available
         self.availability_rule = description
 
     def available(self, state: np.ndarray) -> np.ndarray:
         """Which options may start at ``state``, bool [num_options]."""
         return np.asarray(self._available_fn(state), dtype=bool)
-
-    def __getattr__(self, name: str) -> Any:
-        # Only called for attributes not found on the wrapper itself: the whole protocol of the wrapped options.
-        if name == "options":  # not yet set (e.g. during unpickling): avoid infinite recursion
-            raise AttributeError(name)
-        return getattr(self.options, name)
 
     def __repr__(self) -> str:
         return f"WithAvailability({self.options!r}, rule={self.availability_rule!r})"

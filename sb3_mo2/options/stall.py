@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_mo2.options.wrapping import OptionsWrapper
+
 #: (window in primitive steps, minimum distance in the env's position units): 5 cm over 50 steps, the stalled-option
 #: criterion of the exploration metrics (docs/metrics.md)
 DEFAULT_STALL = (50, 0.05)
@@ -29,7 +31,7 @@ DEFAULT_STALL = (50, 0.05)
 __all__ = ["DEFAULT_STALL", "WithStallTermination", "with_stall_termination"]
 
 
-class WithStallTermination:
+class WithStallTermination(OptionsWrapper):
     """Options whose executions also terminate when the position stops changing.
 
     :param options: the options (anything that follows OptionEnv's options protocol)
@@ -50,7 +52,7 @@ class WithStallTermination:
             raise ValueError(f"stall termination: window must be an int >= 1, got {window!r}")
         if not (isinstance(min_distance, (int, float)) and math.isfinite(min_distance) and min_distance > 0):
             raise ValueError(f"stall termination: min_distance must be a positive number, got {min_distance!r}")
-        self.options = options
+        super().__init__(options)
         self.window = int(window)
         self.min_distance = float(min_distance)
         self.position_dims = [int(d) for d in position_dims]
@@ -98,11 +100,6 @@ class WithStallTermination:
         if draw is not None and draw < beta:
             return beta, None
         return beta, self.options.act(state, option, deterministic=deterministic)
-
-    def __getattr__(self, name: str) -> Any:
-        if name == "options":  # not yet set (e.g. during unpickling): avoid infinite recursion
-            raise AttributeError(name)
-        return getattr(self.options, name)
 
     def __repr__(self) -> str:
         return f"WithStallTermination({self.options!r}, window={self.window}, min_distance={self.min_distance})"

@@ -1,0 +1,23 @@
+"""``OptionsWrapper``: the base of wrappers that add or change one part of the options protocol and delegate the rest."""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["OptionsWrapper"]
+
+
+class OptionsWrapper:
+    """Delegates every attribute it does not define to the wrapped options (``num_options``, ``act``, ``seed``, ...).
+
+    :param options: the options (anything that follows OptionEnv's options protocol)
+    """
+
+    def __init__(self, options: Any) -> None:
+        self.options = options
+
+    def __getattr__(self, name: str) -> Any:
+        # Only called for attributes not found on the wrapper itself: the whole protocol of the wrapped options.
+        if name == "options":  # not yet set (e.g. during unpickling): avoid infinite recursion
+            raise AttributeError(name)
+        return getattr(self.options, name)
