@@ -2,14 +2,29 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import sys
 from collections.abc import Iterator
+from pathlib import Path
+from types import ModuleType
 
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 TINY_DATASET_ID = "sb3_mo2_test/pointmaze-tiny-v0"
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def load_benchmark_script(name: str) -> ModuleType:
+    """Import ``benchmarks/<name>.py`` (not a package) as the module ``name``."""
+    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="session")
@@ -49,9 +64,7 @@ def pointmaze_dataset_id(minari_root: str) -> str:
     return TINY_DATASET_ID
 
 
-def write_minari_dataset(
-    dataset_id: str, episodes: list[dict], obs_dims: tuple[int, int] = (4, 2), act_dim: int = 2
-) -> None:
+def write_minari_dataset(dataset_id: str, episodes: list[dict], obs_dims: tuple[int, int] = (4, 2), act_dim: int = 2) -> None:
     """Write hand-made episodes as a Minari dataset of maze-shaped dict observations.
 
     :param dataset_id: the Minari id

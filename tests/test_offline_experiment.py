@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -10,19 +9,13 @@ from types import ModuleType
 
 import numpy as np
 import torch
+from conftest import load_benchmark_script
 
 from sb3_mo2.options.policy import OptionPolicy
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "offline_experiment.py"
-
 
 def _load_script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("offline_experiment", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark_script("offline_experiment")
 
 
 def _options(seed: int) -> OptionPolicy:

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import importlib.util
 import io
 import json
 import math
-import sys
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -16,20 +14,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import load_benchmark_script
 from gymnasium import spaces
 from stable_baselines3.common.monitor import Monitor
 
 REPO = Path(__file__).resolve().parents[1]
-SCRIPT = REPO / "benchmarks" / "transfer_experiment.py"
 
 
 def _load_script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("transfer_experiment", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark_script("transfer_experiment")
 
 
 te = _load_script()
