@@ -549,3 +549,24 @@ def test_controller_availability_rule_for_learnt_options():
         OptionEnv(gym.make("sb3_mo2/PointMazeTransfer-v0"), "pretrained:pointmaze_mo2", availability="support")
     with pytest.raises(TypeError, match="needs options with controller_probs"):
         OptionEnv(CounterEnv(), ScriptedOptions({0: 0.0}), availability="controller")
+
+
+def test_continuation_availability_rule_masks_options_that_would_stop_at_once():
+    # beta per option: 0 (runs on), 0.3, 0.7, 1 (stops at once) -> threshold 0.5 keeps options 0 and 1
+    env = OptionEnv(CounterEnv(), ScriptedOptions({0: 0.0, 1: 0.3, 2: 0.7, 3: 1.0}), availability="continuation")
+    assert env.has_availability and env.options.availability_rule == "continuation:0.5"
+    _, info = env.reset(seed=0)
+    np.testing.assert_array_equal(info["action_mask"], [True, True, False, False])
+    np.testing.assert_array_equal(env.action_masks(), [True, True, False, False])
+    strict = OptionEnv(CounterEnv(), ScriptedOptions({0: 0.6, 1: 0.3, 2: 0.7, 3: 1.0}), availability="continuation:0.2")
+    _, info = strict.reset(seed=0)
+    np.testing.assert_array_equal(info["action_mask"], [False, True, False, False])  # none below 0.2: the lowest beta
+    # learnt options: the mask is beta(s, o) < 0.5 at the state, executions are the plain options'
+    learnt = OptionEnv(gym.make("sb3_mo2/PointMazeTransfer-v0"), "pretrained:pointmaze_ho2-lim", availability="continuation")
+    state, info = learnt.reset(seed=0)
+    betas = np.array([learnt.options.termination_prob(state, o) for o in range(4)])
+    np.testing.assert_array_equal(info["action_mask"], (betas < 0.5) | (betas == betas.min()))
+    with pytest.raises(ValueError, match=r"needs 0 < max_beta <= 1, got 1\.5"):
+        OptionEnv(CounterEnv(), ScriptedOptions({0: 0.0}), availability="continuation:1.5")
+    with pytest.raises(ValueError, match="'continuation:x': 'x' is not a probability"):
+        OptionEnv(CounterEnv(), ScriptedOptions({0: 0.0}), availability="continuation:x")

@@ -9,6 +9,11 @@ them one rule, chosen to be computable from the options alone:
   least ``min_prob`` on it (the most probable option always is). pi^C was fitted to the hindsight posterior over the
   dataset's behaviour, so an option it never picks at s is one the data never executed from there: its pi^L has not
   been trained for that state and, at the maze's dead ends, it is typically the one pushing into the wall.
+- ``"continuation"`` (the option would run on): option o is available at s where its termination probability
+  beta(s, o) is below ``max_beta`` (the option with the lowest beta always is). An option whose termination fires at
+  once from s ends after one primitive step: a no-op, whose semi-MDP target gamma^k V(s') with k = 1 and s' ~ s lets
+  critic noise compound in a self-loop (issue #9 of the project's tracker; ``benchmarks/RESULTS.md``). Only
+  ``termination_prob`` is needed, so it fits any options that follow the protocol.
 
 ``with_availability(options, rule)`` wraps an options object and adds ``available``; everything else is delegated
 unchanged, so executions are identical to those of the unwrapped options.
@@ -25,7 +30,9 @@ from sb3_mo2.options.wrapping import OptionsWrapper
 
 #: Default probability threshold of the ``"controller"`` rule.
 DEFAULT_MIN_CONTROLLER_PROB = 0.05
-AVAILABILITY_RULES = ("controller",)
+#: Default termination-probability threshold of the ``"continuation"`` rule.
+DEFAULT_MAX_CONTINUATION_BETA = 0.5
+AVAILABILITY_RULES = ("controller", "continuation")
 
 
 class WithAvailability(OptionsWrapper):
@@ -74,12 +81,37 @@ def controller_support(options: Any, min_prob: float = DEFAULT_MIN_CONTROLLER_PR
     return available
 
 
+def continuation_support(options: Any, max_beta: float = DEFAULT_MAX_CONTINUATION_BETA) -> Callable[[np.ndarray], np.ndarray]:
+    """The ``"continuation"`` rule: available where beta(s, o) < ``max_beta``, and always the option with the lowest beta.
+
+    :param options: options with ``termination_prob(state, option)`` and ``num_options`` (OptionEnv's protocol)
+    :param max_beta: the termination-probability threshold, in (0, 1]
+    :return: ``available(state) -> bool[num_options]``
+    """
+    if not callable(getattr(options, "termination_prob", None)) or not hasattr(options, "num_options"):
+        raise TypeError(
+            f"the 'continuation' availability rule needs options with termination_prob(state, option) and num_options; "
+            f"{type(options).__name__} has not"
+        )
+    if not 0.0 < float(max_beta) <= 1.0:
+        raise ValueError(f"the 'continuation' availability rule needs 0 < max_beta <= 1, got {max_beta}")
+    threshold, num_options = float(max_beta), int(options.num_options)
+
+    def available(state: np.ndarray) -> np.ndarray:
+        betas = np.array([options.termination_prob(state, o) for o in range(num_options)], dtype=np.float64)
+        mask = betas < threshold
+        mask[int(np.argmin(betas))] = True
+        return mask
+
+    return available
+
+
 def with_availability(options: Any, rule: str | Callable[[np.ndarray], np.ndarray]) -> WithAvailability:
     """Wrap ``options`` with an availability rule.
 
     :param options: the options
-    :param rule: ``"controller"`` or ``"controller:<min_prob>"`` (see the module docstring), or a callable
-        ``available(state) -> bool[num_options]``
+    :param rule: ``"controller"`` / ``"controller:<min_prob>"`` or ``"continuation"`` / ``"continuation:<max_beta>"``
+        (see the module docstring), or a callable ``available(state) -> bool[num_options]``
     :return: the wrapped options
     """
     if callable(rule):
@@ -87,19 +119,25 @@ def with_availability(options: Any, rule: str | Callable[[np.ndarray], np.ndarra
     if not isinstance(rule, str):
         raise TypeError(f"availability must be a rule name or a callable, got {type(rule).__name__}")
     name, _, argument = rule.partition(":")
-    if name != "controller":
+    if name not in AVAILABILITY_RULES:
         raise ValueError(f"unknown availability rule {rule!r}; known: {', '.join(AVAILABILITY_RULES)} (or a callable)")
     try:
-        min_prob = float(argument) if argument else DEFAULT_MIN_CONTROLLER_PROB
+        threshold = float(argument) if argument else None
     except ValueError:
         raise ValueError(f"availability rule {rule!r}: {argument!r} is not a probability") from None
-    return WithAvailability(options, controller_support(options, min_prob), f"controller:{min_prob:g}")
+    if name == "controller":
+        min_prob = DEFAULT_MIN_CONTROLLER_PROB if threshold is None else threshold
+        return WithAvailability(options, controller_support(options, min_prob), f"controller:{min_prob:g}")
+    max_beta = DEFAULT_MAX_CONTINUATION_BETA if threshold is None else threshold
+    return WithAvailability(options, continuation_support(options, max_beta), f"continuation:{max_beta:g}")
 
 
 __all__ = [
     "AVAILABILITY_RULES",
+    "DEFAULT_MAX_CONTINUATION_BETA",
     "DEFAULT_MIN_CONTROLLER_PROB",
     "WithAvailability",
+    "continuation_support",
     "controller_support",
     "with_availability",
 ]
