@@ -22,32 +22,6 @@ from sb3_mo2.ant.controller import DEFAULT_ACTION_SCALE
 from sb3_mo2.ant.evaluate import as_dict, evaluate_controller, evaluate_walker, load_walker
 
 
-def plot_trajectories(env_id: str, trajectories: list, path: str) -> None:
-    """Draw the maze walls and each episode's xy path (start dot, end cross)."""
-    import matplotlib.pyplot as plt
-
-    from sb3_mo2.data.maze import MazeGraph
-
-    maze = MazeGraph.from_env_id(env_id)
-    fig, ax = plt.subplots(figsize=(8, 6))
-    s = maze.cell_size
-    for r in range(maze.height):
-        for c in range(maze.width):
-            if not maze.is_free((r, c)):
-                x, y = maze.cell_to_xy((r, c))
-                ax.add_patch(plt.Rectangle((x - s / 2, y - s / 2), s, s, color="0.6"))
-    for xy in trajectories:
-        (line,) = ax.plot(xy[:, 0], xy[:, 1], lw=1)
-        ax.plot(xy[0, 0], xy[0, 1], "o", color=line.get_color(), ms=4)
-        ax.plot(xy[-1, 0], xy[-1, 1], "x", color=line.get_color(), ms=6)
-    ax.set_aspect("equal")
-    ax.autoscale()
-    ax.set_title(f"ant waypoint controller on {env_id}")
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     src = parser.add_mutually_exclusive_group()
@@ -133,7 +107,12 @@ def main(argv: list[str] | None = None) -> dict:
     out.write_text(json.dumps(result, indent=2))
     print(f"wrote {out}")
     if args.plot:
-        plot_trajectories(args.env_id, trajectories, args.plot)
+        from sb3_mo2.data.maze import MazeGraph
+        from sb3_mo2.data.plotting import plot_trajectories
+
+        plot_trajectories(
+            MazeGraph.from_env_id(args.env_id), trajectories, args.plot, title=f"ant waypoint controller on {args.env_id}"
+        )
         print(f"wrote {args.plot}")
     return result
 

@@ -182,6 +182,26 @@ def test_save_load_round_trip(tmp_path):
     assert loaded.termination_prob(state, 1) == policy.termination_prob(state, 1)
 
 
+def test_failed_save_keeps_the_earlier_file(tmp_path, monkeypatch):
+    from sb3_mo2.offline.outputs import OutputError
+
+    path = tmp_path / "opts.pt"
+    make_policy(metadata={"version": "old"}).save(path)
+    real_save = torch.save
+
+    def disk_full(obj, f, *args, **kwargs):
+        with open(f, "wb") as handle:
+            handle.write(b"partial")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", disk_full)
+    with pytest.raises(OutputError, match=r"could not write the options file .*opts\.pt.*No space left on device"):
+        make_policy(metadata={"version": "new"}).save(path)
+    monkeypatch.setattr(torch, "save", real_save)
+    assert OptionPolicy.load(path).metadata["version"] == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["opts.pt"]
+
+
 def test_load_rejects_other_files(tmp_path):
     other = tmp_path / "other.pt"
     torch.save({"weights": torch.zeros(2)}, other)

@@ -405,16 +405,15 @@ class OptionPolicy(nn.Module):
         }
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write the options to ONE file (a dict saved with ``torch.save``), atomically.
+        """Write the options to ONE file (a dict saved with ``torch.save``), atomically: a failed write (disk full,
+        read-only directory) leaves any earlier file at ``path`` intact and no temporary file behind.
 
         :param path: destination, conventionally ``*.pt``
+        :raises sb3_mo2.offline.outputs.OutputError: one line naming the file and the reason
         """
-        path = os.fspath(path)
-        directory = os.path.dirname(os.path.abspath(path))
-        os.makedirs(directory, exist_ok=True)
-        tmp = f"{path}.tmp{os.getpid()}"
-        torch.save(self.to_payload(), tmp)
-        os.replace(tmp, path)
+        from sb3_mo2.offline.outputs import atomic_torch_save  # lazy: sb3_mo2.offline imports this module
+
+        atomic_torch_save(self.to_payload(), path, what="options file")
 
     @classmethod
     def from_payload(
