@@ -531,6 +531,43 @@ def _run_settings(args: argparse.Namespace, eval_env: Any, callback: TransferEva
     }
 
 
+#: The options' metadata keys copied into a run's ``summary.json`` (which offline run the options came from).
+OPTIONS_PROVENANCE_KEYS = (
+    "method",
+    "alpha",
+    "max_switches",
+    "seed",
+    "num_steps",
+    "likelihood",
+    "dataset_id",
+    "selection",
+)
+
+
+def options_provenance(spec: str, options: Any) -> dict[str, Any] | None:
+    """Where a run's options came from, for ``summary.json``: the file's sha256 and the offline run's metadata.
+
+    A packaged name such as ``pretrained:pointmaze_mo2`` is retrained from time to time, so the name alone does not say
+    which options a committed result used.
+
+    :param spec: the ``--options`` argument
+    :param options: the options object ``OptionEnv`` loaded (its ``metadata``, when it has one, is read)
+    :return: ``{"sha256": ..., "metadata": {...}}``, or None for scripted options
+    """
+    import hashlib
+
+    if spec.startswith("scripted:"):
+        return None
+    from sb3_mo2.options.pretrained import resolve_options_path
+
+    path = resolve_options_path(spec)
+    metadata = getattr(options, "metadata", None) or {}
+    return {
+        "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest() if Path(path).is_file() else None,
+        "metadata": {k: metadata[k] for k in OPTIONS_PROVENANCE_KEYS if k in metadata},
+    }
+
+
 def _make_env(env_id: str, max_episode_steps: int | None) -> Any:
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
@@ -617,6 +654,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
     model = MPO("MlpPolicy", train_env, seed=args.seed, device=args.device, verbose=0, **resolve_hyperparams(hyperparams))
     callback = _eval_callback(eval_env, run_dir, args)
     summary = _summary_header(args, argv, run_dir, group, "transfer", "mpo", env_id, options, args.value_learning)
+    summary["options_provenance"] = options_provenance(str(options), getattr(eval_env, "options", None))
     summary["config"] = {
         "hyperparams": hyperparams,
         "option_env": option_env_kwargs,
@@ -911,7 +949,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--availability",
-        help="OptionEnv availability rule for options without their own, e.g. controller or controller:0.05 ('none': off; "
+        help="OptionEnv availability rule for options without their own: controller[:MIN_PROB] or continuation[:MAX_BETA] "
+        "('none': off; "
         "default: the zoo entry's)",
     )
     f = sub.add_parser("flat", help="SAC / TQC on the raw maze")

@@ -121,6 +121,18 @@ def test_run_writes_curve_summary_and_model(runs):
         "availability": None,
     }
     assert summary["config"]["eval_time_limit"] == 800 and summary["config"]["train_time_limit"] == 200
+    # which packaged file the run used: its hash and the offline run's metadata (the name alone changes meaning)
+    import hashlib
+
+    from sb3_mo2 import OptionPolicy
+    from sb3_mo2.options.pretrained import resolve_options_path
+
+    packaged = resolve_options_path("pretrained:pointmaze_mo2")
+    provenance = summary["options_provenance"]
+    assert provenance["sha256"] == hashlib.sha256(packaged.read_bytes()).hexdigest()
+    metadata = OptionPolicy.load(packaged).metadata
+    assert provenance["metadata"]["method"] == "mo2" and provenance["metadata"]["seed"] == metadata["seed"]
+    assert provenance["metadata"]["likelihood"] == metadata["likelihood"]
 
     from sb3_mo2 import MPO
 
