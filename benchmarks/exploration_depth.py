@@ -10,7 +10,8 @@ end within a step (the "no-op" executions an MPO controller collapses onto)::
         --availability none controller --json benchmarks/results/exploration_depth_point.json
 
 ``--availability none`` uses the options' own ``available`` (the corridor options have one) or none at all;
-``controller`` is :mod:`sb3_mo2.options.availability`'s controller-support rule (not applicable to scripted options).
+``controller`` and ``continuation`` are :mod:`sb3_mo2.options.availability`'s rules (not applied to scripted options).
+``--stall-termination 50,0.05`` adds OptionEnv's stall rule (:mod:`sb3_mo2.options.stall`) to every run.
 """
 
 from __future__ import annotations
@@ -38,6 +39,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--max-option-steps", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--stall-termination", metavar="WINDOW,DISTANCE", help="OptionEnv stall termination for every run, e.g. 50,0.05"
+    )
     parser.add_argument("--json", help="write the rows here")
     args = parser.parse_args(argv)
 
@@ -47,6 +51,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     from sb3_mo2.envs.exploration import random_controller_depth
     from sb3_mo2.envs.option_env import OptionEnv
 
+    stall = None
+    if args.stall_termination:
+        window, distance = args.stall_termination.split(",")
+        stall = (int(window), float(distance))
     rows = []
     print("| options | availability | depth mean | depth max | success | short executions | available | s |")
     print("|---|---|---|---|---|---|---|---|")
@@ -60,9 +68,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 spec,
                 max_option_steps=args.max_option_steps,
                 availability=None if rule == "none" else rule,
+                stall_termination=stall,
             )
             result = random_controller_depth(env, n_episodes=args.episodes, seed=args.seed)
-            row = {"env": args.env, "options": spec, "availability": rule, "episodes": args.episodes, **result}
+            row = {"env": args.env, "options": spec, "availability": rule, "stall_termination": stall}
+            row.update(episodes=args.episodes, **result)
             row["wall_s"] = time.time() - start
             rows.append(row)
             print(
