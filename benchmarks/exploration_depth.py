@@ -50,11 +50,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     import sb3_mo2  # noqa: F401  (registers the transfer mazes)
     from sb3_mo2.envs.exploration import random_controller_depth
     from sb3_mo2.envs.option_env import OptionEnv
+    from sb3_mo2.options.stall import parse_stall_termination
 
-    stall = None
-    if args.stall_termination:
-        window, distance = args.stall_termination.split(",")
-        stall = (int(window), float(distance))
+    stall = parse_stall_termination(args.stall_termination) if args.stall_termination else None
     rows = []
     print("| options | availability | depth mean | depth max | success | short executions | available | s |")
     print("|---|---|---|---|---|---|---|---|")

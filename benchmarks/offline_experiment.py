@@ -105,12 +105,13 @@ def summarise(args: argparse.Namespace) -> None:
     """A markdown table (mean ± std over seeds per run name); with ``--results DIR`` also copy every run's
     ``metrics.json`` there as ``<name>_seed<S>.json`` (the small files the notebooks and RESULTS.md read)."""
     groups: dict[str, list[dict]] = defaultdict(list)
+    if args.results:
+        Path(args.results).mkdir(parents=True, exist_ok=True)
     for path in sorted(glob.glob(os.path.join(args.out, "*", "metrics.json"))):
         name, seed = os.path.basename(os.path.dirname(path)).rsplit("_seed", 1)
         metrics = json.loads(Path(path).read_text())
         groups[name].append(metrics)
         if args.results:
-            Path(args.results).mkdir(parents=True, exist_ok=True)
             (Path(args.results) / f"{name}_seed{seed}.json").write_text(json.dumps(metrics, indent=2))
     keys = SUMMARY_KEYS
     print("| run | likelihood | seeds | steps | " + " | ".join(keys) + " | train min |")
@@ -178,8 +179,9 @@ def select(args: argparse.Namespace) -> None:
             start = time.time()
             # cached beside the run: a later select (more seeds finished) does not recompute the finished ones
             cache = Path(path).parent / f"depth_{Path(args.env).name}_{args.episodes}eps_seed{args.seed}.json"
-            if cache.exists() and json.loads(cache.read_text()).keys() == DEPTH_VARIANTS.keys():
-                per_seed[seed] = json.loads(cache.read_text())
+            cached = json.loads(cache.read_text()) if cache.exists() else None
+            if cached is not None and cached.keys() == DEPTH_VARIANTS.keys():
+                per_seed[seed] = cached
             else:
                 per_seed[seed] = exploration_depths(path, args.env, args.episodes, args.seed, DEPTH_VARIANTS)
                 cache.write_text(json.dumps(per_seed[seed], indent=2))

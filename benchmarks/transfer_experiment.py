@@ -477,6 +477,22 @@ class TransferEvalCallback(BaseCallback):
 # ---------------------------------------------------------------------------------------------------- commands
 
 
+def default_group_name(
+    env: str, options: str, availability: str | None, stall: Sequence[float] | None, value_learning: str
+) -> str:
+    """The run group of ``run`` without ``--name``: ``<env>_<options>[-avail-<rule>][-stall<W>]_<value_learning>``.
+
+    :param env: ``point`` or ``ant``
+    :param options: the options spec
+    :param availability: the availability rule (None or ``"none"``: off)
+    :param stall: the stall termination ``(window, distance)`` (None: off)
+    :param value_learning: ``smdp`` or ``mdp``
+    """
+    mask = "" if availability in (None, "none") else f"-avail-{sanitize(str(availability))}"
+    stall_label = f"-stall{int(stall[0])}" if stall else ""
+    return f"{env}_{options_label(options)}{mask}{stall_label}_{value_learning}"
+
+
 def _run_dir(args: argparse.Namespace, default_name: str) -> tuple[str, Path]:
     group = args.name or default_name
     name = f"{group}_seed{args.seed}"
@@ -617,13 +633,12 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
         raise SystemExit(f"--options is needed: {args.zoo_config} names no options for {env_id}")
     availability = zoo_option_env.get("availability") if args.availability is None else args.availability
     availability = None if availability in (None, "none") else str(availability)
-    label = options_label(options) + ("" if availability is None else f"-avail-{sanitize(availability)}")
     stall = None
     if args.stall_termination:
-        window, distance = args.stall_termination.split(",")
-        stall = [int(window), float(distance)]
-        label += f"-stall{stall[0]}"
-    group, run_dir = _run_dir(args, f"{args.env}_{label}_{args.value_learning}")
+        from sb3_mo2.options.stall import parse_stall_termination
+
+        stall = list(parse_stall_termination(args.stall_termination))
+    group, run_dir = _run_dir(args, default_group_name(args.env, options, availability, stall, args.value_learning))
     if (run_dir / "summary.json").exists():
         print(f"{run_dir / 'summary.json'} exists: nothing to do")
         return

@@ -87,3 +87,11 @@ def test_bad_stall_settings_are_clear_errors():
         with_stall_termination(ConstantOptions(), (5,))
     options = ConstantOptions()
     assert with_stall_termination(options, None) is options
+
+
+def test_parse_stall_termination_flag():
+    from sb3_mo2.options.stall import parse_stall_termination
+
+    assert parse_stall_termination("50,0.05") == (50, 0.05)
+    with pytest.raises(ValueError, match=r"must be WINDOW,DISTANCE \(e\.g\. 50,0\.05\), got '50'"):
+        parse_stall_termination("50")

@@ -28,7 +28,7 @@ from sb3_mo2.options.wrapping import OptionsWrapper
 #: criterion of the exploration metrics (docs/metrics.md)
 DEFAULT_STALL = (50, 0.05)
 
-__all__ = ["DEFAULT_STALL", "WithStallTermination", "with_stall_termination"]
+__all__ = ["DEFAULT_STALL", "WithStallTermination", "parse_stall_termination", "with_stall_termination"]
 
 
 class WithStallTermination(OptionsWrapper):
@@ -121,3 +121,16 @@ def with_stall_termination(options: Any, stall: Sequence[float] | bool | None = 
     except (TypeError, ValueError):
         raise ValueError(f"stall_termination must be (window, min_distance) or True, got {stall!r}") from None
     return WithStallTermination(options, window, min_distance)
+
+
+def parse_stall_termination(text: str) -> tuple[int, float]:
+    """``"WINDOW,DISTANCE"`` (a command line flag, e.g. ``"50,0.05"``) as ``(window, min_distance)``.
+
+    :param text: the flag's value
+    :raises ValueError: one line naming the value when it is not two numbers separated by a comma
+    """
+    try:
+        window, distance = text.split(",")
+        return int(window), float(distance)
+    except ValueError:
+        raise ValueError(f"stall termination must be WINDOW,DISTANCE (e.g. 50,0.05), got {text!r}") from None
