@@ -478,19 +478,26 @@ class TransferEvalCallback(BaseCallback):
 
 
 def default_group_name(
-    env: str, options: str, availability: str | None, stall: Sequence[float] | None, value_learning: str
+    env: str,
+    options: str,
+    availability: str | None,
+    stall: Sequence[float] | None,
+    value_learning: str,
+    decision_cost: float | None = None,
 ) -> str:
-    """The run group of ``run`` without ``--name``: ``<env>_<options>[-avail-<rule>][-stall<W>]_<value_learning>``.
+    """The run group of ``run`` without ``--name``: ``<env>_<options>[-avail-<rule>][-stall<W>][-cost<c>]_<value_learning>``.
 
     :param env: ``point`` or ``ant``
     :param options: the options spec
     :param availability: the availability rule (None or ``"none"``: off)
     :param stall: the stall termination ``(window, distance)`` (None: off)
     :param value_learning: ``smdp`` or ``mdp``
+    :param decision_cost: OptionEnv's ``decision_cost`` (None or 0: off)
     """
     mask = "" if availability in (None, "none") else f"-avail-{sanitize(str(availability))}"
     stall_label = f"-stall{int(stall[0])}" if stall else ""
-    return f"{env}_{options_label(options)}{mask}{stall_label}_{value_learning}"
+    cost_label = f"-cost{float(decision_cost):g}" if decision_cost else ""
+    return f"{env}_{options_label(options)}{mask}{stall_label}{cost_label}_{value_learning}"
 
 
 def _run_dir(args: argparse.Namespace, default_name: str) -> tuple[str, Path]:
@@ -638,7 +645,10 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
         from sb3_mo2.options.stall import parse_stall_termination
 
         stall = list(parse_stall_termination(args.stall_termination))
-    group, run_dir = _run_dir(args, default_group_name(args.env, options, availability, stall, args.value_learning))
+    decision_cost = float(zoo_option_env.get("decision_cost", 0.0) if args.decision_cost is None else args.decision_cost)
+    group, run_dir = _run_dir(
+        args, default_group_name(args.env, options, availability, stall, args.value_learning, decision_cost)
+    )
     if (run_dir / "summary.json").exists():
         print(f"{run_dir / 'summary.json'} exists: nothing to do")
         return
@@ -662,6 +672,10 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
     }
     if stall is not None:
         option_env_kwargs["stall_termination"] = stall
+    if decision_cost:
+        option_env_kwargs["decision_cost"] = decision_cost
+    else:
+        option_env_kwargs.pop("decision_cost", None)
 
     start = time.time()
     train_env = OptionEnv(_make_env(env_id, args.train_time_limit), **option_env_kwargs)
@@ -924,6 +938,92 @@ def summarise(args: argparse.Namespace) -> str:
     return text
 
 
+def route_statistics(
+    model: Any, env: Any, maze: Any, n_episodes: int, first_seed: int, stall_distance: float = 0.3
+) -> dict[str, Any]:
+    """Greedy episodes of a trained controller: how long its routes take, and where the primitive steps go.
+
+    :param model: a trained ``MPO`` (loaded with ``env``, so that predict masks unavailable options)
+    :param env: ``OptionEnv`` over ``Monitor`` (the time limit of the inner env bounds each episode)
+    :param maze: the maze's ``MazeGraph`` (cells of the xy at each decision)
+    :param n_episodes: episodes; episode i is reset with seed ``first_seed + i``
+    :param first_seed: the first reset seed
+    :param stall_distance: an execution that ends within this xy distance of where it started counts as not moving
+    :return: ``success`` (rate), ``lengths`` (primitive steps of each episode), ``median_length``,
+        ``success_within`` (the share of episodes that reached G within 800 / 1000 / 2000 primitive steps), and
+        ``cells``: per maze cell (row, col) where decisions were taken, the share of all primitive steps spent in
+        executions started there and the share spent in executions that did not move (sorted, largest first)
+    """
+    lengths, successes = [], []
+    steps_by_cell: dict[tuple[int, int], int] = defaultdict(int)
+    still_by_cell: dict[tuple[int, int], int] = defaultdict(int)
+    for i in range(n_episodes):
+        obs, _ = env.reset(seed=first_seed + i)
+        while True:
+            cell = tuple(int(v) for v in maze.xy_to_cell(obs[:2]))
+            start = np.asarray(obs[:2], dtype=float).copy()
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            k = int(info["option_duration"])
+            steps_by_cell[cell] += k
+            if float(np.linalg.norm(np.asarray(obs[:2], dtype=float) - start)) < stall_distance:
+                still_by_cell[cell] += k
+            if terminated or truncated:
+                episode = info.get("episode")
+                if episode is None:
+                    raise RuntimeError("route_statistics: the env needs a Monitor inside (no info['episode'])")
+                lengths.append(int(episode["l"]))
+                successes.append(bool(terminated) and float(episode["r"]) > 0)
+                break
+    total = max(1, sum(steps_by_cell.values()))
+    cells = sorted(steps_by_cell, key=lambda c: -steps_by_cell[c])
+    lengths_arr, success_arr = np.asarray(lengths), np.asarray(successes)
+    return {
+        "episodes": n_episodes,
+        "success": float(success_arr.mean()),
+        "lengths": lengths,
+        "median_length": float(np.median(lengths_arr)),
+        "success_within": {str(t): float(np.mean(success_arr & (lengths_arr <= t))) for t in (800, 1000, 2000)},
+        "cells": [
+            {"cell": list(c), "step_share": steps_by_cell[c] / total, "still_share": still_by_cell[c] / total} for c in cells
+        ],
+    }
+
+
+def routes(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
+    """The ``routes`` command: greedy route lengths of finished runs, at a long time limit (``route_statistics``).
+
+    The periodic evaluations say whether a controller reaches G within the task's limit; this says how far from that
+    limit its routes are, and which cells eat the steps. Writes ``<run>/routes.json`` per run and prints one line each.
+
+    :param args: the parsed ``routes`` arguments
+    :param argv: the command line (recorded in ``routes.json``)
+    """
+    import torch
+
+    from sb3_mo2 import MPO, OptionEnv
+    from sb3_mo2.data.maze import MazeGraph
+
+    torch.set_num_threads(args.threads)
+    results = {}
+    for run_dir in map(Path, args.runs):
+        summary = json.loads((run_dir / "summary.json").read_text())
+        if summary.get("kind") != "transfer":
+            raise SystemExit(f"{run_dir}: routes needs an option run (summary kind 'transfer'), not {summary.get('kind')!r}")
+        env = OptionEnv(_make_env(summary["env_id"], args.time_limit), **summary["config"]["option_env"])
+        model = MPO.load(run_dir / "model.zip", env=env, device="cpu")
+        stats = route_statistics(model, env, MazeGraph.from_env(env), args.episodes, EVAL_SEED_OFFSET + 1000 * args.seed)
+        stats.update(run=run_dir.name, time_limit=args.time_limit, command=_command_line(argv))
+        (run_dir / "routes.json").write_text(json.dumps(stats, indent=2))
+        top = ", ".join(f"{tuple(c['cell'])} {c['step_share']:.0%}" for c in stats["cells"][:3])
+        print(
+            f"{run_dir.name}: success {stats['success']:.2f} at {args.time_limit} steps, median route "
+            f"{stats['median_length']:.0f} steps, within 800: {stats['success_within']['800']:.2f}; most steps at {top}"
+        )
+        results[run_dir.name] = stats
+    return results
+
+
 # ---------------------------------------------------------------------------------------------------- command line
 
 
@@ -945,7 +1045,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command line parser (``run``, ``flat``, ``summarise``)."""
+    """The command line parser (``run``, ``flat``, ``routes``, ``summarise``)."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="MPO over frozen options (OptionEnv)")
@@ -968,10 +1068,23 @@ def build_parser() -> argparse.ArgumentParser:
         "('none': off; "
         "default: the zoo entry's)",
     )
+    r.add_argument(
+        "--decision-cost",
+        dest="decision_cost",
+        type=float,
+        default=None,
+        help="OptionEnv decision_cost: subtracted from every option execution's reward (default: the zoo entry's, else 0)",
+    )
     f = sub.add_parser("flat", help="SAC / TQC on the raw maze")
     _add_common(f)
     f.add_argument("--algo", choices=["sac", "tqc"], required=True)
     f.add_argument("--steps", type=int, required=True, help="env steps to train for")
+    t = sub.add_parser("routes", help="greedy route lengths of finished option runs at a long time limit")
+    t.add_argument("runs", nargs="+", help="run directories (<out>/<name>_seed<S>) with summary.json and model.zip")
+    t.add_argument("--episodes", type=int, default=20, help="greedy episodes per run")
+    t.add_argument("--time-limit", dest="time_limit", type=int, default=5000, help="primitive steps per episode")
+    t.add_argument("--seed", type=int, default=0, help="reset seeds: the evaluation seeds of this seed")
+    t.add_argument("--threads", type=int, default=1, help="torch threads")
     s = sub.add_parser("summarise", help="markdown table over seeds, Figure-4 plot, JSON table")
     s.add_argument("--out", required=True)
     s.add_argument("--plot", help="write the success-vs-primitive-steps figure here (png)")
@@ -998,6 +1111,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         run(args, argv)
     elif args.command == "flat":
         flat(args, argv)
+    elif args.command == "routes":
+        routes(args, argv)
     else:
         summarise(args)
     return 0

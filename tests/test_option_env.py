@@ -570,3 +570,51 @@ def test_continuation_availability_rule_masks_options_that_would_stop_at_once():
         OptionEnv(CounterEnv(), ScriptedOptions({0: 0.0}), availability="continuation:1.5")
     with pytest.raises(ValueError, match="'continuation:x': 'x' is not a probability"):
         OptionEnv(CounterEnv(), ScriptedOptions({0: 0.0}), availability="continuation:x")
+
+
+@pytest.mark.parametrize("record", [False, True])
+def test_decision_cost_is_paid_once_per_execution(record):
+    # the same executions with and without the cost: G - c per execution, r_0 - c in the recorded rewards
+    cost = 0.25
+    plain = make_env(max_option_steps=4, record=record)
+    costly = OptionEnv(
+        CounterEnv(),
+        ScriptedOptions({0: 0.0, 1: 1.0, 2: 0.5}),
+        gamma=GAMMA,
+        max_option_steps=4,
+        record_transitions=record,
+        decision_cost=cost,
+    )
+    plain.reset(seed=3)
+    costly.reset(seed=3)
+    for option in [0, 1, 2, 2, 0]:
+        _, reward, _, _, info = plain.step(option)
+        _, costly_reward, _, _, costly_info = costly.step(option)
+        assert costly_info["option_duration"] == info["option_duration"]
+        assert costly_reward == pytest.approx(reward - cost)
+        assert costly_info["decision_cost"] == cost and info["decision_cost"] == 0.0
+        if record:
+            expected = info["primitive_transitions"]["rewards"].copy()
+            expected[0] -= cost
+            recorded = costly_info["primitive_transitions"]["rewards"]
+            np.testing.assert_allclose(recorded, expected)
+            assert costly_reward == pytest.approx(discounted(list(recorded)))  # semi-MDP and MDP see the same cost
+
+
+def test_decision_cost_leaves_monitor_returns_alone():
+    from stable_baselines3.common.monitor import Monitor
+
+    env = OptionEnv(Monitor(CounterEnv(truncate_at=3)), ScriptedOptions({0: 1.0}), gamma=GAMMA, decision_cost=1.0)
+    env.reset(seed=0)
+    total = 0.0
+    for _ in range(3):
+        _, reward, _, truncated, info = env.step(0)
+        total += reward
+    assert truncated and total == pytest.approx(1 + 2 + 3 - 3 * 1.0)
+    assert info["episode"]["r"] == pytest.approx(6.0)  # what success and the learning curves are read from
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf"), True, "0.1"])
+def test_bad_decision_cost_is_a_clear_error(bad):
+    with pytest.raises((ValueError, TypeError), match="decision_cost"):
+        OptionEnv(CounterEnv(), ScriptedOptions({0: 1.0}), decision_cost=bad)

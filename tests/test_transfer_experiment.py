@@ -206,6 +206,14 @@ def test_options_labels():
     assert te.options_label("runs/mo2 seed0/options.pt") == "runs-mo2-seed0-options"
 
 
+def test_default_group_names_say_what_changed():
+    plain = te.default_group_name("point", "pretrained:pointmaze_mo2", None, None, "smdp")
+    assert plain == RUN_GROUP
+    assert te.default_group_name("point", "pretrained:pointmaze_mo2", "none", None, "smdp", 0.0) == RUN_GROUP
+    full = te.default_group_name("point", "pretrained:pointmaze_mo2", "continuation", [50, 0.05], "mdp", 0.01)
+    assert full == "point_pretrained-pointmaze_mo2-avail-continuation-stall50-cost0.01_mdp"
+
+
 class CorridorEnv(gym.Env):
     """x in {0, ..., 3} on a line; +1 and termination at x = 3; action > 0 moves right, else left."""
 
@@ -279,3 +287,41 @@ def test_callback_counts_training_successes_on_an_option_env(tmp_path):
     assert 0.0 < unmasked <= math.log(2) + 1e-6
     assert te.policy_entropy(model, states, [np.array([True, True])] * 3) == pytest.approx(unmasked, abs=1e-6)
     assert te.policy_entropy(model, states, [np.array([False, True])] * 3) == pytest.approx(0.0, abs=1e-6)
+
+
+class LineMaze:
+    """A one-row 'maze': the cell of x is (0, x)."""
+
+    def xy_to_cell(self, xy):
+        return 0, round(float(xy[0]))
+
+
+class OptionPicker:
+    """Always picks option 1 (right) greedily; a trained MPO in place."""
+
+    def predict(self, obs, deterministic=False):
+        assert deterministic
+        return np.array(1), None
+
+
+def test_route_statistics_counts_route_lengths_and_where_the_steps_go():
+    from sb3_mo2 import OptionEnv
+
+    limit = 10
+    env = OptionEnv(Monitor(gym.wrappers.TimeLimit(CorridorEnv(), max_episode_steps=limit)), CorridorOptions(), gamma=0.9)
+    stats = te.route_statistics(OptionPicker(), env, LineMaze(), n_episodes=4, first_seed=0)
+    # right every step: x = 0 -> 3 in 3 primitive steps, whatever the termination draws
+    assert stats["success"] == 1.0 and stats["lengths"] == [3, 3, 3, 3] and stats["median_length"] == 3.0
+    assert stats["success_within"] == {"800": 1.0, "1000": 1.0, "2000": 1.0}
+    shares = {tuple(c["cell"]): c["step_share"] for c in stats["cells"]}
+    assert sum(shares.values()) == pytest.approx(1.0) and set(shares) <= {(0, 0), (0, 1), (0, 2)}
+    assert shares[(0, 0)] > 0  # every episode's first decision is at x = 0
+    assert all(c["still_share"] == 0.0 for c in stats["cells"])  # every execution moves at least one cell
+
+    class Stuck(OptionPicker):
+        def predict(self, obs, deterministic=False):
+            return np.array(0), None  # left: pushes into the wall at x = 0
+
+    stuck = te.route_statistics(Stuck(), env, LineMaze(), n_episodes=2, first_seed=0)
+    assert stuck["success"] == 0.0 and stuck["lengths"] == [limit, limit]
+    assert stuck["cells"][0]["cell"] == [0, 0] and stuck["cells"][0]["still_share"] == pytest.approx(1.0)

@@ -117,6 +117,13 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         one, where a truncated episode still bootstraps), and, when the options define ``available``,
         ``action_masks`` [k+1, num_options] at each state. Off by default (it costs one extra
         ``termination_prob`` call at episode ends and the copies). MPO with ``value_learning="mdp"`` turns it on.
+    :param decision_cost: a cost c >= 0 subtracted from the reward of every option execution (a *deliberation cost*,
+        Harb et al. 2018, "When waiting is not an option"): ``step`` returns ``G - c``, and with
+        ``record_transitions`` the execution's first recorded reward is ``r_0 - c``, so that semi-MDP and MDP value
+        learning see the same cost. It makes a controller that re-decides every few steps (dithering in a corridor,
+        pushing into a wall) pay for each decision, where the discount alone charges it only ``(1 - gamma^k) V``. The
+        inner env's rewards, and so ``Monitor``'s episode returns and success, are unchanged. An execution-time
+        addition, not part of the paper; 0 (default): off
     """
 
     def __init__(
@@ -129,6 +136,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         record_transitions: bool = False,
         availability: Any = None,
         stall_termination: Any = None,
+        decision_cost: float = 0.0,
     ) -> None:
         # Recorded so that ``env.spec`` can rebuild the wrapper (``gymnasium.make`` / the env checker's re-creation).
         gym.utils.RecordConstructorArgs.__init__(
@@ -140,6 +148,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             record_transitions=record_transitions,
             availability=availability,
             stall_termination=stall_termination,
+            decision_cost=decision_cost,
         )
         gym.Wrapper.__init__(self, env)
         if isinstance(options, (str, os.PathLike)):
@@ -157,9 +166,14 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"OptionEnv: gamma must be in (0, 1], got {gamma}")
         if isinstance(max_option_steps, bool) or not isinstance(max_option_steps, (int, np.integer)) or max_option_steps < 1:
             raise ValueError(f"OptionEnv: max_option_steps must be an int >= 1, got {max_option_steps!r}")
+        if isinstance(decision_cost, bool) or not isinstance(decision_cost, (int, float, np.integer, np.floating)):
+            raise TypeError(f"OptionEnv: decision_cost must be a number >= 0, got {decision_cost!r}")
+        if not (np.isfinite(decision_cost) and decision_cost >= 0.0):
+            raise ValueError(f"OptionEnv: decision_cost must be a finite number >= 0, got {decision_cost!r}")
 
         self.options = options
         self.gamma = float(gamma)
+        self.decision_cost = float(decision_cost)
         self.max_option_steps = int(max_option_steps)
         self.deterministic_actions = bool(deterministic_actions)
         self.record_transitions = bool(record_transitions)
@@ -297,12 +311,19 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             fused = getattr(self.options, "termination_prob_and_act", None)
             run = self._run_fused(option, fused if callable(fused) else self._termination_prob_and_act)
         state, option_return, k, fired, terminated, truncated, info, recorded = run
+        if self.decision_cost:
+            # Paid at the decision (the execution's first primitive step), so that the semi-MDP return and the
+            # recorded per-timestep rewards of MDP value learning agree: G - c = (r_0 - c) + gamma r_1 + ...
+            option_return -= self.decision_cost
+            if recorded is not None:
+                recorded["rewards"][0] -= self.decision_cost
 
         self._state = state
         info = dict(info)
         info["option_duration"] = k
         info["discount"] = self.gamma**k
         info["option_terminated"] = fired
+        info["decision_cost"] = self.decision_cost
         if self._available is not None:
             # Kept for action_masks(): availability is a function of the state, computed once per state reached.
             self._state_mask = recorded["action_masks"][-1].copy() if recorded is not None else self._mask(state)
