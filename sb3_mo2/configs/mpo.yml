@@ -29,8 +29,12 @@ CartPole-v1:
 # working directory), "pretrained:<name>" for the options shipped with the package (pointmaze_mo2, pointmaze_ho2,
 # pointmaze_ho2-lim, antmaze_mo2, antmaze_ho2, antmaze_ho2-lim; sb3_mo2/options/pretrained/README.md) or
 # "scripted:corridor" for the hand-made corridor options (sb3_mo2/options/corridor.py: the reference upper bound of
-# ideal bottleneck options). For learnt options add `availability: controller` to the OptionEnv kwargs (options the
-# offline controller pi^C gives < 5% at a state are masked there, see sb3_mo2/options/availability.py).
+# ideal bottleneck options). For learnt options add to the OptionEnv kwargs `availability: continuation` (options whose
+# termination would fire at once, beta(s, o) >= 0.5, are masked; sb3_mo2/options/availability.py),
+# and `stall_termination: [50, 0.05]` (an execution that moves < 5 cm in 50 steps ends): the best measured so far with
+# the packaged point options, and unstable (MO2, 3 seeds: greedy success 0.13 +- 0.07 over the last 5 evaluations at
+# 800 steps). `decision_cost: 0.01` (a deliberation cost per execution) made no measurable difference (0.15 +- 0.05;
+# benchmarks/RESULTS.md, "A decision cost for learnt options").
 #
 # What makes MPO learn here (benchmarks/RESULTS.md, "Transfer"; benchmarks/transfer_experiment.py):
 # - option availability: the corridor options define available(state) (no wall ahead); MPO masks unavailable options
@@ -44,7 +48,8 @@ CartPole-v1:
 # Measured with these entries' settings (benchmarks/transfer_experiment.py, benchmarks/RESULTS.md "Transfer that learns"):
 # PointMazeTransfer, 30k decisions: greedy and sampled success 1.00 at every evaluation from 7.5k decisions on, seeds 0-2,
 # ~5 min a run; AntMazeTransfer, 20k decisions: greedy 0.75-1.00 over the last 5 evaluations, seeds 0-1, 30-40 min a run.
-# The packaged learnt options (pretrained:*) earn no reward with them yet (the option-quality issue).
+# With the packaged learnt options (pretrained:*) and the additions above, greedy success at 800 steps stays at 0-0.5
+# (PointMazeTransfer); their greedy routes take a median of 800-2900 steps (the option-quality issue).
 # The paper's "data-grad ratio" (5000 Maze2D, 50 AntMaze, swept over [50, 500, 5000]) is MPO's `data_grad_ratio`
 # (option decisions per gradient step; here 1, i.e. train_freq 1, gradient_steps 1).
 # MDP value learning instead of semi-MDP: add `value_learning: mdp`.
