@@ -123,7 +123,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         learning see the same cost. It makes a controller that re-decides every few steps (dithering in a corridor,
         pushing into a wall) pay for each decision, where the discount alone charges it only ``(1 - gamma^k) V``. The
         inner env's rewards, and so ``Monitor``'s episode returns and success, are unchanged. An execution-time
-        addition, not part of the paper; 0 (default): off
+        addition, not part of the paper; with the packaged point-maze options it made no measurable difference
+        (benchmarks/RESULTS.md, "A decision cost for learnt options"). 0 (default): off
     """
 
     def __init__(
