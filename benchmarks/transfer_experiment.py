@@ -230,6 +230,18 @@ def _command_line(argv: Sequence[str]) -> str:
 # ---------------------------------------------------------------------------------------------------- evaluation
 
 
+def _monitor_outcome(info: dict[str, Any], terminated: bool, caller: str) -> tuple[float, int, bool]:
+    """(undiscounted return, primitive length, success) of a finished episode, from Monitor's ``info["episode"]``.
+
+    An episode is a success when it terminated (at the goal) with a return > 0.
+    """
+    episode = info.get("episode")
+    if episode is None:
+        raise RuntimeError(f"{caller}: the evaluation env needs a Monitor inside (no info['episode'])")
+    episode_return = float(episode["r"])
+    return episode_return, int(episode["l"]), bool(terminated) and episode_return > 0
+
+
 def run_episodes(model: Any, env: Any, n_episodes: int, deterministic: bool, first_seed: int) -> dict[str, Any]:
     """Run ``n_episodes`` episodes with ``model.predict``; the env must have a ``Monitor`` inside.
 
@@ -252,12 +264,10 @@ def run_episodes(model: Any, env: Any, n_episodes: int, deterministic: bool, fir
             action, _ = model.predict(obs, deterministic=deterministic)
             obs, _, terminated, truncated, info = env.step(action)
             if terminated or truncated:
-                episode = info.get("episode")
-                if episode is None:
-                    raise RuntimeError("run_episodes: the evaluation env needs a Monitor inside (no info['episode'])")
-                returns.append(float(episode["r"]))
-                lengths.append(int(episode["l"]))
-                successes.append(bool(terminated) and float(episode["r"]) > 0)
+                episode_return, length, success = _monitor_outcome(info, terminated, "run_episodes")
+                returns.append(episode_return)
+                lengths.append(length)
+                successes.append(success)
                 break
     return {
         "success": float(np.mean(successes)),
@@ -969,11 +979,9 @@ def route_statistics(
             if float(np.linalg.norm(np.asarray(obs[:2], dtype=float) - start)) < stall_distance:
                 still_by_cell[cell] += k
             if terminated or truncated:
-                episode = info.get("episode")
-                if episode is None:
-                    raise RuntimeError("route_statistics: the env needs a Monitor inside (no info['episode'])")
-                lengths.append(int(episode["l"]))
-                successes.append(bool(terminated) and float(episode["r"]) > 0)
+                _, length, success = _monitor_outcome(info, terminated, "route_statistics")
+                lengths.append(length)
+                successes.append(success)
                 break
     total = max(1, sum(steps_by_cell.values()))
     cells = sorted(steps_by_cell, key=lambda c: -steps_by_cell[c])
