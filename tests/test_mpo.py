@@ -516,10 +516,10 @@ def test_data_grad_ratio_sets_the_training_schedule(ratio, schedule):
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"batch_size": 0}, "batch_size must be an int >= 1, got 0"),
-        ({"batch_size": 2.5}, "batch_size must be an int >= 1, got 2.5"),
-        ({"buffer_size": 0}, "buffer_size must be an int >= 1, got 0"),
-        ({"learning_starts": -1}, "learning_starts must be an int >= 0, got -1"),
+        ({"batch_size": 0}, "MPO: batch_size must be >= 1, got 0"),
+        ({"batch_size": 2.5}, r"MPO: batch_size must be an integer, got 2\.5"),
+        ({"buffer_size": 0}, "MPO: buffer_size must be >= 1, got 0"),
+        ({"learning_starts": -1}, "MPO: learning_starts must be >= 0, got -1"),
     ],
 )
 def test_bad_sizes_are_clear_errors(kwargs, message):

@@ -38,6 +38,7 @@ from stable_baselines3.common.utils import (
     safe_mean,
 )
 
+from sb3_mo2.common.checks import check_int
 from sb3_mo2.mpo.buffers import VALUE_LEARNING_MODES, OptionDictReplayBuffer, OptionReplayBuffer
 from sb3_mo2.mpo.losses import MIN_LOG_DUAL, categorical_mpo_update, dual_value, intra_option_target, inverse_dual_value
 from sb3_mo2.mpo.policies import CategoricalActor, DiscreteCritic, MlpPolicy, MPOPolicy, MultiInputPolicy
@@ -55,15 +56,6 @@ _TARGET_PASS_ROWS = 256
 SHORT_EXECUTION_STEPS = 2
 #: After every this many option executions, warn (once per run) if more than half of them were short.
 SHORT_EXECUTION_CHECK = 200
-
-
-def _check_count(name: str, value: Any, low: int) -> int:
-    """An integer setting (integral floats such as yaml's ``!!float 1e6`` accepted), or a one-line error naming it."""
-    if isinstance(value, (float, np.floating)) and float(value).is_integer():
-        value = int(value)
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"MPO: {name} must be an int >= {low}, got {value!r}")
-    return int(value)
 
 
 def _slice_samples(data: Any, rows: slice) -> Any:
@@ -161,9 +153,9 @@ class MPO(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        batch_size = _check_count("batch_size", batch_size, 1)
-        buffer_size = _check_count("buffer_size", buffer_size, 1)
-        learning_starts = _check_count("learning_starts", learning_starts, 0)
+        batch_size = int(check_int("MPO: batch_size", batch_size, minimum=1))
+        buffer_size = int(check_int("MPO: buffer_size", buffer_size, minimum=1))
+        learning_starts = int(check_int("MPO: learning_starts", learning_starts, minimum=0))
         if data_grad_ratio is not None:
             train_freq, gradient_steps = self.ratio_to_schedule(data_grad_ratio)
         super().__init__(

@@ -8,8 +8,6 @@ optimisers (see :mod:`sb3_mo2.offline.objectives`).
 
 from __future__ import annotations
 
-import math
-import numbers
 import os
 import signal
 import threading
@@ -25,6 +23,8 @@ from stable_baselines3.common.logger import Logger, configure
 from stable_baselines3.common.utils import get_latest_run_id
 from tqdm.auto import tqdm
 
+from sb3_mo2.common.checks import check_float as _check_float
+from sb3_mo2.common.checks import check_int as _check_int
 from sb3_mo2.offline.metrics import posterior_metrics
 from sb3_mo2.offline.objectives import CENSORED_MODES, compute_losses
 from sb3_mo2.offline.outputs import atomic_torch_save, check_output_dir
@@ -99,37 +99,6 @@ class TrainingInterrupted(KeyboardInterrupt):
 
 class DatasetMismatchError(ValueError):
     """A resume on data that differ from the checkpoint's (a dataset re-collected under the same id)."""
-
-
-def _check_int(name: str, value: Any, minimum: int | None = None, allow_none: bool = False) -> int | None:
-    """``value`` as an int; integer-valued floats are accepted, fractions, bools and strings are not."""
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if not isinstance(value, numbers.Integral) and not (math.isfinite(value) and float(value).is_integer()):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if minimum is not None and value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _check_float(
-    name: str, value: Any, minimum: float | None = None, positive: bool = False, allow_none: bool = False
-) -> float | None:
-    """``value`` as a finite float (``nan`` and ``inf`` are rejected), optionally ``> 0`` or ``>= minimum``."""
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value}")
-    if positive and value <= 0:
-        raise ValueError(f"{name} must be > 0, got {value}")
-    if minimum is not None and value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
-    return value
 
 
 def _check_layers(name: str, value: Any, minimum: int = 1) -> list[int]:
