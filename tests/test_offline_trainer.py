@@ -171,7 +171,8 @@ def test_trainer_accepts_minari_dataset_objects(pointmaze_dataset_id):
 
 
 def test_zoo_configs_load_and_build(pointmaze_dataset_id):
-    for name in ("options_pointmaze_paper", "options_pointmaze_cpu", "options_antmaze_paper", "options_antmaze_cpu"):
+    names = ("options_pointmaze_paper", "options_pointmaze_cpu", "options_pointmaze_cpu_long", "options_antmaze_paper")
+    for name in (*names, "options_antmaze_cpu"):
         config = load_trainer_config(ZOO / f"{name}.yml")
         assert config["method"] == "mo2" and config["total_steps"] > 0
     paper = load_trainer_config(ZOO / "options_pointmaze_paper.yml")
@@ -189,6 +190,11 @@ def test_zoo_configs_load_and_build(pointmaze_dataset_id):
         cpu, dataset=pointmaze_dataset_id, seq_len=20, tensorboard_log=None, checkpoint_interval=None, verbose=0
     )
     assert total == 4000 and trainer.batch_size == 32 and trainer.net_arch == [128, 128]
+    # the CPU-long setting is the CPU setting with 3x the gradient steps (its logging and output paths aside)
+    long = load_trainer_config(ZOO / "options_pointmaze_cpu_long.yml")
+    paths = ("total_steps", "eval_interval", "checkpoint_dir", "tensorboard_log")
+    assert long["total_steps"] == 3 * cpu["total_steps"]
+    assert {k: v for k, v in long.items() if k not in paths} == {k: v for k, v in cpu.items() if k not in paths}
 
 
 def test_config_rejects_unknown_keys(tmp_path):
