@@ -11,10 +11,11 @@ On held-out snippets of the options' dataset, each step is given the option that
 
 Corridor-following (bottleneck) options, such as the scripted corridor options, are heading skills: ``mi_heading``
 close to ``heading_entropy`` and little more from the cell. Options that split the maze into regions, each option
-doing everything inside its own, have ``mi_cell`` high and ``mi_heading`` low; run in a region they were not trained
-for, such options drift or stall (benchmarks/RESULTS.md, "What the learnt options encode"). Plug-in estimates over
-``--batches x 64`` snippets of 100 steps (about 51k steps for 8 batches); with ~100 cells the plug-in bias of
-``mi_cell`` is about 0.003 nats.
+doing everything inside its own, have ``mi_cell`` high and ``mi_heading`` low. Measured values and how they relate to
+exploration depth: benchmarks/RESULTS.md, "What the learnt options encode". Plug-in estimates over ``--batches x 64``
+snippets of 100 steps (about 46k steps for 8 batches); with ~100 cells the plug-in bias of ``mi_cell`` is about
+0.003 nats. The held-out split is the one of the options' own training run (its seed), so sets trained with
+different seeds are measured on different snippets.
 
     python benchmarks/option_information.py --options pretrained:pointmaze_mo2 pretrained:pointmaze_ho2 \\
         pretrained:pointmaze_ho2-lim --json benchmarks/results/option_information_point.json
