@@ -33,7 +33,7 @@ CartPole-v1:
 # termination would fire at once, beta(s, o) >= 0.5, are masked; sb3_mo2/options/availability.py),
 # and `stall_termination: [50, 0.05]` (an execution that moves < 5 cm in 50 steps ends): the best measured so far with
 # the packaged point options, and unstable (mean greedy success over the last 5 evaluations at 800 steps: MO2 0.13 +-
-# 0.07 over 3 seeds, HO2-lim 0.20 and 0.32, HO2 0.12 and 0; benchmarks/RESULTS.md, session 7). `decision_cost: 0.01`
+# 0.07 over 3 seeds, HO2-lim 0.27 +- 0.05 over 3, HO2 0.12 and 0; benchmarks/RESULTS.md, session 7). `decision_cost: 0.01`
 # (a deliberation cost per execution) made no measurable difference for MO2 (0.15 +- 0.05; "A decision cost for
 # learnt options").
 #
@@ -53,8 +53,8 @@ CartPole-v1:
 # (PointMazeTransfer); their greedy routes take a median of 800-2900 steps (the option-quality issue).
 # The paper's "data-grad ratio" (5000 Maze2D, 50 AntMaze, swept over [50, 500, 5000]) is MPO's `data_grad_ratio`
 # (option decisions per gradient step; here 1, i.e. train_freq 1, gradient_steps 1).
-# MDP value learning instead of semi-MDP: add `value_learning: mdp` (with these settings it reached G at no evaluation,
-# over the corridor options or the learnt ones).
+# MDP value learning instead of semi-MDP: add `value_learning: mdp` (with these settings it reached G at 1 of the 102
+# greedy evaluations of 9 runs over the corridor and the learnt options: HO2-lim's, 0.2 once).
 sb3_mo2/PointMazeTransfer-v0:
   n_timesteps: !!float 3e4
   policy: 'MlpPolicy'
