@@ -802,8 +802,8 @@ def _last(curve: dict[str, np.ndarray], column: str, n: int = 1) -> np.ndarray:
 
 
 def aggregate(groups: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
-    """One row per group: means and spreads over seeds of the last evaluation, the minimum over the last 5, the
-    first rewarded primitive step (over the seeds that found a reward) and the wall time.
+    """One row per group: means and spreads over seeds of the last evaluation, the mean and the minimum over the last
+    5, the first rewarded primitive step (over the seeds that found a reward) and the wall time.
 
     :param groups: from :func:`load_runs`
     :return: the rows (JSON-ready)
@@ -823,7 +823,10 @@ def aggregate(groups: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
         for mode in ("greedy", "stochastic"):
             last = [float(v[0]) if (v := _last(r["curve"], f"success_{mode}")).size else None for r in runs]
             min5 = [float(v.min()) if (v := _last(r["curve"], f"success_{mode}", 5)).size else None for r in runs]
+            mean5 = [float(v.mean()) if (v := _last(r["curve"], f"success_{mode}", 5)).size else None for r in runs]
             row[f"success_{mode}"], row[f"success_{mode}_std"] = _mean_std(last)
+            row[f"success_{mode}_mean5"], row[f"success_{mode}_mean5_std"] = _mean_std(mean5)
+            row[f"success_{mode}_mean5_per_seed"] = mean5
             row[f"success_{mode}_min5"], row[f"success_{mode}_min5_std"] = _mean_std(min5)
             row[f"success_{mode}_per_seed"] = last
         first = [r.get("first_rewarded_primitive_step") for r in runs]
@@ -848,9 +851,9 @@ def markdown_table(table: list[dict[str, Any]]) -> str:
     :return: the table text
     """
     lines = [
-        "| run | seeds | primitive steps | success greedy | success stochastic | min last 5 greedy | "
-        "min last 5 stochastic | first rewarded step | wall min |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| run | seeds | primitive steps | success greedy | success stochastic | mean last 5 greedy | "
+        "min last 5 greedy | min last 5 stochastic | first rewarded step | wall min |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in table:
         seeds = ",".join(str(s) for s in row["seeds"])
@@ -864,6 +867,7 @@ def markdown_table(table: list[dict[str, Any]]) -> str:
         lines.append(
             f"| {row['group']} | {seeds} | {steps} | {_pm(row['success_greedy'], row['success_greedy_std'])} | "
             f"{_pm(row['success_stochastic'], row['success_stochastic_std'])} | "
+            f"{_pm(row['success_greedy_mean5'], row['success_greedy_mean5_std'])} | "
             f"{_pm(row['success_greedy_min5'], row['success_greedy_min5_std'])} | "
             f"{_pm(row['success_stochastic_min5'], row['success_stochastic_min5_std'])} | {first} | {wall} |"
         )

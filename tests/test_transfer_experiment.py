@@ -112,7 +112,7 @@ def test_run_writes_curve_summary_and_model(runs):
     assert 0.0 <= summary["short_option_fraction"] <= 1.0 and summary["option_executions"] == 60
     hyperparams = summary["config"]["hyperparams"]
     # zoo values, then the flags, then --hyperparams
-    assert hyperparams["epsilon"] == 1.0 and hyperparams["target_update_interval"] == 100
+    assert (hyperparams["epsilon"], hyperparams["epsilon_kl"]) == (0.1, 0.01) and hyperparams["target_update_interval"] == 100
     assert hyperparams["gamma"] == 0.999 and hyperparams["learning_starts"] == 20 and hyperparams["batch_size"] == 16
     assert summary["config"]["option_env"] == {
         "options": "pretrained:pointmaze_mo2",
@@ -173,19 +173,26 @@ def test_summarise_table_plot_and_json(runs, tmp_path):
     assert set(groups) == {RUN_GROUP, FLAT_GROUP}
     assert groups[RUN_GROUP]["seeds"] == [0, 1] and len(groups[RUN_GROUP]["success_greedy_per_seed"]) == 2
     assert 0.0 <= groups[RUN_GROUP]["success_greedy_min5"] <= groups[RUN_GROUP]["success_greedy"] + 1e-12
+    for seed, mean5 in zip((0, 1), groups[RUN_GROUP]["success_greedy_mean5_per_seed"], strict=True):
+        _, rows = _read_csv(runs["out"] / f"{RUN_GROUP}_seed{seed}" / "curve.csv")
+        assert mean5 == pytest.approx(np.mean([float(r["success_greedy"]) for r in rows[-5:]]))
 
 
 def test_zoo_hyperparams_and_overrides():
     from torch import nn
 
-    for env_id, max_option_steps in (("sb3_mo2/PointMazeTransfer-v0", 100), ("sb3_mo2/AntMazeTransfer-v0", 300)):
+    # the point entry uses MPO's trust region (0.1 / 0.01), the ant entry the paper's (1 / 1): benchmarks/RESULTS.md
+    for env_id, max_option_steps, trust_region in (
+        ("sb3_mo2/PointMazeTransfer-v0", 100, (0.1, 0.01)),
+        ("sb3_mo2/AntMazeTransfer-v0", 300, (1.0, 1.0)),
+    ):
         hyperparams, option_env = te.load_zoo_hyperparams(env_id)
         assert not set(te.ZOO_ONLY_KEYS) & set(hyperparams)  # env_kwargs (the training time limit) included
         assert option_env["options"] == "scripted:corridor" and option_env["max_option_steps"] == max_option_steps
         assert option_env["gamma"] == hyperparams["gamma"] == 0.999
         resolved = te.resolve_hyperparams(hyperparams)
         assert resolved["policy_kwargs"] == {"net_arch": [256, 256], "activation_fn": nn.ELU}
-        assert resolved["epsilon"] == 1.0 and resolved["batch_size"] == 256
+        assert (resolved["epsilon"], resolved["epsilon_kl"]) == trust_region and resolved["batch_size"] == 256
     schedule = te.resolve_hyperparams({"learning_rate": "lin_2e-3"})["learning_rate"]
     assert schedule(1.0) == pytest.approx(2e-3) and schedule(0.0) == pytest.approx(0.0)
     assert te.parse_hyperparams(["epsilon=0.5", "net=[64, 64]", "critic_loss=huber"]) == {

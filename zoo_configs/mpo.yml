@@ -53,6 +53,14 @@ CartPole-v1:
 # (PointMazeTransfer); their greedy routes take a median of 800-2900 steps (the option-quality issue).
 # The paper's "data-grad ratio" (5000 Maze2D, 50 AntMaze, swept over [50, 500, 5000]) is MPO's `data_grad_ratio`
 # (option decisions per gradient step; here 1, i.e. train_freq 1, gradient_steps 1).
+# The trust region (session 8): the paper's epsilon 1 / epsilon_kl 1 comes with data-grad ratios of 50-5000 decisions
+# per gradient step; at one gradient step per decision it lets the policy become an argmax of the critic's latest Q
+# within a few target periods, and over the learnt options the greedy evaluations flipped between 0.3-0.7 and 0.
+# MPO's defaults (acme's), epsilon 0.1 / epsilon_kl 0.01, move the policy by at most 0.01 nats per target period.
+# PointMazeTransfer, learnt options as above, mean greedy success over the last 5 evaluations (3 seeds each), 1 / 1
+# -> 0.1 / 0.01: MO2 0.13 +- 0.07 -> 0.41 +- 0.15, HO2 0.08 +- 0.06 -> 0.25 +- 0.17, HO2-lim 0.27 +- 0.05 -> 0.41 +- 0.21;
+# with MO2's options and 60k decisions (~800k primitive steps): 0.97 +- 0.02, median greedy routes 456-592 steps;
+# the corridor options stay at 1.00 at every evaluation from 7.5k decisions on (3 seeds). The point entry uses it.
 # MDP value learning instead of semi-MDP: add `value_learning: mdp` (with these settings it reached G at 1 of the 102
 # greedy evaluations of 9 runs over the corridor and the learnt options: HO2-lim's, 0.2 once).
 sb3_mo2/PointMazeTransfer-v0:
@@ -71,8 +79,8 @@ sb3_mo2/PointMazeTransfer-v0:
   learning_starts: 5000
   batch_size: 256                   # paper
   gamma: 0.999
-  epsilon: 1.0                      # paper
-  epsilon_kl: 1.0                   # paper
+  epsilon: 0.1                      # paper: 1 (see the trust-region note above)
+  epsilon_kl: 0.01                  # paper: 1
   target_update_interval: 100
   train_freq: 1
   gradient_steps: 1

@@ -15,10 +15,19 @@ With ``action_masks=True`` the buffers also store which actions (options) were a
 (``action_masks`` / ``next_action_masks``, bool [n_actions]): ``MPO`` masks its E-step at s and its bootstrap
 value at s' with them. The masks of an ``"smdp"`` row are handed over with :meth:`OptionReplayBuffer.set_action_masks`
 before each ``add``; ``"mdp"`` rows take them from ``info["primitive_transitions"]["action_masks"]``.
+
+``n_step=n > 1`` (``"smdp"`` only) samples n-step targets over option executions: a row sampled at decision t
+carries the reward G_t + d_t G_{t+1} + ... + (d_t ... d_{t+m-2}) G_{t+m-1}, the bootstrap discount d_t ... d_{t+m-1}
+(d = gamma^k of each execution) and the next observation (and mask) of decision t+m-1, where m <= n stops at the
+first episode end (termination or time-limit truncation) and at the newest stored decision. As in SB3's
+``NStepReplayBuffer`` and acme's n-step adders, the later decisions are the behaviour policy's (no off-policy
+correction). SB3's buffer is not used because it discounts by a constant gamma^n and knows nothing of the
+per-row discounts gamma^k or of the masks at s'.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -27,6 +36,8 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_mo2.common.checks import check_int
 
 VALUE_LEARNING_MODES = ("smdp", "mdp")
 
@@ -63,6 +74,59 @@ def _check_mode(value_learning: str) -> str:
     if value_learning not in VALUE_LEARNING_MODES:
         raise ValueError(f"value_learning must be one of {VALUE_LEARNING_MODES}, got {value_learning!r}")
     return value_learning
+
+
+def _check_n_step(n_step: int, value_learning: str) -> int:
+    n_step = int(check_int("n_step", n_step, minimum=1))  # type: ignore[arg-type]
+    if n_step > 1 and value_learning != "smdp":
+        raise ValueError(
+            f"n_step={n_step} needs value_learning='smdp': the MDP mode's intra-option target bootstraps through the "
+            "executing option's termination at every primitive step, which an uncorrected n-step return would skip"
+        )
+    return n_step
+
+
+def n_step_rows(
+    batch_inds: np.ndarray,
+    env_indices: np.ndarray,
+    rewards: np.ndarray,
+    discounts: np.ndarray,
+    dones: np.ndarray,
+    newest: int,
+    n_step: int,
+    reward_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The n-step return of each sampled row, its bootstrap discount and the row whose next observation it uses.
+
+    Rows are consecutive decisions of one env column of a circular buffer; the walk from a sampled row stops at the
+    first row with ``dones`` set (a termination or a truncation: the next row starts a new episode) and at the
+    newest row ``newest`` (the row after it is older data, or empty).
+
+    :param batch_inds: sampled row indices, [B]
+    :param env_indices: sampled env columns, [B]
+    :param rewards: per-row rewards (option returns G), [buffer_size, n_envs] (already normalised if need be)
+    :param discounts: per-row discounts gamma^k, [buffer_size, n_envs]
+    :param dones: per-row episode ends (terminated or truncated), [buffer_size, n_envs]
+    :param newest: index of the newest stored row
+    :param n_step: most rows per return
+    :param reward_fn: applied to the gathered rewards [B, n] (e.g. VecNormalize's reward normalisation)
+    :return: returns [B], bootstrap discounts [B] and the index of the last row used [B]
+    """
+    buffer_size = rewards.shape[0]
+    steps = np.arange(n_step)
+    rows = (batch_inds[:, None] + steps[None, :]) % buffer_size  # [B, n]
+    columns = env_indices[:, None]
+    stop = dones[rows, columns].astype(bool) | (rows == newest)
+    stop[:, -1] = True
+    last = stop.argmax(axis=1)  # the first stop
+    used = steps[None, :] <= last[:, None]
+    row_discounts = np.where(used, discounts[rows, columns], 1.0).astype(np.float64)
+    cumulative = np.cumprod(row_discounts, axis=1)
+    before = np.concatenate([np.ones((len(rows), 1)), cumulative[:, :-1]], axis=1)
+    step_rewards = rewards[rows, columns] if reward_fn is None else reward_fn(rewards[rows, columns])
+    returns = (np.where(used, step_rewards, 0.0) * before).sum(axis=1)
+    chosen = np.arange(len(rows))
+    return returns.astype(np.float32), cumulative[chosen, last].astype(np.float32), rows[chosen, last]
 
 
 def _info_discounts(infos: list[dict[str, Any]], gamma: float) -> np.ndarray:
@@ -128,6 +192,7 @@ class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
     :param gamma: per-step discount; used when an info has no ``"discount"`` and for primitive transitions
     :param value_learning: ``"smdp"`` (one row per option step) or ``"mdp"`` (one row per primitive step)
     :param action_masks: also store the actions available at s and s' (see the module docstring)
+    :param n_step: decisions per sampled return (``"smdp"`` only; 1: one-step TD, see the module docstring)
     """
 
     def __init__(
@@ -142,10 +207,12 @@ class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
         gamma: float = 0.99,
         value_learning: str = "smdp",
         action_masks: bool = False,
+        n_step: int = 1,
     ) -> None:
         if optimize_memory_usage:
             raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
         self.value_learning = _check_mode(value_learning)
+        self.n_step = _check_n_step(n_step, self.value_learning)
         self.gamma = float(gamma)
         self.num_source_envs = n_envs
         # In "mdp" mode each option step adds a variable number of rows per env, so rows are stored flat.
@@ -225,6 +292,8 @@ class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> OptionReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        if self.n_step > 1:
+            return self._get_n_step_samples(batch_inds, env_indices, env)
         data = (
             self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
             self.actions[batch_inds, env_indices, :],
@@ -235,6 +304,36 @@ class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
             self.betas[batch_inds, env_indices].reshape(-1, 1),
         )
         masks, next_masks = self._sampled_masks(batch_inds, env_indices)
+        return OptionReplayBufferSamples(
+            *tuple(map(self.to_torch, data)),
+            action_masks=None if masks is None else th.as_tensor(masks, device=self.device),
+            next_action_masks=None if next_masks is None else th.as_tensor(next_masks, device=self.device),
+        )
+
+    def _get_n_step_samples(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
+    ) -> OptionReplayBufferSamples:
+        returns, boot_discounts, last = n_step_rows(
+            batch_inds,
+            env_indices,
+            self.rewards,
+            self.discounts,
+            self.dones,
+            (self.pos - 1) % self.buffer_size,
+            self.n_step,
+            reward_fn=lambda rewards: self._normalize_reward(rewards, env),
+        )
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
+            self.actions[batch_inds, env_indices, :],
+            self._normalize_obs(self.next_observations[last, env_indices, :], env),
+            (self.dones[last, env_indices] * (1 - self.timeouts[last, env_indices])).reshape(-1, 1),
+            returns.reshape(-1, 1),
+            boot_discounts.reshape(-1, 1),
+            np.ones((len(batch_inds), 1), dtype=np.float32),
+        )
+        masks, _ = self._sampled_masks(batch_inds, env_indices)
+        _, next_masks = self._sampled_masks(last, env_indices)
         return OptionReplayBufferSamples(
             *tuple(map(self.to_torch, data)),
             action_masks=None if masks is None else th.as_tensor(masks, device=self.device),
@@ -255,6 +354,7 @@ class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
     :param gamma: discount used when an info has no ``"discount"``
     :param value_learning: must be ``"smdp"``
     :param action_masks: also store the actions available at s and s'
+    :param n_step: decisions per sampled return (1: one-step TD, see the module docstring)
     """
 
     def __init__(
@@ -269,6 +369,7 @@ class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
         gamma: float = 0.99,
         value_learning: str = "smdp",
         action_masks: bool = False,
+        n_step: int = 1,
     ) -> None:
         if _check_mode(value_learning) == "mdp":
             raise ValueError(
@@ -286,6 +387,7 @@ class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
             handle_timeout_termination=handle_timeout_termination,
         )
         self.value_learning = value_learning
+        self.n_step = _check_n_step(n_step, value_learning)
         self.gamma = float(gamma)
         self.discounts = np.full((self.buffer_size, self.n_envs), self.gamma, dtype=np.float32)
         self._init_masks(action_space, action_masks)
@@ -309,21 +411,35 @@ class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> OptionDictReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        if self.n_step > 1:
+            returns, boot_discounts, last = n_step_rows(
+                batch_inds,
+                env_indices,
+                self.rewards,
+                self.discounts,
+                self.dones,
+                (self.pos - 1) % self.buffer_size,
+                self.n_step,
+                reward_fn=lambda rewards: self._normalize_reward(rewards, env),
+            )
+            rewards, discounts = returns.reshape(-1, 1), boot_discounts.reshape(-1, 1)
+        else:
+            last = batch_inds
+            rewards = self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)
+            discounts = self.discounts[batch_inds, env_indices].reshape(-1, 1)
         obs = self._normalize_obs({key: obs[batch_inds, env_indices, :] for key, obs in self.observations.items()}, env)
-        next_obs = self._normalize_obs(
-            {key: obs[batch_inds, env_indices, :] for key, obs in self.next_observations.items()}, env
-        )
+        next_obs = self._normalize_obs({key: obs[last, env_indices, :] for key, obs in self.next_observations.items()}, env)
         assert isinstance(obs, dict) and isinstance(next_obs, dict)
-        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
-        rewards = self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)
-        masks, next_masks = self._sampled_masks(batch_inds, env_indices)
+        dones = self.dones[last, env_indices] * (1 - self.timeouts[last, env_indices])
+        masks, _ = self._sampled_masks(batch_inds, env_indices)
+        _, next_masks = self._sampled_masks(last, env_indices)
         return OptionDictReplayBufferSamples(
             observations={key: self.to_torch(value) for key, value in obs.items()},
             actions=self.to_torch(self.actions[batch_inds, env_indices]),
             next_observations={key: self.to_torch(value) for key, value in next_obs.items()},
             dones=self.to_torch(dones.reshape(-1, 1)),
             rewards=self.to_torch(rewards),
-            discounts=self.to_torch(self.discounts[batch_inds, env_indices].reshape(-1, 1)),
+            discounts=self.to_torch(discounts),
             betas=self.to_torch(np.ones((len(batch_inds), 1), dtype=np.float32)),
             action_masks=None if masks is None else th.as_tensor(masks, device=self.device),
             next_action_masks=None if next_masks is None else th.as_tensor(next_masks, device=self.device),

@@ -7,6 +7,8 @@ categorical controller over frozen options is trained with MPO on ``OptionEnv``.
   V'(s') = sum_a pi'(a|s') Q'(s', a) (primes: target networks). ``discount`` is the replay sample's own:
   gamma^k for an option that ran k steps (semi-MDP), gamma for a primitive step. ``beta`` = 1 except in
   ``value_learning="mdp"``, where it is beta(s_{t+1}, o_t) of the executing option (intra-option target).
+  With ``n_step=n`` (semi-MDP only) r sums the option returns of the next n decisions, discount is the product of
+  their gamma^k and s' is the state the n-th one reached (see ``sb3_mo2.mpo.buffers``).
 - E-step over all actions: q(a|s) proportional to pi'(a|s) exp(Q'(s,a) / eta), eta the dual of KL(q || pi') <= epsilon.
 - M-step: cross-entropy of pi to q plus alpha * KL(pi' || pi), alpha the dual of KL(pi' || pi) <= epsilon_kl.
 
@@ -100,6 +102,10 @@ class MPO(OffPolicyAlgorithm):
     :param data_grad_ratio: env steps (option decisions on an ``OptionEnv``) per gradient step, the paper's
         "data-grad ratio" (its sweep: 50, 500, 5000). When given it sets ``train_freq`` and ``gradient_steps``: a ratio
         r >= 1 trains one gradient step every round(r) steps, r < 1 trains round(1 / r) gradient steps every step
+    :param n_step: decisions per critic target (``"smdp"`` only): the target of a decision sums the option returns
+        of the next n decisions of its episode, discounted by their gamma^k, and bootstraps V' at the state the
+        n-th one reached (uncorrected n-step returns, as acme's and SB3's; 1: TD(0)). On PointMazeTransfer 3-step
+        targets learnt worse than 1-step ones (benchmarks/RESULTS.md, session 8)
     :param stats_window_size: window for the rollout logging averages
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: keyword arguments for the policy (``net_arch``, ``activation_fn``, ...)
@@ -145,6 +151,7 @@ class MPO(OffPolicyAlgorithm):
         value_learning: str = "smdp",
         use_action_masks: bool | None = None,
         data_grad_ratio: float | None = None,
+        n_step: int = 1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -156,6 +163,12 @@ class MPO(OffPolicyAlgorithm):
         batch_size = int(check_int("MPO: batch_size", batch_size, minimum=1))
         buffer_size = int(check_int("MPO: buffer_size", buffer_size, minimum=1))
         learning_starts = int(check_int("MPO: learning_starts", learning_starts, minimum=0))
+        n_step = int(check_int("MPO: n_step", n_step, minimum=1))
+        if n_step > 1 and value_learning == "mdp":
+            raise ValueError(
+                f"MPO: n_step={n_step} needs value_learning='smdp' (the intra-option target of 'mdp' bootstraps through "
+                "the option's termination at every primitive step)"
+            )
         if data_grad_ratio is not None:
             train_freq, gradient_steps = self.ratio_to_schedule(data_grad_ratio)
         super().__init__(
@@ -211,6 +224,7 @@ class MPO(OffPolicyAlgorithm):
         self.value_learning = value_learning
         self.use_action_masks = use_action_masks
         self.data_grad_ratio = None if data_grad_ratio is None else float(data_grad_ratio)
+        self.n_step = n_step
         self.primitive_steps = 0
         self._option_durations: list[int] = []
         self._executions = 0
@@ -244,10 +258,15 @@ class MPO(OffPolicyAlgorithm):
             self.replay_buffer_kwargs = {
                 "gamma": self.gamma,
                 "value_learning": self.value_learning,
+                "n_step": self.n_step,
                 **self.replay_buffer_kwargs,
             }
         elif self.value_learning == "mdp":
             raise ValueError("MPO: value_learning='mdp' needs OptionReplayBuffer (leave replay_buffer_class=None)")
+        elif self.n_step > 1:
+            raise ValueError(
+                "MPO: n_step > 1 needs OptionReplayBuffer / OptionDictReplayBuffer (leave replay_buffer_class=None)"
+            )
         if self.value_learning == "mdp" and isinstance(self.observation_space, spaces.Dict):
             raise ValueError("MPO: value_learning='mdp' needs the agent to observe OptionEnv's option states (a Box)")
         if self.env is not None:
