@@ -32,8 +32,10 @@ CartPole-v1:
 # ideal bottleneck options). For learnt options add to the OptionEnv kwargs `availability: continuation` (options whose
 # termination would fire at once, beta(s, o) >= 0.5, are masked; sb3_mo2/options/availability.py),
 # and `stall_termination: [50, 0.05]` (an execution that moves < 5 cm in 50 steps ends): the best measured so far with
-# the packaged point options, and unstable (mean greedy success over the last 5 evaluations at 800 steps, 3 seeds
-# each: MO2 0.13 +- 0.07, HO2-lim 0.27 +- 0.05, HO2 0.08 +- 0.06; benchmarks/RESULTS.md, session 7).
+# the packaged point options. With the paper's trust region (epsilon 1 / epsilon_kl 1) the controllers were unstable
+# (mean greedy success over the last 5 evaluations at 800 steps, 3 seeds each: MO2 0.13 +- 0.07, HO2-lim 0.27 +- 0.05,
+# HO2 0.08 +- 0.06; session 7); with this entry's 0.1 / 0.01 see the trust-region note below. Learnt options need more
+# decisions than the corridor ones: `-n 60000` for MO2's.
 # `decision_cost: 0.01` (a deliberation cost per execution) made no measurable difference for MO2 (0.15 +- 0.05;
 # "A decision cost for learnt options").
 #

@@ -104,7 +104,7 @@ def n_step_rows(
 
     :param batch_inds: sampled row indices, [B]
     :param env_indices: sampled env columns, [B]
-    :param rewards: per-row rewards (option returns G), [buffer_size, n_envs] (already normalised if need be)
+    :param rewards: per-row rewards (option returns G), [buffer_size, n_envs], as stored
     :param discounts: per-row discounts gamma^k, [buffer_size, n_envs]
     :param dones: per-row episode ends (terminated or truncated), [buffer_size, n_envs]
     :param newest: index of the newest stored row
