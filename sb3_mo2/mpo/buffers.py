@@ -134,12 +134,19 @@ def _info_discounts(infos: list[dict[str, Any]], gamma: float) -> np.ndarray:
 
 
 class _ActionMaskStore:
-    """The optional action-mask arrays of the option replay buffers (mixed into both)."""
+    """The optional action-mask arrays and the n-step sampling of the option replay buffers (mixed into both)."""
 
     buffer_size: int
     n_envs: int
+    device: th.device
+    pos: int
+    n_step: int
+    rewards: np.ndarray
+    discounts: np.ndarray
+    dones: np.ndarray
     action_masks: np.ndarray | None
     next_action_masks: np.ndarray | None
+    _normalize_reward: Callable[..., np.ndarray]
 
     def _init_masks(self, action_space: spaces.Space, enabled: bool) -> None:
         self.use_action_masks = bool(enabled)
@@ -172,11 +179,37 @@ class _ActionMaskStore:
         self.next_action_masks[pos] = next_masks.reshape(self.n_envs, self.num_actions)
         self._pending_masks = None
 
-    def _sampled_masks(self, batch_inds: np.ndarray, env_indices: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    def _sampled_masks(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray, last_inds: np.ndarray
+    ) -> tuple[th.Tensor | None, th.Tensor | None]:
+        """The masks at s (rows ``batch_inds``) and at s' (the next-state masks of rows ``last_inds``), as tensors."""
         if not self.use_action_masks:
             return None, None
         assert self.action_masks is not None and self.next_action_masks is not None
-        return self.action_masks[batch_inds, env_indices], self.next_action_masks[batch_inds, env_indices]
+        return (
+            th.as_tensor(self.action_masks[batch_inds, env_indices], device=self.device),
+            th.as_tensor(self.next_action_masks[last_inds, env_indices], device=self.device),
+        )
+
+    def _sampled_returns(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rewards [B, 1], bootstrap discounts [B, 1] and the row whose next state each sample bootstraps from [B]:
+        the stored row itself (``n_step=1``) or the n-step walk of :func:`n_step_rows`."""
+        if self.n_step == 1:
+            rewards = self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)
+            return rewards, self.discounts[batch_inds, env_indices].reshape(-1, 1), batch_inds
+        returns, discounts, last = n_step_rows(
+            batch_inds,
+            env_indices,
+            self.rewards,
+            self.discounts,
+            self.dones,
+            (self.pos - 1) % self.buffer_size,
+            self.n_step,
+            reward_fn=lambda rewards: self._normalize_reward(rewards, env),
+        )
+        return returns.reshape(-1, 1), discounts.reshape(-1, 1), last
 
 
 class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
@@ -292,53 +325,18 @@ class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> OptionReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        if self.n_step > 1:
-            return self._get_n_step_samples(batch_inds, env_indices, env)
-        data = (
-            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
-            self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env),
-            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
-            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
-            self.discounts[batch_inds, env_indices].reshape(-1, 1),
-            self.betas[batch_inds, env_indices].reshape(-1, 1),
-        )
-        masks, next_masks = self._sampled_masks(batch_inds, env_indices)
-        return OptionReplayBufferSamples(
-            *tuple(map(self.to_torch, data)),
-            action_masks=None if masks is None else th.as_tensor(masks, device=self.device),
-            next_action_masks=None if next_masks is None else th.as_tensor(next_masks, device=self.device),
-        )
-
-    def _get_n_step_samples(
-        self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
-    ) -> OptionReplayBufferSamples:
-        returns, boot_discounts, last = n_step_rows(
-            batch_inds,
-            env_indices,
-            self.rewards,
-            self.discounts,
-            self.dones,
-            (self.pos - 1) % self.buffer_size,
-            self.n_step,
-            reward_fn=lambda rewards: self._normalize_reward(rewards, env),
-        )
+        rewards, discounts, last = self._sampled_returns(batch_inds, env_indices, env)
         data = (
             self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
             self.actions[batch_inds, env_indices, :],
             self._normalize_obs(self.next_observations[last, env_indices, :], env),
             (self.dones[last, env_indices] * (1 - self.timeouts[last, env_indices])).reshape(-1, 1),
-            returns.reshape(-1, 1),
-            boot_discounts.reshape(-1, 1),
-            np.ones((len(batch_inds), 1), dtype=np.float32),
+            rewards,
+            discounts,
+            self.betas[last, env_indices].reshape(-1, 1),  # 1 in "smdp" mode, the only one with n_step > 1
         )
-        masks, _ = self._sampled_masks(batch_inds, env_indices)
-        _, next_masks = self._sampled_masks(last, env_indices)
-        return OptionReplayBufferSamples(
-            *tuple(map(self.to_torch, data)),
-            action_masks=None if masks is None else th.as_tensor(masks, device=self.device),
-            next_action_masks=None if next_masks is None else th.as_tensor(next_masks, device=self.device),
-        )
+        masks, next_masks = self._sampled_masks(batch_inds, env_indices, last)
+        return OptionReplayBufferSamples(*tuple(map(self.to_torch, data)), action_masks=masks, next_action_masks=next_masks)
 
 
 class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
@@ -411,28 +409,12 @@ class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
     ) -> OptionDictReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        if self.n_step > 1:
-            returns, boot_discounts, last = n_step_rows(
-                batch_inds,
-                env_indices,
-                self.rewards,
-                self.discounts,
-                self.dones,
-                (self.pos - 1) % self.buffer_size,
-                self.n_step,
-                reward_fn=lambda rewards: self._normalize_reward(rewards, env),
-            )
-            rewards, discounts = returns.reshape(-1, 1), boot_discounts.reshape(-1, 1)
-        else:
-            last = batch_inds
-            rewards = self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)
-            discounts = self.discounts[batch_inds, env_indices].reshape(-1, 1)
+        rewards, discounts, last = self._sampled_returns(batch_inds, env_indices, env)
         obs = self._normalize_obs({key: obs[batch_inds, env_indices, :] for key, obs in self.observations.items()}, env)
         next_obs = self._normalize_obs({key: obs[last, env_indices, :] for key, obs in self.next_observations.items()}, env)
         assert isinstance(obs, dict) and isinstance(next_obs, dict)
         dones = self.dones[last, env_indices] * (1 - self.timeouts[last, env_indices])
-        masks, _ = self._sampled_masks(batch_inds, env_indices)
-        _, next_masks = self._sampled_masks(last, env_indices)
+        masks, next_masks = self._sampled_masks(batch_inds, env_indices, last)
         return OptionDictReplayBufferSamples(
             observations={key: self.to_torch(value) for key, value in obs.items()},
             actions=self.to_torch(self.actions[batch_inds, env_indices]),
@@ -441,6 +423,6 @@ class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
             rewards=self.to_torch(rewards),
             discounts=self.to_torch(discounts),
             betas=self.to_torch(np.ones((len(batch_inds), 1), dtype=np.float32)),
-            action_masks=None if masks is None else th.as_tensor(masks, device=self.device),
-            next_action_masks=None if next_masks is None else th.as_tensor(next_masks, device=self.device),
+            action_masks=masks,
+            next_action_masks=next_masks,
         )
