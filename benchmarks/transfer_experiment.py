@@ -7,7 +7,9 @@ trains SAC or TQC (sb3-contrib) on the raw goal-conditioned maze. Both evaluate 
 decisions for ``run``, env steps for ``flat``) on a separate env with the registered time limit (800 steps point,
 1000 ant): ``--eval-episodes`` greedy episodes (``deterministic=True``) and as many stochastic ones, with the same reset
 seeds at every evaluation. An episode is a success when it terminates (at the goal) with a return > 0. ``summarise``
-prints a markdown table over seeds and draws success rate vs primitive env steps.
+prints a markdown table over seeds and draws success rate vs primitive env steps. ``--flip-termination`` (ant only)
+ends training episodes when the ant flips over (``sb3_mo2.ant.FlipTermination``: a flipped ant never gets up, so the
+rest of the episode is worth exactly 0); the evaluation env is the task's, unchanged.
 
 Corridor options (hand-made, ``scripted:corridor``), semi-MDP and MDP (intra-option) value learning, 3 seeds each::
 
@@ -339,8 +341,9 @@ class TransferEvalCallback(BaseCallback):
     """Periodic greedy and stochastic evaluation, one ``curve.csv`` row each, and the training counts of a run.
 
     Counts from the training infos: primitive steps (``info["option_duration"]``, 1 for a flat env), finished episodes
-    (Monitor's ``info["episode"]``) and successes among them (return > 0, not a time-limit truncation), the first step
-    with a reward > 0, and the option executions shorter than 2 primitive steps.
+    (Monitor's ``info["episode"]``) and successes among them (return > 0, not a time-limit truncation), episodes ended by
+    a flipped ant (``info["flipped"]``, ``--flip-termination``), the first step with a reward > 0, and the option
+    executions shorter than 2 primitive steps.
 
     :param eval_env: the evaluation env (Monitor inside, the registered time limit)
     :param curve_path: where ``curve.csv`` goes (rewritten at training start, one flushed row per evaluation)
@@ -373,6 +376,7 @@ class TransferEvalCallback(BaseCallback):
         self.primitive_steps = 0
         self.train_episodes = 0
         self.train_successes = 0
+        self.train_flips = 0
         self.option_executions = 0
         self.short_option_executions = 0
         self.first_rewarded_decision: int | None = None
@@ -406,6 +410,7 @@ class TransferEvalCallback(BaseCallback):
             if episode is not None:
                 self.train_episodes += 1
                 self.train_successes += float(episode["r"]) > 0 and not info.get("TimeLimit.truncated", False)
+                self.train_flips += bool(info.get("flipped", False))
         if self.num_timesteps - self._last_eval >= self.eval_freq:
             self.evaluate()
         return True
@@ -469,6 +474,7 @@ class TransferEvalCallback(BaseCallback):
             "first_rewarded_primitive_step": self.first_rewarded_primitive_step,
             "train_episodes": self.train_episodes,
             "train_successes": int(self.train_successes),
+            "train_flips": self.train_flips,
             "n_evaluations": len(self.rows),
             "final_success_greedy": last.get("success_greedy"),
             "final_success_stochastic": last.get("success_stochastic"),
@@ -494,8 +500,11 @@ def default_group_name(
     stall: Sequence[float] | None,
     value_learning: str,
     decision_cost: float | None = None,
+    flip_termination: bool = False,
 ) -> str:
-    """The run group of ``run`` without ``--name``: ``<env>_<options>[-avail-<rule>][-stall<W>][-cost<c>]_<value_learning>``.
+    """The run group of ``run`` without ``--name``.
+
+    ``<env>_<options>[-avail-<rule>][-stall<W>][-cost<c>][-flip]_<value_learning>``.
 
     :param env: ``point`` or ``ant``
     :param options: the options spec
@@ -503,11 +512,13 @@ def default_group_name(
     :param stall: the stall termination ``(window, distance)`` (None: off)
     :param value_learning: ``smdp`` or ``mdp``
     :param decision_cost: OptionEnv's ``decision_cost`` (None or 0: off)
+    :param flip_termination: training episodes end when the ant flips (``--flip-termination``)
     """
     mask = "" if availability in (None, "none") else f"-avail-{sanitize(str(availability))}"
     stall_label = f"-stall{int(stall[0])}" if stall else ""
     cost_label = f"-cost{float(decision_cost):g}" if decision_cost else ""
-    return f"{env}_{options_label(options)}{mask}{stall_label}{cost_label}_{value_learning}"
+    flip_label = "-flip" if flip_termination else ""
+    return f"{env}_{options_label(options)}{mask}{stall_label}{cost_label}{flip_label}_{value_learning}"
 
 
 def _run_dir(args: argparse.Namespace, default_name: str) -> tuple[str, Path]:
@@ -555,6 +566,7 @@ def _run_settings(args: argparse.Namespace, eval_env: Any, callback: TransferEva
     """The time limits, evaluation and machine settings shared by every run's ``summary["config"]``."""
     return {
         "train_time_limit": args.train_time_limit,
+        "flip_termination": bool(args.flip_termination),
         "eval_time_limit": eval_env.spec.max_episode_steps if eval_env.spec is not None else None,
         "eval_freq": args.eval_freq,
         "eval_episodes": args.eval_episodes,
@@ -601,14 +613,20 @@ def options_provenance(spec: str, options: Any) -> dict[str, Any] | None:
     }
 
 
-def _make_env(env_id: str, max_episode_steps: int | None) -> Any:
+def _make_env(env_id: str, max_episode_steps: int | None, flip_termination: bool = False) -> Any:
+    """The maze env with its time limit, optionally ``FlipTermination`` (ant), inside a ``Monitor``."""
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
 
     import sb3_mo2  # noqa: F401  (registers the transfer mazes)
 
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
-    return Monitor(gym.make(env_id, **kwargs))
+    env = gym.make(env_id, **kwargs)
+    if flip_termination:
+        from sb3_mo2.ant.flip_termination import FlipTermination
+
+        env = FlipTermination(env)
+    return Monitor(env)
 
 
 def _finish(
@@ -657,7 +675,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
         stall = list(parse_stall_termination(args.stall_termination))
     decision_cost = float(zoo_option_env.get("decision_cost", 0.0) if args.decision_cost is None else args.decision_cost)
     group, run_dir = _run_dir(
-        args, default_group_name(args.env, options, availability, stall, args.value_learning, decision_cost)
+        args,
+        default_group_name(args.env, options, availability, stall, args.value_learning, decision_cost, args.flip_termination),
     )
     if (run_dir / "summary.json").exists():
         print(f"{run_dir / 'summary.json'} exists: nothing to do")
@@ -688,7 +707,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
         option_env_kwargs.pop("decision_cost", None)
 
     start = time.time()
-    train_env = OptionEnv(_make_env(env_id, args.train_time_limit), **option_env_kwargs)
+    train_env = OptionEnv(_make_env(env_id, args.train_time_limit, args.flip_termination), **option_env_kwargs)
     eval_env = OptionEnv(_make_env(env_id, None), **option_env_kwargs)
     model = MPO("MlpPolicy", train_env, seed=args.seed, device=args.device, verbose=0, **resolve_hyperparams(hyperparams))
     callback = _eval_callback(eval_env, run_dir, args)
@@ -720,7 +739,7 @@ def flat(args: argparse.Namespace, argv: Sequence[str]) -> None:
     else:
         from sb3_contrib import TQC as algo_class
     env_id = ENV_IDS[args.env]
-    group, run_dir = _run_dir(args, f"{args.env}_flat-{args.algo}")
+    group, run_dir = _run_dir(args, f"{args.env}_flat-{args.algo}{'-flip' if args.flip_termination else ''}")
     if (run_dir / "summary.json").exists():
         print(f"{run_dir / 'summary.json'} exists: nothing to do")
         return
@@ -734,7 +753,7 @@ def flat(args: argparse.Namespace, argv: Sequence[str]) -> None:
     hyperparams.update(parse_hyperparams(args.hyperparams))
 
     start = time.time()
-    train_env = _make_env(env_id, args.train_time_limit)
+    train_env = _make_env(env_id, args.train_time_limit, args.flip_termination)
     eval_env = _make_env(env_id, None)
     model = algo_class(
         "MultiInputPolicy", train_env, seed=args.seed, device=args.device, verbose=0, **resolve_hyperparams(hyperparams)
@@ -1047,6 +1066,13 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--train-time-limit", dest="train_time_limit", type=int, default=5000, help="primitive steps per training episode"
     )
+    p.add_argument(
+        "--flip-termination",
+        dest="flip_termination",
+        action="store_true",
+        help="ant only: end training episodes when the ant flips (sb3_mo2.ant.FlipTermination; it cannot get up again); "
+        "evaluation uses the task's env unchanged",
+    )
     p.add_argument("--gamma", type=float, help="discount per primitive step (default: the zoo's / SB3's)")
     p.add_argument("--learning-starts", dest="learning_starts", type=int, help="agent steps before learning starts")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="algorithm keyword overrides")
@@ -1119,6 +1145,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             parse_hyperparams(args.hyperparams)
         except ValueError as error:
             parser.error(str(error))
+        if args.flip_termination and args.env != "ant":
+            parser.error(f"--flip-termination is for the ant maze (--env ant), not --env {args.env}")
     if args.command == "run":
         run(args, argv)
     elif args.command == "flat":

@@ -41,6 +41,7 @@ _LAZY_EXPORTS: dict[str, str] = {
     # the ant walker and its waypoint controller
     "AntWalker": "sb3_mo2.ant.walker",
     "AntWaypointController": "sb3_mo2.ant.controller",
+    "FlipTermination": "sb3_mo2.ant.flip_termination",
     # transfer
     "OptionEnv": "sb3_mo2.envs.option_env",
     "MPO": "sb3_mo2.mpo",

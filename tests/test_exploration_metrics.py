@@ -4,6 +4,7 @@ exploration depth, and their wiring into evaluate_options, the trainer's validat
 from __future__ import annotations
 
 import itertools
+import json
 from collections import deque
 from types import SimpleNamespace
 
@@ -241,3 +242,18 @@ def test_evaluate_options_command_passes_the_exploration_flags(tmp_path, monkeyp
     assert cli.main(["evaluate-options", str(path)]) == 0  # the defaults: the family's maze and counts
     assert calls[-1]["n_exploration_episodes"] is None and calls[-1]["n_stall_resets"] is None
     assert calls[-1]["exploration_env_id"] is None
+
+
+def test_exploration_depth_script_takes_the_episode_length_and_writes_it(tmp_path, capsys):
+    from conftest import load_benchmark_script
+
+    script = load_benchmark_script("exploration_depth")
+    out = tmp_path / "depth.json"
+    argv = ["--env", "point", "--episodes", "2", "--episode-steps", "120", "--options", "scripted:corridor"]
+    (row,) = script.main([*argv, "--json", str(out)])
+    assert row["episode_steps"] == 120 and 0 < row["steps_mean"] <= 120 and "flip_fraction" not in row
+    saved = json.loads(out.read_text())
+    assert saved["rows"][0]["episode_steps"] == 120 and "--episode-steps 120" in saved["command"]
+    assert "| scripted:corridor | none |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        script.main(["--env", "point", "--episodes", "1", "--episode-steps", "0", "--options", "scripted:corridor"])

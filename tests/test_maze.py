@@ -40,9 +40,7 @@ def test_free_cells_and_junctions_of_large_maze(env_and_graph):
     free = {(r, c) for r, row in enumerate(maze_map) for c, v in enumerate(row) if v != 1}
     assert set(graph.free_cells) == free
     assert len(free) == 46
-    brute = {
-        (r, c) for r, c in free if sum((r + dr, c + dc) in free for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1))) >= 3
-    }
+    brute = {(r, c) for r, c in free if sum((r + dr, c + dc) in free for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1))) >= 3}
     assert graph.junction_cells == brute
     assert graph.junction_cells == {(1, 8), (3, 1), (3, 4), (3, 6), (3, 10), (5, 6), (5, 8)}
     xy = np.array([graph.cell_to_xy(c) for c in graph.free_cells])

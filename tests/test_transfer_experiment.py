@@ -219,6 +219,21 @@ def test_default_group_names_say_what_changed():
     assert te.default_group_name("point", "pretrained:pointmaze_mo2", "none", None, "smdp", 0.0) == RUN_GROUP
     full = te.default_group_name("point", "pretrained:pointmaze_mo2", "continuation", [50, 0.05], "mdp", 0.01)
     assert full == "point_pretrained-pointmaze_mo2-avail-continuation-stall50-cost0.01_mdp"
+    flipped = te.default_group_name("ant", "pretrained:antmaze_mo2", None, None, "smdp", 0.0, True)
+    assert flipped == "ant_pretrained-antmaze_mo2-flip_smdp"
+
+
+def test_flip_termination_ends_ant_training_episodes_and_is_refused_for_the_point_maze(tmp_path, capsys):
+    argv = ["flat", "--env", "ant", "--algo", "sac", "--steps", "40", "--eval-freq", "40", "--eval-episodes", "1"]
+    argv += ["--train-time-limit", "20", "--learning-starts", "10", "--flip-termination", "--out", str(tmp_path)]
+    _main([*argv, "--hyperparams", "batch_size=8", "buffer_size=100", "policy_kwargs=dict(net_arch=[16])"])
+    summary = json.loads((tmp_path / "ant_flat-sac-flip_seed0" / "summary.json").read_text())
+    assert summary["config"]["flip_termination"] is True
+    # 40 steps of random torques in episodes of at most 20 steps (fewer when a flip ends one early)
+    assert summary["train_episodes"] >= 2 and 0 <= summary["train_flips"] <= summary["train_episodes"]
+    with pytest.raises(SystemExit):
+        te.main(["flat", "--env", "point", "--algo", "sac", "--steps", "10", "--eval-freq", "10", "--flip-termination"])
+    assert "--flip-termination is for the ant maze" in capsys.readouterr().err
 
 
 class CorridorEnv(gym.Env):
@@ -254,6 +269,15 @@ class CorridorOptions:
         return 0.5
 
 
+class FlippingCorridorEnv(CorridorEnv):
+    """CorridorEnv where stepping left from x = 0 ends the episode as a flip would (reward 0, ``info["flipped"]``)."""
+
+    def step(self, action):
+        if self._x == 0 and float(np.asarray(action).reshape(-1)[0]) <= 0:
+            return np.array([0.0], np.float32), 0.0, True, False, {"flipped": True}
+        return super().step(action)
+
+
 class ScriptedModel:
     """Moves right when greedy, left when stochastic."""
 
@@ -282,7 +306,7 @@ def test_callback_counts_training_successes_on_an_option_env(tmp_path):
     summary = callback.summary()
     assert summary["decisions"] == 120 and summary["n_evaluations"] == 3  # at 50, 100 and the end (120)
     assert summary["primitive_steps"] == model.primitive_steps
-    assert 0 < summary["train_successes"] <= summary["train_episodes"]
+    assert 0 < summary["train_successes"] <= summary["train_episodes"] and summary["train_flips"] == 0
     assert 1 <= summary["first_rewarded_decision"] <= summary["first_rewarded_primitive_step"] <= model.primitive_steps
     assert 0.0 < summary["short_option_fraction"] < 1.0  # beta = 0.5: about half the executions last one step
     _, rows = _read_csv(tmp_path / "curve.csv")
@@ -294,6 +318,15 @@ def test_callback_counts_training_successes_on_an_option_env(tmp_path):
     assert 0.0 < unmasked <= math.log(2) + 1e-6
     assert te.policy_entropy(model, states, [np.array([True, True])] * 3) == pytest.approx(unmasked, abs=1e-6)
     assert te.policy_entropy(model, states, [np.array([False, True])] * 3) == pytest.approx(0.0, abs=1e-6)
+
+    # episodes that end with info["flipped"] (FlipTermination) are counted, and are not successes
+    flipping = OptionEnv(Monitor(gym.wrappers.TimeLimit(FlippingCorridorEnv(), max_episode_steps=12)), CorridorOptions())
+    model = MPO("MlpPolicy", flipping, learning_starts=1000, batch_size=8, policy_kwargs={"net_arch": [8]}, seed=0)
+    callback = te.TransferEvalCallback(make(), tmp_path / "curve_flip.csv", 100, 1, 0, "flip", verbose=0)
+    model.learn(100, callback=callback)
+    summary = callback.summary()
+    assert 0 < summary["train_flips"] < summary["train_episodes"]
+    assert summary["train_successes"] + summary["train_flips"] == summary["train_episodes"]  # no time-limit ends here
 
 
 class LineMaze:

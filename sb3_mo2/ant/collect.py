@@ -43,7 +43,6 @@ DEFAULT_ANT_NOISE = 0.1
 SUCCESS_RADIUS = 0.45  # gymnasium-robotics' maze success distance (m)
 
 
-
 @dataclass(frozen=True)
 class GoalSegment:
     """One goal-to-goal trip inside an episode.

@@ -47,12 +47,17 @@ def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> di
     :param seed: seed of the reset sequence and of the controller's draws
     :return: ``depth_mean``, ``depth_max``, ``success_rate`` (episodes that terminated with a reward > 0),
         ``short_execution_fraction`` (executions under 2 primitive steps), ``available_mean`` (options available per
-        decision), ``decisions_mean`` and ``steps_mean`` (primitive steps per episode)
+        decision), ``decisions_mean`` and ``steps_mean`` (primitive steps per episode); in ant mazes also
+        ``flip_fraction`` (episodes in which the ant flipped over: it never gets up again, so the rest of the episode
+        explores nothing) and ``flip_steps_median`` (primitive steps before the flip, over those episodes; NaN if none),
+        checked at every decision
     """
     if n_episodes < 1:
         raise ValueError(f"random_controller_depth: n_episodes must be >= 1, got {n_episodes}")
     maze = MazeGraph.from_env(env)
+    ant = hasattr(env.unwrapped, "ant_env")
     rng = np.random.default_rng(seed)
+    flip_steps: list[int] = []
     num_options = int(env.action_space.n)
     depths, successes, decisions, steps = [], [], [], []
     short = total = 0
@@ -60,7 +65,7 @@ def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> di
     for episode in range(n_episodes):
         state, info = env.reset(seed=seed + episode)
         start = maze.xy_to_cell(state[:2])
-        deepest, n_decisions, n_steps, success = 0, 0, 0, False
+        deepest, n_decisions, n_steps, success, flipped = 0, 0, 0, False, False
         while True:
             mask = np.asarray(info.get("action_mask", np.ones(num_options, dtype=bool)), dtype=bool)
             available.append(int(mask.sum()))
@@ -73,13 +78,16 @@ def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> di
             if maze.is_free(cell):
                 deepest = max(deepest, maze.distance(start, cell))
             success = success or (terminated and float(reward) > 0)
+            if ant and not flipped and (info.get("flipped", False) or _ant_flipped(state)):
+                flipped = True
+                flip_steps.append(n_steps)
             if terminated or truncated:
                 break
         depths.append(deepest)
         successes.append(success)
         decisions.append(n_decisions)
         steps.append(n_steps)
-    return {
+    result = {
         "depth_mean": float(np.mean(depths)),
         "depth_max": float(np.max(depths)),
         "success_rate": float(np.mean(successes)),
@@ -88,6 +96,18 @@ def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> di
         "decisions_mean": float(np.mean(decisions)),
         "steps_mean": float(np.mean(steps)),
     }
+    if ant:
+        result["flip_fraction"] = len(flip_steps) / n_episodes
+        result["flip_steps_median"] = float(np.median(flip_steps)) if flip_steps else float("nan")
+    return result
+
+
+def _ant_flipped(state: np.ndarray) -> bool:
+    """Whether an ant option state (xy, then the 27-dim proprioception) shows the ant flipped over."""
+    from sb3_mo2.ant.frames import PROPRIO_DIM, is_flipped
+
+    state = np.asarray(state)
+    return state.shape[-1] == 2 + PROPRIO_DIM and is_flipped(state[2:])
 
 
 def transfer_env_id(options: Any) -> str:
@@ -209,7 +229,8 @@ def exploration_metrics(
     """The exploration columns of ``docs/metrics.md`` for a set of options, on a maze with a fixed spawn.
 
     - ``exploration_depth`` / ``exploration_depth_max``: :func:`random_controller_depth` over ``n_episodes`` episodes
-      of an ``OptionEnv`` (options run until beta fires, at most ``max_option_steps`` steps);
+      of an ``OptionEnv`` (options run until beta fires, at most ``max_option_steps`` steps), and on ant mazes
+      ``exploration_flip_fraction``, the share of those episodes in which the ant flipped over;
     - ``stalled_options`` / ``stall_fraction``: :func:`option_stall_metrics` from ``n_stall_resets`` resets.
 
     :param options: the options (``OptionPolicy``, ``CorridorOptions`` or any object of the ``OptionEnv`` protocol)
@@ -241,6 +262,8 @@ def exploration_metrics(
             env.close()
         result["exploration_depth"] = depth["depth_mean"]
         result["exploration_depth_max"] = depth["depth_max"]
+        if "flip_fraction" in depth:
+            result["exploration_flip_fraction"] = depth["flip_fraction"]
     if n_stall_resets > 0:
         stalls = option_stall_metrics(env_id, options, n_resets=n_stall_resets, seed=seed)
         result["stalled_options"] = stalls["stalled_options"]

@@ -29,6 +29,7 @@ METRIC_DESCRIPTIONS: dict[str, str] = {
     "rollout_switch_rate": "option switches per step in rollouts (near switch_rate: as on the data)",
     "exploration_depth": "random controller: mean deepest BFS distance from spawn (higher: explores)",
     "exploration_depth_max": "random controller: deepest BFS distance from spawn, best episode (higher)",
+    "exploration_flip_fraction": "ant: random-controller episodes in which the ant flipped (lower; 0 best)",
     "stalled_options": "options moving < 5 cm in 50 steps without terminating (lower; 0 is best)",
     "stall_fraction": "share of single-option executions from spawn that stall (lower; 0 is best)",
 }
@@ -55,6 +56,7 @@ METRIC_SECTIONS: dict[str, tuple[str, ...]] = {
     "exploration metrics, from the spawn of the transfer maze (--exploration-episodes, --stall-resets)": (
         "exploration_depth",
         "exploration_depth_max",
+        "exploration_flip_fraction",
         "stalled_options",
         "stall_fraction",
     ),
