@@ -115,3 +115,20 @@ def test_random_controller_depth_reports_how_often_and_when_the_ant_flips() -> N
     assert upright["flip_fraction"] == 0.0 and np.isnan(upright["flip_steps_median"])
     point = random_controller_depth(OptionEnv(make_maze_env("sb3_mo2/PointMazeTransfer-v0"), "scripted:corridor"), 1)
     assert "flip_fraction" not in point
+
+
+def test_ant_option_flips_script_runs_every_option_in_both_places(tmp_path) -> None:
+    import json
+
+    from conftest import load_benchmark_script
+
+    from sb3_mo2.options.pretrained import resolve_options_path
+
+    script = load_benchmark_script("ant_option_flips")
+    out = tmp_path / "flips.json"
+    rows = script.main(["--options", "pretrained:antmaze_mo2", "--episodes", "1", "--steps", "15", "--json", str(out)])
+    assert [(r["option"], r["where"]) for r in rows] == [(o, w) for o in range(4) for w in ("maze", "open floor")]
+    assert all(0 <= r["flipped"] <= 1 and r["distance_median"] >= 0 for r in rows)
+    assert json.loads(out.read_text())["rows"] == json.loads(json.dumps(rows))
+    again = script.run_alone(sb3_mo2.OptionPolicy.load(resolve_options_path("pretrained:antmaze_mo2")), 0, "open floor", 1, 15)
+    assert again["distance_median"] == rows[1]["distance_median"]  # seeded: the same numbers on a rerun
