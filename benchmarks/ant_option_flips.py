@@ -1,7 +1,7 @@
 """Do ant options keep the ant upright? Each option run alone, without terminating, in the maze and on an open floor.
 
 Under a random controller the learnt ant options flip the ant in most 1000-step episodes on AntMazeTransfer
-(``exploration_flip_fraction``, docs/metrics.md), and a flipped ant never gets up. This script separates the two
+(``exploration_flip_fraction``, docs/metrics.md), and a flipped ant almost never gets up. This script separates the two
 suspects: switching between options (a gait interrupted by another) and the options themselves. Every option is run
 alone for ``--steps`` primitive steps, its termination ignored, from the transfer spawn (reset seeds 0, 1, ...; the
 options' action noise seeded per option and episode, the same in both places):
@@ -10,8 +10,9 @@ options' action noise seeded per option and episode, the same in both places):
 - ``open floor``: the same MuJoCo ant on the walker's open floor (``sb3_mo2.ant.AntDirectionEnv``), placed at the
   spawn's xy (the options read xy), so nothing but the option's own gait can flip it.
 
-It reports, per option, the episodes that flipped, the median step of the first flip, and the median distance from
-the spawn at the end (or at the flip)::
+It reports, per option, the episodes that flipped, the median step of the first flip, the median distance from the
+spawn at the end (or at the flip), and how many flipped ants got upright again before the episode's end (the option
+keeps acting after the flip: does the flipped state have to be absorbing?)::
 
     python benchmarks/ant_option_flips.py --options pretrained:antmaze_mo2 pretrained:antmaze_ho2 \\
         pretrained:antmaze_ho2-lim --episodes 5 --json benchmarks/results/ant_option_flips.json
@@ -39,15 +40,16 @@ def run_alone(options: Any, option: int, where: str, episodes: int, steps: int) 
     :param option: the option index
     :param where: ``"maze"`` or ``"open floor"``
     :param episodes: episodes (reset seeds 0 ... episodes - 1)
-    :param steps: primitive steps per episode (stops early at a flip)
+    :param steps: primitive steps per episode (the option keeps acting after a flip)
     """
     from sb3_mo2.ant.frames import is_flipped
     from sb3_mo2.ant.walker_env import AntDirectionEnv
     from sb3_mo2.envs.registration import make_maze_env
 
-    maze = make_maze_env(ANT_TRANSFER_ID)
+    maze = make_maze_env(ANT_TRANSFER_ID, max_episode_steps=steps)
     floor = AntDirectionEnv() if where == "open floor" else None
     flip_steps, distances = [], []
+    recoveries = steps_after_flip = 0
     try:
         for episode in range(episodes):
             obs, _ = maze.reset(seed=episode)
@@ -59,7 +61,7 @@ def run_alone(options: Any, option: int, where: str, episodes: int, steps: int) 
             seed = getattr(options, "seed", None)
             if callable(seed):  # the same action noise in the maze and on the floor: a paired comparison
                 seed(1000 * option + episode)
-            flipped_at = None
+            flipped_at, distance, recovered = None, None, False
             for t in range(steps):
                 if floor is None:
                     state = options.state(obs)
@@ -69,14 +71,20 @@ def run_alone(options: Any, option: int, where: str, episodes: int, steps: int) 
                     state = np.concatenate([floor.xy(), floor.proprio()]).astype(np.float32)
                     floor.ant.step(options.act(state, option))
                     xy, proprio, terminated, truncated = floor.xy(), floor.proprio(), False, False
-                if is_flipped(proprio):
+                flipped = is_flipped(proprio)
+                if flipped and flipped_at is None:
                     flipped_at = t + 1
-                    break
+                    distance = float(np.linalg.norm(np.asarray(xy, dtype=np.float64) - spawn))
+                recovered = recovered or (flipped_at is not None and not flipped)
                 if terminated or truncated:
                     break
-            if flipped_at is not None:
+            if flipped_at is None:
+                distance = float(np.linalg.norm(np.asarray(xy, dtype=np.float64) - spawn))
+            else:
                 flip_steps.append(flipped_at)
-            distances.append(float(np.linalg.norm(np.asarray(xy, dtype=np.float64) - spawn)))
+                recoveries += int(recovered)
+                steps_after_flip += t + 1 - flipped_at
+            distances.append(distance)
     finally:
         maze.close()
     return {
@@ -87,6 +95,8 @@ def run_alone(options: Any, option: int, where: str, episodes: int, steps: int) 
         "flipped": len(flip_steps),
         "flip_step_median": float(np.median(flip_steps)) if flip_steps else None,
         "distance_median": float(np.median(distances)),
+        "recovered": recoveries,
+        "steps_after_flips": steps_after_flip,
     }
 
 
@@ -112,8 +122,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
 
     torch.set_num_threads(1)
     rows = []
-    print("| options | option | where | flipped | median flip step | median distance (m) | s |")
-    print("|---|---|---|---|---|---|---|")
+    print("| options | option | where | flipped | median flip step | median distance (m) | got up again | s |")
+    print("|---|---|---|---|---|---|---|---|")
     for spec in args.options:
         probe = make_maze_env(ANT_TRANSFER_ID)
         options = OptionEnv(probe, spec).options  # loads and checks the options against the ant maze
@@ -127,7 +137,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                 flip = "-" if row["flip_step_median"] is None else f"{row['flip_step_median']:.0f}"
                 print(
                     f"| {spec} | {option} | {where} | {row['flipped']} of {args.episodes} | {flip} | "
-                    f"{row['distance_median']:.1f} | {row['wall_s']:.0f} |",
+                    f"{row['distance_median']:.1f} | {row['recovered']} of {row['flipped']} | {row['wall_s']:.0f} |",
                     flush=True,
                 )
     if args.json:

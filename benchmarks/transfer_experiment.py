@@ -8,8 +8,8 @@ decisions for ``run``, env steps for ``flat``) on a separate env with the regist
 1000 ant): ``--eval-episodes`` greedy episodes (``deterministic=True``) and as many stochastic ones, with the same reset
 seeds at every evaluation. An episode is a success when it terminates (at the goal) with a return > 0. ``summarise``
 prints a markdown table over seeds and draws success rate vs primitive env steps. ``--flip-termination`` (ant only)
-ends training episodes when the ant flips over (``sb3_mo2.ant.FlipTermination``: a flipped ant never gets up, so the
-rest of the episode is worth exactly 0); the evaluation env is the task's, unchanged.
+ends training episodes when the ant flips over (``sb3_mo2.ant.FlipTermination``: a flipped ant almost never gets up, so
+the rest of the episode is worth about 0); the evaluation env is the task's, unchanged.
 
 Corridor options (hand-made, ``scripted:corridor``), semi-MDP and MDP (intra-option) value learning, 3 seeds each::
 
@@ -1070,7 +1070,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         "--flip-termination",
         dest="flip_termination",
         action="store_true",
-        help="ant only: end training episodes when the ant flips (sb3_mo2.ant.FlipTermination; it cannot get up again); "
+        help="ant only: end training episodes when the ant flips (sb3_mo2.ant.FlipTermination; it almost never gets up); "
         "evaluation uses the task's env unchanged",
     )
     p.add_argument("--gamma", type=float, help="discount per primitive step (default: the zoo's / SB3's)")

@@ -128,7 +128,7 @@ def test_ant_option_flips_script_runs_every_option_in_both_places(tmp_path) -> N
     out = tmp_path / "flips.json"
     rows = script.main(["--options", "pretrained:antmaze_mo2", "--episodes", "1", "--steps", "15", "--json", str(out)])
     assert [(r["option"], r["where"]) for r in rows] == [(o, w) for o in range(4) for w in ("maze", "open floor")]
-    assert all(0 <= r["flipped"] <= 1 and r["distance_median"] >= 0 for r in rows)
+    assert all(0 <= r["recovered"] <= r["flipped"] <= 1 and r["distance_median"] >= 0 for r in rows)
     assert json.loads(out.read_text())["rows"] == json.loads(json.dumps(rows))
     again = script.run_alone(sb3_mo2.OptionPolicy.load(resolve_options_path("pretrained:antmaze_mo2")), 0, "open floor", 1, 15)
     assert again["distance_median"] == rows[1]["distance_median"]  # seeded: the same numbers on a rerun

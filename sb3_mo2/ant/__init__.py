@@ -3,7 +3,7 @@
 - :class:`AntDirectionEnv` (``walker_env``): the training task, on the same MuJoCo ant as AntMaze v5.
 - :class:`AntWalker` (``walker``): the exported SAC actor, (proprioception, world direction) -> action, torch only.
 - :class:`AntWaypointController` (``controller``): BFS cell waypoints through a maze, followed by the walker.
-- :class:`FlipTermination` (``flip_termination``): end AntMaze episodes when the ant flips (it cannot get up again).
+- :class:`FlipTermination` (``flip_termination``): end AntMaze episodes when the ant flips (it almost never gets up).
 - ``python -m sb3_mo2.ant.train_walker``: resumable SAC training and weight export.
 """
 

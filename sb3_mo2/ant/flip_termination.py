@@ -1,17 +1,19 @@
-"""End AntMaze episodes when the ant flips over: a flipped ant cannot reach the goal, so its value is exactly 0.
+"""End AntMaze episodes when the ant flips over: a flipped ant almost never gets up, so its value is about 0.
 
 gymnasium-robotics' AntMaze never terminates on a fall: a flipped ant (torso up axis pointing down) keeps its
-episode until the time limit, although it cannot get up again (measured: 0 recoveries in 4 episodes of 6000 steps
-with the packaged learnt options, benchmarks/RESULTS.md, "The ant flips"). The project's dataset collector already
-truncates its episodes at the first flip, so the data never holds a flipped state. At transfer the ant flips about
-once every 1000 steps under a random controller over the learnt options, so most of a 5000-step training episode is
-spent on its back, and the controller learns nothing from it.
+episode until the time limit, although it almost never gets up again. Measured with the packaged learnt ant options
+run alone for 3000 steps (``benchmarks/ant_option_flips.py``, ``benchmarks/results/ant_option_flips.json``): 3 of
+88 flipped ants showed an upright torso at some later step, in ~186k steps after the flips. The project's dataset
+collector already truncates its episodes at the first flip, so the data never holds a flipped state. At transfer
+the ant flips in two thirds of 1000-step random-controller episodes over the learnt options and in every 5000-step
+one (docs/metrics.md, ``exploration_flip_fraction``), so most of a 5000-step training episode is spent on its back,
+and the controller learns nothing from that time.
 
 :class:`FlipTermination` ends the episode with ``terminated=True`` (and ``info["flipped"] = True``) at the first
-flipped observation. Because the flipped state is absorbing with zero reward, termination is the exact MDP value
-(``V = 0``), not an approximation: what changes is that the time after the flip is no longer spent. Success is
-unaffected (the goal is reached, or not, before the flip). It is an addition to the paper's task; use it for
-training envs (``benchmarks/transfer_experiment.py --flip-termination``), and report it with the results.
+flipped observation, so a critic bootstraps nothing from it: it treats the flipped state as absorbing with zero
+reward, which it is up to those rare recoveries. Success is unaffected unless a recovered ant would have gone on to
+reach the goal. It is an addition to the paper's task; use it for training envs
+(``benchmarks/transfer_experiment.py --flip-termination``), and report it with the results.
 """
 
 from __future__ import annotations

@@ -48,9 +48,9 @@ def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> di
     :return: ``depth_mean``, ``depth_max``, ``success_rate`` (episodes that terminated with a reward > 0),
         ``short_execution_fraction`` (executions under 2 primitive steps), ``available_mean`` (options available per
         decision), ``decisions_mean`` and ``steps_mean`` (primitive steps per episode); in ant mazes also
-        ``flip_fraction`` (episodes in which the ant flipped over: it never gets up again, so the rest of the episode
-        explores nothing) and ``flip_steps_median`` (primitive steps before the flip, over those episodes; NaN if none),
-        checked at every decision
+        ``flip_fraction`` (episodes in which the ant flipped over: it almost never gets up again, so the rest of the
+        episode explores nothing) and ``flip_steps_median`` (primitive steps before the flip, over those episodes;
+        NaN if none), checked at every decision
     """
     if n_episodes < 1:
         raise ValueError(f"random_controller_depth: n_episodes must be >= 1, got {n_episodes}")
