@@ -210,6 +210,19 @@ def test_seeded_runs_are_identical():
     assert not th.equal(params[0], th.cat([p.detach().reshape(-1) for p in other.policy.parameters()]))
 
 
+def test_a_longer_budget_repeats_the_shorter_run_first():
+    """The training budget does not change the first steps: 120 steps of a 240-step run are the 120-step run, so a
+    longer run extends a shorter one (the transfer experiment's 60k-decision runs repeat its 30k ones)."""
+    short = tiny_mpo("CartPole-v1", seed=3)
+    short.learn(120)
+    long = tiny_mpo("CartPole-v1", seed=3)  # built after the first run: seeding sets torch's global generator
+    long.learn(240)
+    rows = short.replay_buffer.pos
+    assert rows == 120 and long.replay_buffer.pos == 240
+    for name in ("observations", "actions", "rewards", "dones"):
+        assert np.array_equal(getattr(short.replay_buffer, name)[:rows], getattr(long.replay_buffer, name)[:rows]), name
+
+
 def _slice_samples(data: Any, rows: slice) -> Any:
     return type(data)(
         *({k: v[rows] for k, v in x.items()} if isinstance(x, dict) else None if x is None else x[rows] for x in data)
