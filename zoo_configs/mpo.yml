@@ -65,7 +65,7 @@ CartPole-v1:
 # the corridor options stay at 1.00 at every evaluation from 7.5k decisions on (3 seeds). The point entry uses it.
 # MDP value learning instead of semi-MDP: add `value_learning: mdp` (with these settings it reached G at 1 of the 102
 # greedy evaluations of 9 runs over the corridor and the learnt options: HO2-lim's, 0.2 once; with epsilon 0.1 /
-# epsilon_kl 0.01, 0 at every evaluation of MO2's and HO2-lim's options, 2 seeds each, session 9).
+# epsilon_kl 0.01, 0 at every evaluation over MO2's, HO2's and HO2-lim's options, 2 seeds each, session 9).
 # AntMazeTransfer with the packaged learnt options (pretrained:antmaze_*) earns nothing: they flip the ant over in
 # two thirds of 1000-step random-controller episodes (it almost never gets up); with MO2's and a FlipTermination
 # training env (sb3_mo2.FlipTermination, wrapped inside OptionEnv) 872 of 873 training episodes ended in a flip.
