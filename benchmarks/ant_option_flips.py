@@ -68,7 +68,8 @@ def run_alone(options: Any, option: int, where: str, episodes: int, steps: int) 
                     obs, _, terminated, truncated, _ = maze.step(options.act(state, option))
                     xy, proprio = np.asarray(obs["achieved_goal"]), np.asarray(obs["observation"])
                 else:
-                    state = np.concatenate([floor.xy(), floor.proprio()]).astype(np.float32)
+                    # the maze observation's layout, so options.state builds the option state as in the maze
+                    state = options.state({"observation": floor.proprio(), "achieved_goal": floor.xy()})
                     floor.ant.step(options.act(state, option))
                     xy, proprio, terminated, truncated = floor.xy(), floor.proprio(), False, False
                 flipped = is_flipped(proprio)
