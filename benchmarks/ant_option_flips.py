@@ -21,14 +21,13 @@ keeps acting after the flip: does the flipped state have to be absorbing?)::
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from sb3_mo2.common.result_files import write_result_rows
 
 ANT_TRANSFER_ID = "sb3_mo2/AntMazeTransfer-v0"
 
@@ -142,10 +141,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                     flush=True,
                 )
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        command = shlex.join(["python", "benchmarks/ant_option_flips.py", *(sys.argv[1:] if argv is None else argv)])
-        path.write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
+        write_result_rows(args.json, "benchmarks/ant_option_flips.py", sys.argv[1:] if argv is None else argv, rows)
     return rows
 
 

@@ -20,11 +20,10 @@ training limit, to ask whether a random controller can find G in a training epis
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
 import sys
 import time
-from pathlib import Path
+
+from sb3_mo2.common.result_files import write_result_rows
 
 ENV_IDS = {"point": "sb3_mo2/PointMazeTransfer-v0", "ant": "sb3_mo2/AntMazeTransfer-v0"}
 
@@ -89,10 +88,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 flush=True,
             )
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        command = shlex.join(["python", "benchmarks/exploration_depth.py", *(sys.argv[1:] if argv is None else argv)])
-        path.write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
+        write_result_rows(args.json, "benchmarks/exploration_depth.py", sys.argv[1:] if argv is None else argv, rows)
     return rows
 
 

@@ -26,12 +26,12 @@ Needs the options' dataset under ``MINARI_DATASETS_PATH`` (``sb3-mo2 collect ...
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from sb3_mo2.common.result_files import write_result_rows
 
 #: displacements shorter than this (env units, metres in both mazes) over the horizon count as "still"
 STILL_DISTANCE = 0.05
@@ -147,9 +147,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
             f"{r['mi_cell']:.3f} | {r['mi_heading']:.3f} | {r['mi_cell_heading']:.3f} | {r['usage']} |"
         )
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        command = "python benchmarks/option_information.py " + shlex.join(sys.argv[1:] if argv is None else argv)
-        args.json.write_text(json.dumps({"command": command, "rows": rows}, indent=1) + "\n")
+        arguments = sys.argv[1:] if argv is None else argv
+        write_result_rows(args.json, "benchmarks/option_information.py", arguments, rows, indent=1)
     return rows
 
 

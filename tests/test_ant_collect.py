@@ -16,6 +16,7 @@ from sb3_mo2.ant.collect import (
     collect_antmaze_dataset,
     goal_segments,
 )
+from sb3_mo2.ant.controller import DEFAULT_ACTION_SCALE
 from sb3_mo2.ant.frames import up_z_from_quat
 from sb3_mo2.ant.walker import AntWalker
 from sb3_mo2.data.collect import collect
@@ -192,3 +193,21 @@ def test_bad_arguments_fail_before_collecting(ant_dataset_id):
     with pytest.raises(ValueError, match="AntMaze v5"):
         collect_antmaze_dataset("sb3_mo2_test/ant-bad-v0", n_steps=10, env_id="PointMaze_Large-v3", progress_bar=False)
     assert "sb3_mo2_test/ant-bad-v0" not in minari.list_local_datasets()
+
+
+def test_replayed_commands_reproduce_the_walkers_actions(walker, maze):
+    """With no action noise, the walker given the replayed commands gives back every stored action."""
+    from sb3_mo2.ant.collect import replay_walker_commands
+
+    settings = {"n_steps": 1200, "seed": 2, "noise": 0.0, "max_episode_steps": 600, "walker": walker, "progress_bar": False}
+    dataset = collect_antmaze_dataset("sb3_mo2_test/ant-noiseless-v0", **settings)
+    checked = 0
+    for ep in dataset.iterate_episodes():
+        commands = replay_walker_commands(ep, maze)
+        assert commands.shape == (len(ep.actions), 2)
+        np.testing.assert_allclose(np.linalg.norm(commands, axis=1), 1.0, atol=1e-9)
+        proprio = ep.observations["observation"][:-1]
+        replayed = walker.act(proprio, commands, deterministic=True, action_scale=DEFAULT_ACTION_SCALE)
+        np.testing.assert_allclose(np.clip(replayed, -1.0, 1.0), ep.actions, atol=1e-4)
+        checked += len(ep.actions)
+    assert checked == 1200

@@ -89,3 +89,16 @@ def test_cli_collect_and_unsupported_env(capsys, tmp_path):
     assert "no collector for 'cheetah-run'" in err and "pointmaze-large" in err
     assert main([*argv, "--no-progress"]) == 1  # exists already
     assert "already exists" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bad_id", ["sb3_mo2/antmaze-noise0.25-v0", "sb3_mo2/with space-v1", "no-version"])
+def test_an_invalid_id_error_suggests_an_id_minari_accepts(bad_id):
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    from sb3_mo2.data.collect import validate_dataset_id
+
+    with pytest.raises(ValueError, match="not a valid Minari dataset id") as info:
+        validate_dataset_id(bad_id)
+    suggestion = str(info.value).rsplit(" or ", 1)[1].strip("'")
+    assert suggestion != bad_id
+    parse_dataset_id(suggestion)  # the id the message proposes is one the user can actually use

@@ -425,7 +425,8 @@ def test_pictures_have_legends(tmp_path, monkeypatch):
     assert {"start", "goal", "junction cell (3+ free neighbours)"} <= set(trips)
 
 
-def test_a_run_that_will_take_hours_warns_at_start_up(pointmaze_dataset_id, monkeypatch):
+@pytest.mark.parametrize("batch_size", [8, 64])
+def test_a_run_that_will_take_hours_warns_at_start_up(pointmaze_dataset_id, monkeypatch, batch_size):
     import types
 
     import sb3_mo2.offline.trainer as trainer_module
@@ -433,9 +434,12 @@ def test_a_run_that_will_take_hours_warns_at_start_up(pointmaze_dataset_id, monk
     clock = iter(range(0, 10**6, 3))  # 3 s per call of time.time()
     monkeypatch.setattr(trainer_module, "time", types.SimpleNamespace(time=lambda: float(next(clock))))
     settings = {k: v for k, v in TINY.items() if k not in ("method", "total_steps")}
-    trainer = OfflineOptionTrainer(pointmaze_dataset_id, "mo2", **settings)
-    with pytest.warns(UserWarning, match=r"s per gradient step .*the remaining 9995 steps take about .* h; on a CPU use"):
+    trainer = OfflineOptionTrainer(pointmaze_dataset_id, "mo2", **{**settings, "batch_size": batch_size})
+    with pytest.warns(UserWarning, match=r"s per gradient step .*the remaining 9995 steps take about .* h") as record:
         trainer.learn(10_000, progress_bar=False, callback=lambda *_: trainer.num_steps < 6)
+    message = next(str(w.message) for w in record if "per gradient step" in str(w.message))
+    # the CPU-setting hint only where it would help: not for a run already at the CPU setting's batch and width
+    assert ("on a CPU use the CPU setting" in message) == (batch_size > 32)
 
 
 def test_zoo_extra_and_packaged_configs_are_declared(monkeypatch):

@@ -172,7 +172,7 @@ def test_trainer_accepts_minari_dataset_objects(pointmaze_dataset_id):
 
 def test_zoo_configs_load_and_build(pointmaze_dataset_id):
     names = ("options_pointmaze_paper", "options_pointmaze_cpu", "options_pointmaze_cpu_long", "options_antmaze_paper")
-    for name in (*names, "options_antmaze_cpu"):
+    for name in (*names, "options_antmaze_cpu", "options_antmaze_cpu_long"):
         config = load_trainer_config(ZOO / f"{name}.yml")
         assert config["method"] == "mo2" and config["total_steps"] > 0
     paper = load_trainer_config(ZOO / "options_pointmaze_paper.yml")
@@ -195,6 +195,11 @@ def test_zoo_configs_load_and_build(pointmaze_dataset_id):
     paths = ("total_steps", "eval_interval", "checkpoint_dir", "tensorboard_log")
     assert long["total_steps"] == 3 * cpu["total_steps"]
     assert {k: v for k, v in long.items() if k not in paths} == {k: v for k, v in cpu.items() if k not in paths}
+    # the same for the ant, with 5x the steps
+    ant_cpu = load_trainer_config(ZOO / "options_antmaze_cpu.yml")
+    ant_long = load_trainer_config(ZOO / "options_antmaze_cpu_long.yml")
+    assert ant_long["total_steps"] == 5 * ant_cpu["total_steps"] == 20_000
+    assert {k: v for k, v in ant_long.items() if k not in paths} == {k: v for k, v in ant_cpu.items() if k not in paths}
 
 
 def test_config_rejects_unknown_keys(tmp_path):

@@ -93,6 +93,32 @@ def goal_segments(episode: Any, success_radius: float = SUCCESS_RADIUS) -> list[
     return segments
 
 
+def replay_walker_commands(episode: Any, maze: MazeGraph, switch_radius: float = 1.5) -> np.ndarray:
+    """The world-frame walking directions the collector commanded, replayed from an episode of this collector's data.
+
+    The dataset stores what the ant did, not what the waypoint controller told the walker. The controller is a
+    deterministic function of the goal, the ant's xy at the goal's start and the xy trajectory since, so running a
+    fresh :class:`AntWaypointController` along each :func:`goal_segments` trip recovers the commands exactly (with the
+    collector's ``switch_radius``). With them, ``walker.act(observation[t], command[t], action_scale=...)`` is the
+    data's action before the noise: the residual of the 1M-step dataset is the noise itself (std 0.098-0.102 for
+    noise 0.1; ``benchmarks/ant_bc_gait.py`` prints it). Used to ask how well a policy can imitate the walker when it
+    is given the walker's own input (the oracle a perfect set of heading options would approach).
+
+    :param episode: a ``minari`` ``EpisodeData`` of maze dict observations (``achieved_goal``, ``desired_goal``)
+    :param maze: the maze graph of the collecting env (:meth:`MazeGraph.from_env`)
+    :param switch_radius: the collector's waypoint switch radius (m)
+    :return: float64 unit directions ``[len(actions), 2]``, row ``t`` the command behind ``actions[t]``
+    """
+    xy = np.asarray(episode.observations["achieved_goal"], dtype=np.float64)
+    controller = AntWaypointController(maze, walker=None, switch_radius=switch_radius)
+    commands = np.zeros((len(xy) - 1, 2))
+    for segment in goal_segments(episode):
+        controller.set_goal(segment.goal, xy[segment.start])
+        for t in range(segment.start, segment.end):
+            commands[t] = controller.direction(xy[t])
+    return commands
+
+
 def cell_sequence(maze: MazeGraph, xy: np.ndarray) -> list[tuple[int, int]]:
     """The cells an xy trajectory [N, 2] passes through, consecutive repeats removed."""
     cells = maze.xy_to_cells(np.asarray(xy))
@@ -228,4 +254,5 @@ __all__ = [
     "cell_sequence",
     "collect_antmaze_dataset",
     "goal_segments",
+    "replay_walker_commands",
 ]

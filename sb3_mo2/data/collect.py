@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import re
 import shutil
 import warnings
 from collections.abc import Iterator
@@ -104,11 +105,33 @@ def validate_dataset_id(dataset_id: str) -> None:
     try:
         parse_dataset_id(dataset_id)
     except (ValueError, TypeError):
-        suggestion = dataset_id if "-v" in dataset_id else f"{dataset_id}-v0"
+        suggestion = _suggest_dataset_id(dataset_id)
         raise ValueError(
             f"{dataset_id!r} is not a valid Minari dataset id: it must look like (namespace/)name-v<version>, with a "
-            f"namespace of at least two characters, e.g. {DEFAULT_POINTMAZE_DATASET_ID!r} or {suggestion!r}"
+            f"namespace of at least two characters, and only letters, digits, '_' and '-' in the name, e.g. "
+            f"{DEFAULT_POINTMAZE_DATASET_ID!r}" + (f" or {suggestion!r}" if suggestion else "")
         ) from None
+
+
+def _suggest_dataset_id(dataset_id: str) -> str | None:
+    """A valid id close to ``dataset_id`` (characters Minari rejects replaced by ``-``, ``-v0`` added), or None."""
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    if not isinstance(dataset_id, str):
+        return None
+    namespace, _, name = dataset_id.rpartition("/")
+    match = re.fullmatch(r"(.*?)(-v\d+)?", name)
+    base, version = (match.group(1), match.group(2) or "-v0") if match else (name, "-v0")
+    base = re.sub(r"[^\w-]+", "-", base).strip("-")
+    namespace = re.sub(r"[^\w/-]+", "-", namespace).strip("-/")
+    if not base:
+        return None
+    suggestion = f"{namespace}/{base}{version}" if len(namespace) >= 2 else f"{base}{version}"
+    try:
+        parse_dataset_id(suggestion)
+    except (ValueError, TypeError):
+        return None
+    return suggestion if suggestion != dataset_id else None
 
 
 # ids that check_new_dataset_id(..., overwrite=True) allowed write_minari_dataset to replace

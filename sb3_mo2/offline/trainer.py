@@ -559,9 +559,11 @@ class OfflineOptionTrainer:
         per_step = elapsed / _TIMING_STEPS
         remaining = per_step * (total_steps - self.num_steps)
         if remaining > 3600:
+            # the hint only where it would help: a CPU run that is not already at the CPU setting's batch and width
+            cpu_sized = self.batch_size <= 32 and max(self.net_arch, default=0) <= 128
             hint = (
                 "; on a CPU use the CPU setting (zoo_configs/options_*_cpu.yml: batch_size=32, net_arch=(128, 128))"
-                if self.device.type == "cpu"
+                if self.device.type == "cpu" and not cpu_sized
                 else ""
             )
             warnings.warn(
