@@ -100,7 +100,7 @@ def replay_walker_commands(episode: Any, maze: MazeGraph, switch_radius: float =
     deterministic function of the goal, the ant's xy at the goal's start and the xy trajectory since, so running a
     fresh :class:`AntWaypointController` along each :func:`goal_segments` trip recovers the commands exactly (with the
     collector's ``switch_radius``). With them, ``walker.act(observation[t], command[t], action_scale=...)`` is the
-    data's action before the noise: the residual of the 1M-step dataset is the noise itself (std 0.098-0.102 for
+    data's action before the noise: the residual of the 1M-step dataset is the noise itself (std 0.097-0.102 for
     noise 0.1; ``benchmarks/ant_bc_gait.py`` prints it). Used to ask how well a policy can imitate the walker when it
     is given the walker's own input (the oracle a perfect set of heading options would approach).
 
