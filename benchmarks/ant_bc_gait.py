@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import time
 from typing import Any
 
@@ -266,7 +265,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         steps = r["steps"] or "-"
         print(f"| {r['input']} | {steps} | {r['val_log_lik']:.2f} | {success} | {flips:.2f} | {to_goal} | {train} |")
     if args.json:
-        write_result_rows(args.json, "benchmarks/ant_bc_gait.py", sys.argv[1:] if argv is None else argv, rows)
+        write_result_rows(args.json, "benchmarks/ant_bc_gait.py", argv, rows)
     return rows
 
 

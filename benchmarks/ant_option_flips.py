@@ -21,7 +21,6 @@ keeps acting after the flip: does the flipped state have to be absorbing?)::
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from typing import Any
 
@@ -141,7 +140,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                     flush=True,
                 )
     if args.json:
-        write_result_rows(args.json, "benchmarks/ant_option_flips.py", sys.argv[1:] if argv is None else argv, rows)
+        write_result_rows(args.json, "benchmarks/ant_option_flips.py", argv, rows)
     return rows
 
 

@@ -20,7 +20,6 @@ training limit, to ask whether a random controller can find G in a training epis
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 
 from sb3_mo2.common.result_files import write_result_rows
@@ -88,7 +87,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 flush=True,
             )
     if args.json:
-        write_result_rows(args.json, "benchmarks/exploration_depth.py", sys.argv[1:] if argv is None else argv, rows)
+        write_result_rows(args.json, "benchmarks/exploration_depth.py", argv, rows)
     return rows
 
 

@@ -26,7 +26,6 @@ Needs the options' dataset under ``MINARI_DATASETS_PATH`` (``sb3-mo2 collect ...
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -147,8 +146,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             f"{r['mi_cell']:.3f} | {r['mi_heading']:.3f} | {r['mi_cell_heading']:.3f} | {r['usage']} |"
         )
     if args.json:
-        arguments = sys.argv[1:] if argv is None else argv
-        write_result_rows(args.json, "benchmarks/option_information.py", arguments, rows, indent=1)
+        write_result_rows(args.json, "benchmarks/option_information.py", argv, rows, indent=1)
     return rows
 
 

@@ -18,3 +18,9 @@ def test_result_file_holds_the_rows_and_a_command_that_splits_back(tmp_path: Pat
     assert data["rows"] == rows
     # a path with a space survives: the recorded command re-runs the same arguments
     assert shlex.split(data["command"]) == ["python", "benchmarks/ant_option_flips.py", *argv]
+
+
+def test_without_argv_the_command_is_this_processs_arguments(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr("sys.argv", ["exploration_depth.py", "--env", "ant", "--episodes", "3"])
+    path = write_result_rows(tmp_path / "rows.json", "benchmarks/exploration_depth.py", None, [])
+    assert json.loads(path.read_text())["command"] == "python benchmarks/exploration_depth.py --env ant --episodes 3"

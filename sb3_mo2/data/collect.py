@@ -120,8 +120,8 @@ def _suggest_dataset_id(dataset_id: str) -> str | None:
     if not isinstance(dataset_id, str):
         return None
     namespace, _, name = dataset_id.rpartition("/")
-    match = re.fullmatch(r"(.*?)(-v\d+)?", name)
-    base, version = (match.group(1), match.group(2) or "-v0") if match else (name, "-v0")
+    match = re.fullmatch(r"(.*?)(-v\d+)?", name)  # always matches: the version part is optional
+    base, version = match.group(1), match.group(2) or "-v0"
     base = re.sub(r"[^\w-]+", "-", base).strip("-")
     namespace = re.sub(r"[^\w/-]+", "-", namespace).strip("-/")
     if not base:
