@@ -60,15 +60,16 @@ def run_alone(options: Any, option: int, where: str, episodes: int, steps: int) 
             if callable(seed):  # the same action noise in the maze and on the floor: a paired comparison
                 seed(1000 * option + episode)
             flipped_at, distance, recovered = None, None, False
+            mean_action = bool(getattr(options, "execute_mean", False))  # as OptionEnv executes them
             for t in range(steps):
                 if floor is None:
                     state = options.state(obs)
-                    obs, _, terminated, truncated, _ = maze.step(options.act(state, option))
+                    obs, _, terminated, truncated, _ = maze.step(options.act(state, option, deterministic=mean_action))
                     xy, proprio = np.asarray(obs["achieved_goal"]), np.asarray(obs["observation"])
                 else:
                     # the maze observation's layout, so options.state builds the option state as in the maze
                     state = options.state({"observation": floor.proprio(), "achieved_goal": floor.xy()})
-                    floor.ant.step(options.act(state, option))
+                    floor.ant.step(options.act(state, option, deterministic=mean_action))
                     xy, proprio, terminated, truncated = floor.xy(), floor.proprio(), False, False
                 flipped = is_flipped(proprio)
                 if flipped and flipped_at is None:

@@ -1,7 +1,8 @@
 """Gradient steps per second of the offline trainer's step, against the floor of its networks, and the posterior's share.
 
 For each setting (``paper``: 256 x 100 snippets, (256, 256) networks; ``cpu``: 32 x 100, (128, 128)), on synthetic
-point-maze tensors (state 4, action 2, 4 options):
+tensors shaped like the point maze's (``--dims point``: state 4, action 2) or the ant maze's (``--dims ant``: state 29,
+action 8), 4 options:
 
 - ``step``: one full training step as the trainer runs it (``compute_losses`` + backward + both Adam updates);
 - ``floor``: forward + backward of the same networks on the same inputs with a trivial loss (the sum of their
@@ -9,10 +10,17 @@ point-maze tensors (state 4, action 2, 4 options):
   MO2, on [B, T, M] (O_pred's inputs, gradients to the inputs only as in the step); no optimiser update;
 - ``posterior``: forward + backward of ``hindsight_option_posterior`` alone on [B, T, M] inputs.
 
-Usage::
+``--configs NAME ...`` adds the network settings of option-training configs (``zoo_configs/*.yml``, by name: batch,
+snippet length, widths, pi^L's torso / inputs / std, ``pred_fraction``) as further settings, and ``--baseline`` adds,
+before each setting, the same setting run with the step of sb3-mo2 <= 0.13 (p~T's first layer on the concatenated
+input and ``MixtureSameFamily``, :meth:`TransitionModel.reference_expected_log_prob`): with the paper's pi^L and
+``pred_fraction`` 1 that is the earlier release's step. All steps of one run are timed interleaved, so the machine's
+load falls on them alike, and ``x base`` is each step's speed-up over the first row::
 
     python benchmarks/bench_offline.py                 # both settings, MO2 and HO2, 1 thread
     python benchmarks/bench_offline.py --settings cpu --methods mo2 --repeats 20
+    python benchmarks/bench_offline.py --dims ant --settings --configs options_antmaze_cpu options_antmaze_cpu_heading \
+        --methods mo2 --baseline --skip-policy   # the AntMaze CPU step: the earlier release vs now vs the heading setting
 """
 
 from __future__ import annotations
@@ -21,19 +29,47 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
+from typing import Any
 
 import torch
 
 from sb3_mo2.offline.objectives import compute_losses
+from sb3_mo2.options import inference
 from sb3_mo2.options.inference import hindsight_option_posterior
 from sb3_mo2.options.policy import OptionPolicy
 from sb3_mo2.options.transition_model import TransitionModel
 
-SETTINGS = {
+SETTINGS: dict[str, dict[str, Any]] = {
     "paper": {"batch": 256, "seq_len": 100, "net_arch": (256, 256), "component": 128},
     "cpu": {"batch": 32, "seq_len": 100, "net_arch": (128, 128), "component": 64},
 }
-STATE_DIM, ACTION_DIM, NUM_OPTIONS = 4, 2, 4
+DIMS = {"point": (4, 2), "ant": (29, 8)}
+NUM_OPTIONS = 4
+STATE_DIM, ACTION_DIM = DIMS["point"]  # the dims of bench_policy_calls
+#: the option-training settings that shape a step (everything else in a config changes what is learnt, not its cost)
+_POLICY_KEYS = ("low_level_net_arch", "low_level_torso", "low_level_std")
+
+
+def setting_from_config(name: str) -> dict[str, Any]:
+    """The step-shaping settings of an option-training config (a ``zoo_configs/*.yml`` file or its name)."""
+    from sb3_mo2.offline.config import load_trainer_config
+
+    config = load_trainer_config(name)
+    net_arch = tuple(config.get("net_arch", (256, 256)))
+    setting = {
+        "batch": config.get("batch_size", 256),
+        "seq_len": config.get("seq_len", 100),
+        "net_arch": net_arch,
+        "component": config.get("controller_component_size", 128),
+        "transition_net_arch": tuple(config.get("transition_net_arch") or net_arch),
+        "pred_fraction": config.get("pred_fraction", 1.0),
+        "alpha": config.get("alpha"),
+        "policy": {key: config[key] for key in _POLICY_KEYS if config.get(key) is not None},
+    }
+    if config.get("low_level_inputs") == "no_xy":
+        setting["policy"]["low_level_inputs"] = "no_xy"
+    return setting
 
 
 def timed(fns: dict[str, Callable[[], None]], repeats: int, warmup: int = 2) -> dict[str, float]:
@@ -51,36 +87,66 @@ def timed(fns: dict[str, Callable[[], None]], repeats: int, warmup: int = 2) -> 
     return {name: statistics.median(values) for name, values in times.items()}
 
 
-def make_options(setting: str) -> OptionPolicy:
-    """Seeded options with the networks of a setting, point-maze dims, identity normalisation."""
-    cfg = SETTINGS[setting]
+def make_options(setting: str | dict[str, Any], dims: str = "point") -> OptionPolicy:
+    """Seeded options with the networks of a setting, the dims of a maze, identity normalisation."""
+    cfg = SETTINGS[setting] if isinstance(setting, str) else setting
+    state_dim, action_dim = DIMS[dims]
+    policy_kwargs = dict(cfg.get("policy", {}))
+    if policy_kwargs.get("low_level_inputs") == "no_xy":
+        policy_kwargs["low_level_inputs"] = list(range(2, state_dim))
     torch.manual_seed(0)
     return OptionPolicy(
-        STATE_DIM,
-        ACTION_DIM,
-        [-1.0] * ACTION_DIM,
-        [1.0] * ACTION_DIM,
+        state_dim,
+        action_dim,
+        [-1.0] * action_dim,
+        [1.0] * action_dim,
         num_options=NUM_OPTIONS,
         net_arch=cfg["net_arch"],
         controller_component_size=cfg["component"],
-        state_mean=[0.0] * STATE_DIM,
-        state_std=[1.0] * STATE_DIM,
+        state_mean=[0.0] * state_dim,
+        state_std=[1.0] * state_dim,
+        **policy_kwargs,
     )
 
 
-def bench(setting: str, method: str, repeats: int, max_switches: int | None = None) -> dict[str, float]:
-    cfg = SETTINGS[setting]
-    options = make_options(setting)
+@contextmanager
+def reference_step() -> Any:
+    """Inside the block, p~T and the posterior run the step of sb3-mo2 <= 0.13 (p~T's reference methods, the
+    posterior's torch loops)."""
+    fast = TransitionModel._params, TransitionModel.expected_log_prob
+    TransitionModel._params = TransitionModel.reference_params  # type: ignore[method-assign]
+    TransitionModel.expected_log_prob = TransitionModel.reference_expected_log_prob  # type: ignore[method-assign]
+    inference.NUMPY_LOOPS = False
+    try:
+        yield
+    finally:
+        TransitionModel._params, TransitionModel.expected_log_prob = fast  # type: ignore[method-assign]
+        inference.NUMPY_LOOPS = True
+
+
+def make_step_functions(
+    setting: str | dict[str, Any], method: str, dims: str = "point", max_switches: int | None = None, baseline: bool = False
+) -> dict[str, Callable[[], None]]:
+    """The ``step``, ``floor`` and ``posterior`` functions of one setting (see the module docstring)."""
+    cfg = SETTINGS[setting] if isinstance(setting, str) else setting
+    state_dim, action_dim = DIMS[dims]
+    options = make_options(setting, dims)
     model = TransitionModel(
-        STATE_DIM, ACTION_DIM, NUM_OPTIONS, net_arch=cfg["net_arch"], state_mean=[0.0] * STATE_DIM, state_std=[1.0] * STATE_DIM
+        state_dim,
+        action_dim,
+        NUM_OPTIONS,
+        net_arch=cfg.get("transition_net_arch", cfg["net_arch"]),
+        state_mean=[0.0] * state_dim,
+        state_std=[1.0] * state_dim,
     )
     opt_o = torch.optim.Adam(options.parameters(), lr=3e-4)
     opt_t = torch.optim.Adam(model.parameters(), lr=3e-4)
     batch, seq_len = cfg["batch"], cfg["seq_len"]
-    states = torch.randn(batch, seq_len, STATE_DIM) * 2
-    actions = torch.rand(batch, seq_len, ACTION_DIM) * 2 - 1
+    states = torch.randn(batch, seq_len, state_dim) * 2
+    actions = torch.rand(batch, seq_len, action_dim) * 2 - 1
     episode_start = torch.rand(batch) < 0.1
-    alpha = 1.0 if method == "mo2" else 0.0
+    alpha = (cfg.get("alpha") or 1.0) if method == "mo2" else 0.0
+    pred_fraction = 1.0 if baseline else cfg.get("pred_fraction", 1.0)
     gen = torch.Generator().manual_seed(0)
 
     def step() -> None:
@@ -94,6 +160,7 @@ def bench(setting: str, method: str, repeats: int, max_switches: int | None = No
             m=model.max_log_prob,
             max_switches=max_switches,
             generator=gen,
+            pred_fraction=pred_fraction,
         )
         opt_o.zero_grad(set_to_none=True)
         opt_t.zero_grad(set_to_none=True)
@@ -112,11 +179,11 @@ def bench(setting: str, method: str, repeats: int, max_switches: int | None = No
         out = options.evaluate(states, actions)
         loss = out.log_pi_low.sum() + out.controller_logits.sum() + out.termination_logits.sum()
         loss = loss + out.action_mean.sum() + out.action_log_std.sum()
-        loss = loss + sum(x.sum() for x in model._params(states, onehot_bt, actions))  # O_tran's pass
+        loss = loss + sum(x.sum() for x in model.reference_params(states, onehot_bt, actions))  # O_tran's pass
         if alpha:
             # O_pred's pass: [B, T, M] inputs, gradients to the sampled actions only (p~T's parameters detached)
             sampled = out.action_mean + out.action_log_std.exp()
-            loss = loss + sum(x.sum() for x in model._params(states_o, onehot_o, sampled, detach_params=True))
+            loss = loss + sum(x.sum() for x in model.reference_params(states_o, onehot_o, sampled, detach_params=True))
         loss.backward()
 
     post_inputs = [torch.randn(batch, seq_len, NUM_OPTIONS, requires_grad=True) for _ in range(3)]
@@ -125,7 +192,29 @@ def bench(setting: str, method: str, repeats: int, max_switches: int | None = No
         out = hindsight_option_posterior(*post_inputs, max_switches=max_switches)
         (out.log_likelihood.sum() + out.init_prob.sum() + out.log_prior.sum()).backward()
 
-    medians = timed({"step": step, "floor": floor, "posterior": posterior}, repeats)
+    if baseline:
+
+        def baseline_step() -> None:
+            with reference_step():
+                step()
+
+        def baseline_posterior() -> None:
+            with reference_step():
+                posterior()
+
+        return {"step": baseline_step, "floor": floor, "posterior": baseline_posterior}
+    return {"step": step, "floor": floor, "posterior": posterior}
+
+
+def bench(
+    setting: str | dict[str, Any], method: str, repeats: int, max_switches: int | None = None, dims: str = "point"
+) -> dict[str, float]:
+    """Time one setting's step, floor and posterior (see the module docstring)."""
+    medians = timed(make_step_functions(setting, method, dims, max_switches), repeats)
+    return _row(medians)
+
+
+def _row(medians: dict[str, float]) -> dict[str, float]:
     t_step, t_floor, t_post = medians["step"], medians["floor"], medians["posterior"]
     return {
         "step_s": t_step,
@@ -159,9 +248,12 @@ def bench_policy_calls(n_calls: int = 20000) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--settings", nargs="+", default=["paper", "cpu"], choices=sorted(SETTINGS))
+    parser.add_argument("--settings", nargs="*", default=["paper", "cpu"], choices=sorted(SETTINGS))
+    parser.add_argument("--configs", nargs="*", default=[], help="option-training configs whose step settings to add")
+    parser.add_argument("--dims", default="point", choices=sorted(DIMS), help="tensor shapes: the point or the ant maze's")
     parser.add_argument("--methods", nargs="+", default=["mo2", "ho2", "ho2-lim"], choices=["mo2", "ho2", "ho2-lim"])
-    parser.add_argument("--repeats", type=int, default=None, help="timed repeats (default: 5 paper, 20 cpu)")
+    parser.add_argument("--baseline", action="store_true", help="also time each setting with sb3-mo2 <= 0.13's step")
+    parser.add_argument("--repeats", type=int, default=None, help="timed repeats (default: 5 paper, 20 otherwise)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--skip-policy", action="store_true", help="skip the OptionPolicy calls/s measurement")
     parser.add_argument(
@@ -170,16 +262,34 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     flushed = (not args.keep_denormals) and torch.set_flush_denormal(True)
-    print(f"torch {torch.__version__}, {args.threads} thread(s), denormals flushed: {flushed}; median of the timed repeats")
-    header = ["setting", "method", "steps/s", "step ms", "floor ms", "ratio", "post ms", "post %"]
-    print(f"{header[0]:8s} {header[1]:8s} " + " ".join(f"{h:>9s}" for h in header[2:]))
-    for setting in args.settings:
-        for method in args.methods:
-            repeats = args.repeats or (5 if setting == "paper" else 20)
-            r = bench(setting, "ho2" if method == "ho2-lim" else method, repeats, 1 if method == "ho2-lim" else None)
+    print(
+        f"torch {torch.__version__}, {args.threads} thread(s), denormals flushed: {flushed}, {args.dims} dims; "
+        "median of the timed repeats, all steps of a method interleaved"
+    )
+    settings: list[tuple[str, str | dict[str, Any]]] = [(name, name) for name in args.settings]
+    settings += [(name, setting_from_config(name)) for name in args.configs]
+    header = ["setting", "method", "steps/s", "step ms", "x base", "floor ms", "ratio", "post ms", "post %"]
+    width = max([len(name) for name, _ in settings] + [8]) + (9 if args.baseline else 0)
+    print(f"{header[0]:{width}s} {header[1]:8s} " + " ".join(f"{h:>9s}" for h in header[2:]))
+    for method in args.methods:
+        functions: dict[str, dict[str, Callable[[], None]]] = {}
+        repeats = args.repeats or (5 if "paper" in args.settings else 20)
+        max_switches = 1 if method == "ho2-lim" else None
+        core = "ho2" if method == "ho2-lim" else method
+        for name, setting in settings:
+            if args.baseline:
+                functions[f"{name} (0.13)"] = make_step_functions(setting, core, args.dims, max_switches, baseline=True)
+            functions[name] = make_step_functions(setting, core, args.dims, max_switches)
+        flat = {f"{row}|{part}": fn for row, parts in functions.items() for part, fn in parts.items()}
+        medians = timed(flat, repeats)
+        base = None
+        for row in functions:
+            r = _row({part: medians[f"{row}|{part}"] for part in ("step", "floor", "posterior")})
+            base = base or r["step_s"]
             print(
-                f"{setting:8s} {method:8s} {r['steps_per_s']:9.2f} {1e3 * r['step_s']:9.1f} {1e3 * r['floor_s']:9.1f} "
-                f"{r['ratio']:9.2f} {1e3 * r['posterior_s']:9.1f} {100 * r['posterior_share']:8.1f}%",
+                f"{row:{width}s} {method:8s} {r['steps_per_s']:9.2f} {1e3 * r['step_s']:9.1f} {base / r['step_s']:9.2f} "
+                f"{1e3 * r['floor_s']:9.1f} {r['ratio']:9.2f} {1e3 * r['posterior_s']:9.1f} "
+                f"{100 * r['posterior_share']:8.1f}%",
                 flush=True,
             )
 

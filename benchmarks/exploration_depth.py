@@ -12,7 +12,8 @@ in which the ant flipped over, and the median primitive step of the flip::
 
 ``--availability none`` uses the options' own ``available`` (the corridor options have one) or none at all;
 ``controller`` and ``continuation`` are :mod:`sb3_mo2.options.availability`'s rules (not applied to scripted options).
-``--stall-termination 50,0.05`` adds OptionEnv's stall rule (:mod:`sb3_mo2.options.stall`) to every run.
+``--stall-termination 50,0.05`` adds OptionEnv's stall rule (:mod:`sb3_mo2.options.stall`) to every run, and
+``--terminate-unavailable`` ends an execution where its option is not available (with a rule other than ``none``).
 ``--episode-steps`` replaces the registered time limit (800 point, 1000 ant), e.g. with the transfer runs' 5000-step
 training limit, to ask whether a random controller can find G in a training episode at all.
 """
@@ -46,6 +47,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument(
         "--stall-termination", metavar="WINDOW,DISTANCE", help="OptionEnv stall termination for every run, e.g. 50,0.05"
     )
+    parser.add_argument(
+        "--terminate-unavailable", action="store_true", help="an execution also ends where its option is unavailable"
+    )
     parser.add_argument("--json", help="write the rows here")
     args = parser.parse_args(argv)
 
@@ -73,9 +77,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 max_option_steps=args.max_option_steps,
                 availability=None if rule == "none" else rule,
                 stall_termination=stall,
+                terminate_unavailable=args.terminate_unavailable and (rule != "none" or spec.startswith("scripted:")),
             )
             result = random_controller_depth(env, n_episodes=args.episodes, seed=args.seed)
             row = {"env": args.env, "options": spec, "availability": rule, "stall_termination": stall}
+            row["terminate_unavailable"] = args.terminate_unavailable and (rule != "none" or spec.startswith("scripted:"))
             row["episode_steps"] = args.episode_steps  # None: the registered limit
             row.update(episodes=args.episodes, **result)
             row["wall_s"] = time.time() - start

@@ -701,6 +701,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
     }
     if stall is not None:
         option_env_kwargs["stall_termination"] = stall
+    if args.terminate_unavailable or zoo_option_env.get("terminate_unavailable"):
+        option_env_kwargs["terminate_unavailable"] = True
     if decision_cost:
         option_env_kwargs["decision_cost"] = decision_cost
     else:
@@ -1105,6 +1107,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="OptionEnv availability rule for options without their own: controller[:MIN_PROB] or continuation[:MAX_BETA] "
         "('none': off; "
         "default: the zoo entry's)",
+    )
+    r.add_argument(
+        "--terminate-unavailable",
+        action="store_true",
+        help="OptionEnv terminate_unavailable: an execution also ends where its option is not available",
     )
     r.add_argument(
         "--decision-cost",

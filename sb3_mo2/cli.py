@@ -177,7 +177,12 @@ QUICKSTART_TRAINER_SETTINGS: dict[str, Any] = {
 
 
 def _add_quickstart(sub: argparse._SubParsersAction) -> None:
-    p = _add_parser(sub, "quickstart", "the main job on an embedded CPU-sized default: collect, train MO2, evaluate, plot")
+    p = _add_parser(
+        sub,
+        "quickstart",
+        "the whole pipeline at CPU scale: collect a dataset, train MO2 options, score them, transfer over options, "
+        "and say whether it worked",
+    )
     p.add_argument(
         "--output-dir", default="quickstart_output", help="where pictures, options and logs are written (replaced on reruns)"
     )
@@ -185,21 +190,33 @@ def _add_quickstart(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--train-steps", type=_positive_int, default=QUICKSTART_TRAINER_SETTINGS["total_steps"], help="MO2 gradient steps"
     )
-    p.add_argument("--seed", type=int, default=0, help="seeds the collection, the training and the rollouts")
+    p.add_argument("--seed", type=int, default=0, help="seeds the collection, the training and the transfer run")
     p.add_argument(
         "--dataset-id",
-        default="sb3_mo2/pointmaze-large-quickstart-v0",
-        help="Minari id of the quickstart dataset (reused when it exists)",
+        default=None,
+        help="Minari id of the quickstart dataset (default: one keyed by --steps and --seed, e.g. "
+        "sb3_mo2/pointmaze-large-quickstart-100k-seed0-v0; an existing dataset is reused, and the command says so)",
     )
+    p.add_argument(
+        "--transfer-decisions",
+        type=_positive_int,
+        default=4000,
+        help="option decisions of the transfer stage (MPO over the scripted corridor options on the transfer maze)",
+    )
+    p.add_argument("--transfer-episodes", type=_positive_int, default=10, help="greedy episodes that score the transfer")
+    p.add_argument("--no-transfer", action="store_true", help="skip the transfer stage (about 1-2 minutes on one core)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     _add_num_threads(p)
+
+
+_DEFAULT_NUM_THREADS = 1
 
 
 def _add_num_threads(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--num-threads",
         type=_positive_int,
-        default=1,
+        default=_DEFAULT_NUM_THREADS,
         help="torch CPU threads (default 1: the option networks are small, and more threads mostly contend)",
     )
 
@@ -212,76 +229,164 @@ def _set_num_threads(n: int) -> None:
     torch.set_num_threads(n)
 
 
+#: What earlier releases of the quickstart wrote into --output-dir and this one does not (removed on a rerun, so that
+#: no picture of an earlier run sits beside the new ones), and what only the transfer stage writes.
+_EARLIER_QUICKSTART_FILES = ("option_rollout.png",)
+_TRANSFER_FILES = ("transfer.png", "transfer_mpo.zip")
+
+
+def _remove_stale_quickstart_files(out: Path, transfer: bool) -> list[str]:
+    """Remove files of an earlier quickstart run that this run will not write again; return their names."""
+    import re
+
+    stale = [out / name for name in _EARLIER_QUICKSTART_FILES]
+    if not transfer:
+        stale += [out / name for name in _TRANSFER_FILES]
+    checkpoints = out / "checkpoints"  # earlier releases wrote periodic checkpoints; this one writes none
+    if checkpoints.is_dir():
+        stale += [p for p in checkpoints.iterdir() if re.fullmatch(r"mo2_checkpoint_\d+_steps\.pt", p.name)]
+    removed = []
+    for path in stale:
+        if path.is_file():
+            path.unlink()
+            removed.append(str(path.relative_to(out)))
+    if checkpoints.is_dir() and not any(checkpoints.iterdir()):
+        checkpoints.rmdir()
+    return removed
+
+
+def _quickstart_dataset(args: argparse.Namespace) -> Any:
+    """Collect the quickstart dataset, or reuse an existing one and say which (and with which parameters)."""
+    import minari
+
+    from sb3_mo2.data.collect import collect_pointmaze_dataset, datasets_root, validate_dataset_id
+    from sb3_mo2.quickstart import dataset_parameters, quickstart_dataset_id
+
+    dataset_id = args.dataset_id or quickstart_dataset_id(args.steps, args.seed)
+    validate_dataset_id(dataset_id)
+    if dataset_id not in minari.list_local_datasets():
+        print(f"[1/5] collecting {args.steps} Maze2D-large steps (seed {args.seed}) into {dataset_id} ({datasets_root()})")
+        return collect_pointmaze_dataset(dataset_id, n_steps=args.steps, seed=args.seed, progress_bar=not args.no_progress)
+    dataset = minari.load_dataset(dataset_id)
+    found = dataset_parameters(dataset)
+    seed = "an unrecorded seed" if found["seed"] is None else f"seed {found['seed']}"
+    print(f"[1/5] reusing {dataset_id} ({datasets_root()}): {found['steps']} steps, {seed}, collected earlier")
+    if found["steps"] != args.steps or found["seed"] not in (None, args.seed):
+        print(
+            f"      note: it was not collected with --steps {args.steps} --seed {args.seed}, which apply only to a new "
+            f"dataset: pass another --dataset-id (or none), or `minari delete {dataset_id}`"
+        )
+    return dataset
+
+
 def _run_quickstart(args: argparse.Namespace) -> int:
+    import time
+
     from sb3_mo2.offline.outputs import check_output_dir
 
     out = check_output_dir(args.output_dir, what="--output-dir")  # before anything is collected or trained
+    if args.dataset_id is not None:
+        from sb3_mo2.data.collect import validate_dataset_id
 
-    import minari
-    import numpy as np
+        validate_dataset_id(args.dataset_id)
+    started = time.time()
 
-    from sb3_mo2.data.collect import collect_pointmaze_dataset, datasets_root, validate_dataset_id
     from sb3_mo2.data.maze import MazeGraph
-    from sb3_mo2.data.plotting import plot_dataset, plot_option_rollout
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.data.plotting import plot_dataset, plot_option_route, plot_option_switches
     from sb3_mo2.offline.config import build_trainer
     from sb3_mo2.offline.metrics import evaluate_options, format_metrics_report
-    from sb3_mo2.options.rollout import rollout_options
-
-    validate_dataset_id(args.dataset_id)
-    _set_num_threads(args.num_threads)
-    print(f"[1/4] collecting {args.steps} Maze2D-large steps into {args.dataset_id} ({datasets_root()})")
-    if args.dataset_id in minari.list_local_datasets():
-        print(f"      {args.dataset_id} exists already: reusing it (delete it with `minari delete {args.dataset_id}`)")
-        dataset = minari.load_dataset(args.dataset_id)
-    else:
-        dataset = collect_pointmaze_dataset(
-            args.dataset_id, n_steps=args.steps, seed=args.seed, progress_bar=not args.no_progress
-        )
-    print(
-        f"      {dataset.total_episodes} goal-to-goal episodes, {dataset.total_steps} steps; "
-        f"picture: {plot_dataset(dataset, out / 'dataset.png')}"
+    from sb3_mo2.options.corridor import DIRECTION_NAMES
+    from sb3_mo2.quickstart import (
+        expectation_line,
+        held_out_trips,
+        quickstart_verdict,
+        segment_steps,
+        train_corridor_controller,
     )
 
-    print(f"[2/4] training MO2 options (CPU setting, {args.train_steps} gradient steps); tensorboard: {out / 'tensorboard'}")
+    _set_num_threads(args.num_threads)
+    removed = _remove_stale_quickstart_files(out, transfer=not args.no_transfer)
+    if removed:
+        print(f"removed from an earlier quickstart run in {out}: {', '.join(removed)}")
+    dataset = _quickstart_dataset(args)
+    print(
+        f"      {dataset.total_episodes} goal-to-goal episodes, {dataset.total_steps} steps; "
+        f"picture: {plot_dataset(dataset, out / 'dataset.png')} ({time.time() - started:.0f} s)"
+    )
+
+    print(f"[2/5] training MO2 options (CPU setting, {args.train_steps} gradient steps); tensorboard: {out / 'tensorboard'}")
     settings = {**QUICKSTART_TRAINER_SETTINGS, "total_steps": args.train_steps}
     trainer, total_steps = build_trainer(
         settings,
-        dataset=args.dataset_id,
+        dataset=dataset.id,
         seed=args.seed,
         tensorboard_log=str(out / "tensorboard"),
-        checkpoint_dir=str(out / "checkpoints"),
-        checkpoint_interval=1000,
+        checkpoint_dir=None,
+        checkpoint_interval=None,
         eval_interval=None,
         verbose=0,
     )
+    posterior_only = {"n_rollout_episodes": 0, "n_exploration_episodes": 0, "n_stall_resets": 0, "seed": args.seed}
+    untrained = evaluate_options(trainer.options, None, trainer.dataset, **posterior_only)
+    stage = time.time()
     trainer.learn(int(total_steps), progress_bar=not args.no_progress)
     options_path = out / "options_mo2.pt"
     trainer.save(out / "options_mo2_trainer.pt")  # the checkpoint first: it holds the options too
     trainer.save_options(options_path)
-    print(f"      options: {options_path} (load with OptionPolicy.load, or OptionEnv(env, '{options_path}'))")
+    print(
+        f"      options: {options_path} (load with OptionPolicy.load, or OptionEnv(env, '{options_path}')); "
+        f"{total_steps} steps in {time.time() - stage:.0f} s"
+    )
 
-    print("[3/4] metrics on held-out snippets and rollouts (docs/metrics.md explains each row)")
+    print("[3/5] metrics on held-out snippets and rollouts (`sb3-mo2 evaluate-options --help` explains each row)")
     metrics = evaluate_options(
         trainer.options, trainer.transition_model, trainer.dataset, n_rollout_episodes=2, seed=args.seed
     )
     print(format_metrics_report({"MO2 (quickstart)": metrics}))
 
-    env = make_maze_env(trainer.dataset.env_id or "PointMaze_Large-v3")
-    rollout = rollout_options(trainer.options, env, np.random.default_rng(args.seed), seed=args.seed, max_steps=800)
-    starts = rollout.start_steps[1:]
-    xy = rollout.states[:, :2]
-    picture = plot_option_rollout(
-        MazeGraph.from_env(env),
-        xy,
-        xy[starts],
-        rollout.options[starts],
+    trips = held_out_trips(trainer.options, trainer.dataset)
+    picture = plot_option_switches(
+        MazeGraph.from_env_id(trainer.dataset.env_id or "PointMaze_Large-v3"),
+        trips,
         trainer.options.num_options,
-        out / "option_rollout.png",
-        title=f"MO2 options: {len(starts)} terminations in {len(rollout.actions)} steps",
+        out / "option_switches.png",
+        title=f"MO2 options ({args.train_steps} gradient steps) on {len(trips)} held-out trips: the most likely option "
+        f"at each step; an option runs {segment_steps(trips):.0f} steps on average",
     )
-    env.close()
-    print(f"[4/4] rollout with option terminations (the paper's Figure 3): {picture}")
+    print(f"[4/5] held-out trips segmented by the options, with their switch points: {picture}")
+
+    transfer = None
+    if args.no_transfer:
+        print("[5/5] transfer: skipped (--no-transfer)")
+    else:
+        print(
+            f"[5/5] transfer: MPO over the scripted corridor options on sb3_mo2/PointMazeTransfer-v0, "
+            f"{args.transfer_decisions} option decisions, then {args.transfer_episodes} greedy episodes"
+        )
+        transfer = train_corridor_controller(args.transfer_decisions, seed=args.seed, n_episodes=args.transfer_episodes)
+        transfer.model.save(out / "transfer_mpo.zip")
+        reached = "reached the goal" if transfer.reached[0] else "did not reach the goal"
+        picture = plot_option_route(
+            transfer.maze,
+            transfer.segments,
+            out / "transfer.png",
+            [f"option {k}: corridor {name}" for k, name in enumerate(DIRECTION_NAMES)],
+            title=f"MPO over corridor options ({transfer.decisions} decisions): {transfer.successes} of "
+            f"{transfer.episodes} greedy episodes reach the goal\n(shown: the first, {transfer.route_steps[0]} steps, "
+            f"{reached})",
+            goal_xy=transfer.goal,
+        )
+        print(
+            f"      success {transfer.successes}/{transfer.episodes} ({transfer.primitive_steps} primitive training "
+            f"steps, {transfer.seconds:.0f} s); controller: {out / 'transfer_mpo.zip'}; picture: {picture}"
+        )
+
+    _, verdict = quickstart_verdict(untrained, metrics, trips, transfer)
+    print(verdict)
+    print(expectation_line(args.train_steps, QUICKSTART_TRAINER_SETTINGS["batch_size"]))
+    minutes, seconds = divmod(round(time.time() - started), 60)
+    pictures = ", ".join(["option_switches.png", *(["transfer.png"] if transfer else []), "dataset.png"])
+    print(f"quickstart finished in {minutes} min {seconds:02d} s; pictures in {out}: {pictures}")
     return 0
 
 
@@ -327,6 +432,13 @@ def _add_train_options(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--checkpoint-dir", default=None, help="where periodic checkpoints go (default: the config's)")
     p.add_argument(
+        "--keep-checkpoints",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="keep only the N latest periodic checkpoints, deleting older ones (default: the config's, else all)",
+    )
+    p.add_argument(
         "--tensorboard-log", default=None, help="tensorboard log root; each run gets its own subfolder (default: none)"
     )
     p.add_argument("--no-eval", action="store_true", help="skip the metrics table at the end")
@@ -334,8 +446,14 @@ def _add_train_options(sub: argparse._SubParsersAction) -> None:
     _add_num_threads(p)
 
 
-def _run_paths(save_path: str | None, method: str) -> tuple[Path, Path]:
-    """The options file and its trainer checkpoint (``<stem>_trainer.pt`` beside it)."""
+def _run_paths(save_path: str | None, method: str, resume: str | None = None) -> tuple[Path, Path]:
+    """The options file and its trainer checkpoint (``<stem>_trainer.pt`` beside it).
+
+    Without ``--save-path`` the options file is ``options_<method>.pt``, except when resuming from a ``<stem>_trainer.pt``
+    checkpoint: then it is that run's own ``<stem>.pt``.
+    """
+    if save_path is None and resume is not None and Path(resume).name.endswith("_trainer.pt"):
+        save_path = str(Path(resume).with_name(Path(resume).name[: -len("_trainer.pt")] + ".pt"))
     options = Path(save_path or f"options_{method}.pt")
     return options, options.with_name(options.stem + "_trainer.pt")
 
@@ -355,14 +473,36 @@ def _check_result_files(options: Path, checkpoint: Path, overwrite: bool, resume
     check_output_file(options, "options file", overwrite=overwrite or own_run)
 
 
-def _periodic_checkpoints(trainer: Any) -> list[Path]:
-    """The periodic checkpoints of the trainer's run name in its checkpoint directory, oldest first."""
-    import re
+def _periodic_checkpoints(trainer: Any) -> list[tuple[int, Path]]:
+    """``(step, path)`` of the periodic checkpoints of the trainer's run name in its checkpoint directory, oldest first."""
+    from sb3_mo2.offline.outputs import periodic_checkpoints
 
-    directory = Path(trainer.checkpoint_dir or "checkpoints")
-    pattern = re.compile(rf"{re.escape(trainer.tb_log_name)}_checkpoint_(\d+)_steps\.pt$")
-    found = [(int(m.group(1)), p) for p in directory.glob("*.pt") if (m := pattern.match(p.name))]
-    return [p for _, p in sorted(found)]
+    return periodic_checkpoints(trainer.checkpoint_dir or "checkpoints", trainer.tb_log_name)
+
+
+def _resume_command(args: argparse.Namespace, resume: str | Path, steps: int | str, options_path: Path) -> str:
+    """The command that continues this run from ``resume``: every flag of this call that still applies is kept.
+
+    :param args: this call's arguments
+    :param resume: the checkpoint to resume from
+    :param steps: the total step count to reach (or a placeholder such as ``<more than 4000>``)
+    :param options_path: where this call would have written the options file
+    """
+    import shlex
+
+    parts = ["sb3-mo2", "train-options", "--resume", shlex.quote(str(resume)), "--steps", str(steps)]
+    parts += ["--save-path", shlex.quote(str(options_path))]
+    flags = [("--checkpoint-dir", args.checkpoint_dir), ("--tensorboard-log", args.tensorboard_log), ("--device", args.device)]
+    if args.resume:  # only a resumed run names its dataset on the command line (a checkpoint remembers its own)
+        flags.append(("--dataset", args.dataset))
+    if args.keep_checkpoints is not None:
+        flags.append(("--keep-checkpoints", str(args.keep_checkpoints)))
+    if args.num_threads != _DEFAULT_NUM_THREADS:
+        flags.append(("--num-threads", str(args.num_threads)))
+    parts += [f"{flag} {shlex.quote(value)}" for flag, value in flags if value is not None]
+    switches = [("--allow-dataset-change", args.allow_dataset_change), ("--no-eval", args.no_eval)]
+    parts += [flag for flag, on in [*switches, ("--no-progress", args.no_progress)] if on]
+    return " ".join(parts)
 
 
 def _fallback_checkpoint(trainer: Any) -> str | None:
@@ -389,13 +529,38 @@ def _save_checkpoint_or_fallback(trainer: Any, checkpoint: Path) -> tuple[str | 
         return _fallback_checkpoint(trainer), str(exc)
 
 
-def _resume_hint(trainer: Any, path: str | None, steps: str) -> str:
+def _resume_hint(args: argparse.Namespace, trainer: Any, path: str | None, steps: int | str, options_path: Path) -> str:
     if path is not None:
-        return f"resume with: sb3-mo2 train-options --resume {path} --steps {steps}"
+        return f"resume with: {_resume_command(args, path, steps, options_path)}"
     periodic = _periodic_checkpoints(trainer)
     if periodic:
-        return f"no checkpoint of step {trainer.num_steps} could be written; the latest periodic one is {periodic[-1]}"
+        step, latest = periodic[-1]
+        return (
+            f"no checkpoint of step {trainer.num_steps} could be written; resume from the latest periodic one (step "
+            f"{step}) with: {_resume_command(args, latest, steps, options_path)}"
+        )
     return "no checkpoint could be written anywhere (disk full?): the run is lost"
+
+
+def _earlier_run_error(args: argparse.Namespace, checkpoint: Path, options_path: Path) -> FileExistsError | None:
+    """For a fresh run whose trainer checkpoint exists already: how to continue that run, or start over.
+
+    ``None`` when the file is no readable checkpoint (the plain refusal of :func:`_check_result_files` applies).
+    """
+    from sb3_mo2.options.policy import CHECKPOINT_FORMAT, load_torch_file
+
+    try:
+        payload = load_torch_file(checkpoint)
+        done = int(payload["num_steps"]) if payload.get("format") == CHECKPOINT_FORMAT else None
+    except (OSError, ValueError, KeyError, TypeError):
+        done = None
+    if done is None:
+        return None
+    command = _resume_command(args, checkpoint, f"<more than {done}>", options_path)
+    return FileExistsError(
+        f"trainer checkpoint {str(checkpoint)!r} exists already (an earlier run's result, at step {done}): to train "
+        f"that run further: {command}; to start over and replace it, pass --overwrite"
+    )
 
 
 def _run_train_options(args: argparse.Namespace) -> int:
@@ -418,6 +583,7 @@ def _run_train_options(args: argparse.Namespace) -> int:
             "device": args.device,
             "tensorboard_log": args.tensorboard_log,
             "checkpoint_dir": args.checkpoint_dir,
+            "keep_checkpoints": args.keep_checkpoints,
         }.items()
         if value is not None
     }
@@ -426,7 +592,8 @@ def _run_train_options(args: argparse.Namespace) -> int:
     if args.resume:
         if args.steps is None:
             raise ValueError("--resume needs --steps (the total step count to reach)")
-        resume_overrides = {k: v for k, v in overrides.items() if k in ("device", "tensorboard_log", "checkpoint_dir")}
+        resume_keys = ("device", "tensorboard_log", "checkpoint_dir", "keep_checkpoints")
+        resume_overrides = {k: v for k, v in overrides.items() if k in resume_keys}
         trainer = OfflineOptionTrainer.resume(
             args.resume, dataset=args.dataset, allow_dataset_change=args.allow_dataset_change, **resume_overrides
         )
@@ -436,7 +603,7 @@ def _run_train_options(args: argparse.Namespace) -> int:
                 f"{args.resume!r} is at step {trainer.num_steps} already and --steps is the total to reach: "
                 f"give --steps larger than {trainer.num_steps} (nothing was trained)"
             )
-        options_path, checkpoint_path = _run_paths(args.save_path, trainer.method)
+        options_path, checkpoint_path = _run_paths(args.save_path, trainer.method, args.resume)
         _check_result_files(options_path, checkpoint_path, args.overwrite, args.resume)
     else:
         if args.allow_dataset_change:
@@ -451,13 +618,21 @@ def _run_train_options(args: argparse.Namespace) -> int:
         if total_steps < 1:
             raise ValueError(f"total_steps must be >= 1, got {total_steps} (nothing would be trained)")
         options_path, checkpoint_path = _run_paths(args.save_path, settings.get("method") or "mo2")
+        if checkpoint_path.is_file() and not args.overwrite:
+            earlier_run = _earlier_run_error(args, checkpoint_path, options_path)
+            if earlier_run is not None:
+                raise earlier_run
         _check_result_files(options_path, checkpoint_path, args.overwrite, None)  # before the dataset is loaded
         trainer, _ = build_trainer(config, **overrides)
         earlier = _periodic_checkpoints(trainer) if trainer.checkpoint_interval else []
         if earlier and not args.overwrite:
+            step, latest = earlier[-1]
+            steps = total_steps if step < total_steps else f"<more than {step}>"
             raise FileExistsError(
-                f"checkpoint directory {str(earlier[0].parent)!r} holds checkpoints of an earlier {trainer.tb_log_name} "
-                f"run ({earlier[-1].name}, ...); pass --overwrite, or another --checkpoint-dir"
+                f"checkpoint directory {str(latest.parent)!r} holds periodic checkpoints of an earlier "
+                f"{trainer.tb_log_name} run (the latest at step {step}, e.g. after a crash or kill): to continue it: "
+                f"{_resume_command(args, latest, steps, options_path)}; to start over and write over them, pass "
+                "--overwrite (or use another --checkpoint-dir)"
             )
     trainer.check_outputs()
     check_free_space(checkpoint_path.parent, 2 * trainer.estimated_checkpoint_bytes(), "options file and trainer checkpoint")
@@ -470,7 +645,7 @@ def _run_train_options(args: argparse.Namespace) -> int:
         note = f" ({error})" if error else ""
         print(
             f"interrupted at step {trainer.num_steps} of {total_steps}; checkpoint: {written}{note}; "
-            f"{_resume_hint(trainer, written, str(total_steps))}",
+            f"{_resume_hint(args, trainer, written, total_steps, options_path)}",
             file=sys.stderr,
         )
         return 130
@@ -478,7 +653,8 @@ def _run_train_options(args: argparse.Namespace) -> int:
     written, error = _save_checkpoint_or_fallback(trainer, checkpoint_path)
     if error:
         where = f"the finished run was saved to {written} instead" if written else "no fallback could be written either"
-        print(f"error: {error}; {where}; {_resume_hint(trainer, written, f'<more than {total_steps}>')}", file=sys.stderr)
+        hint = _resume_hint(args, trainer, written, f"<more than {total_steps}>", options_path)
+        print(f"error: {error}; {where}; {hint}", file=sys.stderr)
         return 1
     from sb3_mo2.offline.outputs import OutputError
 
@@ -509,7 +685,9 @@ def _add_evaluate_options(sub: argparse._SubParsersAction) -> None:
         epilog=metrics_epilog(width=min(max(shutil.get_terminal_size().columns - 2, 60), 120)),
     )
     p.add_argument(
-        "path", nargs="+", help="options files or trainer checkpoints (p~T, needed for CE, comes from a checkpoint)"
+        "path",
+        nargs="+",
+        help="options files, trainer checkpoints (p~T, needed for CE, comes from a checkpoint) or pretrained:<name>",
     )
     p.add_argument("--dataset", default=None, help="Minari dataset id (default: the one the options were trained on)")
     p.add_argument(
@@ -530,7 +708,7 @@ def _add_evaluate_options(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="STEPS",
         help="primitive steps per exploration episode (default: the env's own limit, 800 on PointMazeTransfer, "
-        "1000 on AntMazeTransfer, as for the reference values of docs/metrics.md)",
+        "1000 on AntMazeTransfer, as for the project's reference values)",
     )
     p.add_argument(
         "--exploration-env",
@@ -570,7 +748,11 @@ def _run_evaluate_options(args: argparse.Namespace) -> int:
     from sb3_mo2.offline.metrics import evaluate_options, format_metrics_report
 
     for path in args.path:  # every file before the first (slow) evaluation
-        if not Path(path).is_file():
+        if path.startswith("pretrained:"):
+            from sb3_mo2.options.pretrained import resolve_options_path
+
+            resolve_options_path(path)  # an unknown name: one line listing the packaged ones
+        elif not Path(path).is_file():
             raise FileNotFoundError(f"options file {path!r} does not exist")
     rows = {}
     for path in args.path:
@@ -580,6 +762,9 @@ def _run_evaluate_options(args: argparse.Namespace) -> int:
             raise ValueError(f"{path}: the options name no dataset; pass --dataset")
         if model is None:
             print(f"note: {path} holds no p~T (no trainer checkpoint beside it): CE and tran_nll are left out")
+        summary = getattr(options, "low_level_summary", None)
+        if callable(summary):
+            print(f"{path}: {summary()}")
         rows[path] = evaluate_options(
             options,
             model,

@@ -122,6 +122,8 @@ def test_missing_config(workdir, capsys):
         ({"net_arch": 16}, "net_arch must be a list of integers"),
         ({"max_grad_norm": 0.0}, "max_grad_norm must be > 0"),
         ({"checkpoint_interval": 0}, "checkpoint_interval must be >= 1"),
+        ({"keep_checkpoints": 0}, "keep_checkpoints must be >= 1"),
+        ({"keep_checkpoints": 1.5}, r"keep_checkpoints must be an integer, got 1\.5"),
         ({"device": "tpu9"}, "device 'tpu9' is not a torch device"),
     ],
 )
@@ -220,6 +222,9 @@ def test_point_layout_on_a_discrete_dataset():
         (["collect", "pointmaze-large", "--noise", "inf"], "--noise: must be a finite number"),
         (["collect", "pointmaze-large", "--max-episode-steps", "0"], "--max-episode-steps: must be an integer >= 1"),
         (["quickstart", "--train-steps", "0"], "--train-steps: must be an integer >= 1"),
+        (["quickstart", "--transfer-decisions", "0"], "--transfer-decisions: must be an integer >= 1"),
+        (["quickstart", "--transfer-episodes", "-1"], "--transfer-episodes: must be an integer >= 1"),
+        (["train-options", "--keep-checkpoints", "0"], "--keep-checkpoints: must be an integer >= 1"),
         (["evaluate-options", "x.pt", "--val-batches", "0"], "--val-batches: must be an integer >= 1"),
         (["evaluate-options", "x.pt", "--rollouts", "-1"], "--rollouts: must be an integer >= 0"),
     ],
@@ -256,7 +261,14 @@ def test_cli_save_path_problems(workdir, capsys, pointmaze_dataset_id):
 def test_quickstart_output_dir_under_a_file(workdir, capsys):
     err = cli_error(capsys, ["quickstart", "--output-dir", "notes.txt/out", "--steps", "10", "--no-progress"])
     assert "--output-dir 'notes.txt/out' cannot be created: 'notes.txt' is a file" in err
-    assert "sb3_mo2/pointmaze-large-quickstart-v0" not in minari.list_local_datasets()  # nothing collected
+    assert not [d for d in minari.list_local_datasets() if "quickstart" in d]  # nothing collected
+    assert_nothing_lost(workdir)
+
+
+def test_quickstart_bad_dataset_id_is_refused_before_anything_is_written(workdir, capsys):
+    err = cli_error(capsys, ["quickstart", "--output-dir", "out", "--dataset-id", "no version", "--no-progress"])
+    assert "'no version' is not a valid Minari dataset id" in err
+    assert not list((workdir / "out").iterdir())  # only the (checked) output directory exists
     assert_nothing_lost(workdir)
 
 
@@ -333,3 +345,97 @@ def test_config_loader_names_the_yaml_problem(tmp_path):
     bad = write_config(tmp_path, yaml.safe_dump({"dataset": "x", "alpha": "high"}))
     with pytest.raises(ValueError, match="alpha must be a number"):
         load_trainer_config(bad)
+
+
+# ------------------------------------------------------------------------------------- files that are not ours
+def _unsafe_pickle(path: Path) -> None:
+    torch.save({"payload": Path("x")}, path)  # a Python object that weights_only loading refuses
+
+
+def _truncated_torch_file(path: Path) -> None:
+    torch.save({"weights": torch.zeros(2000)}, path)
+    path.write_bytes(path.read_bytes()[:600])
+
+
+CORRUPT_FILES = [
+    (lambda p: p.write_bytes(b""), "the file is empty"),
+    (lambda p: p.write_text("model weights, one per line\n0.1\n0.2\n"), "it is a text file, not a torch file"),
+    (lambda p: p.write_bytes(np.random.default_rng(0).bytes(3000)), "it is not a torch file (3000 bytes"),
+    (_truncated_torch_file, "it is a torch file (zip archive) that is truncated or corrupted"),
+    (_unsafe_pickle, "it holds a Python object of type pathlib"),
+    (lambda p: torch.save([1, 2, 3], p), "it holds a list, not a dict"),
+]
+
+
+@pytest.mark.parametrize(("write", "problem"), CORRUPT_FILES)
+def test_corrupt_files_get_one_line_naming_the_file_and_the_problem(tmp_path, capsys, write, problem):
+    from sb3_mo2.options.policy import OptionPolicy
+
+    path = tmp_path / "opts.pt"
+    write(path)
+    with pytest.raises(ValueError) as info:
+        OptionPolicy.load(path)
+    message = str(info.value)
+    assert message.startswith(f"{str(path)!r} is not an sb3-mo2 file: ") and problem in message, message
+    assert "\n" not in message and "weights_only" not in message and "issue" not in message
+    for argv in (["evaluate-options", str(path)], ["train-options", "--resume", str(path), "--steps", "5"]):
+        err = cli_error(capsys, argv)
+        assert err == f"error: {message}", err
+
+
+# ------------------------------------------------------------------------------------------- MPO settings
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"gamma": 1.5}, r"MPO: gamma must be in \(0, 1\], got 1\.5"),
+        ({"gamma": 0.0}, r"MPO: gamma must be in \(0, 1\], got 0\.0"),
+        ({"gamma": float("nan")}, "MPO: gamma must be a finite number, got nan"),
+        ({"gamma": "0.99"}, "MPO: gamma must be a number, got '0.99'"),
+        ({"tau": 0.0}, r"MPO: tau must be in \(0, 1\], got 0\.0"),
+        ({"tau": 1.01}, r"MPO: tau must be in \(0, 1\], got 1\.01"),
+        ({"epsilon": 0.0}, "MPO: epsilon must be > 0, got 0.0"),
+        ({"epsilon_kl": -0.01}, "MPO: epsilon_kl must be > 0, got -0.01"),
+        ({"epsilon": float("inf")}, "MPO: epsilon must be a finite number, got inf"),
+        ({"learning_rate": 0.0}, "MPO: learning_rate must be > 0, got 0.0"),
+        ({"learning_rate": lambda progress: -1e-4}, "MPO: learning_rate \\(the schedule's value at the start\\) must be > 0"),
+        ({"critic_learning_rate": float("nan")}, "MPO: critic_learning_rate must be a finite number, got nan"),
+        ({"dual_learning_rate": -1.0}, "MPO: dual_learning_rate must be > 0, got -1.0"),
+        ({"init_temperature": 0.0}, "MPO: init_temperature must be > 0"),
+        ({"init_alpha": float("inf")}, "MPO: init_alpha must be a finite number"),
+        ({"max_grad_norm": 0.0}, "MPO: max_grad_norm must be > 0"),
+        ({"target_update_interval": 0}, "MPO: target_update_interval must be >= 1, got 0"),
+        ({"target_update_interval": 2.5}, r"MPO: target_update_interval must be an integer, got 2\.5"),
+        ({"data_grad_ratio": 0}, "MPO: data_grad_ratio must be a finite number > 0, got 0"),
+        ({"data_grad_ratio": float("inf")}, "MPO: data_grad_ratio must be a finite number > 0, got inf"),
+        ({"data_grad_ratio": "fast"}, "MPO: data_grad_ratio must be a finite number > 0, got 'fast'"),
+        ({"n_step": 0}, "MPO: n_step must be >= 1, got 0"),
+        ({"n_step": 1.5}, r"MPO: n_step must be an integer, got 1\.5"),
+        ({"gradient_steps": 0}, r"MPO: gradient_steps must be an integer >= 1, or -1 .*got 0"),
+        ({"train_freq": 0}, "MPO: train_freq must be >= 1, got 0"),
+        ({"stats_window_size": 0}, "MPO: stats_window_size must be >= 1, got 0"),
+    ],
+)
+def test_bad_mpo_settings_are_refused_in_one_line(kwargs, message):
+    from sb3_mo2 import MPO
+
+    with pytest.raises(ValueError, match=message) as info:
+        MPO("MlpPolicy", "CartPole-v1", **kwargs)
+    assert "\n" not in str(info.value)
+
+
+def test_mpo_accepts_the_edges_of_every_range():
+    from sb3_mo2 import MPO
+
+    model = MPO(
+        "MlpPolicy",
+        "CartPole-v1",
+        gamma=1.0,
+        tau=1.0,
+        learning_rate=lambda progress: 1e-3 * progress,  # a schedule: checked at its start
+        critic_learning_rate=1e-3,
+        gradient_steps=-1,
+        train_freq=(1, "episode"),
+        target_update_interval=1,
+        n_step=3,
+    )
+    assert model.gamma == 1.0 and model.gradient_steps == -1 and model.n_step == 3

@@ -538,3 +538,20 @@ def test_data_grad_ratio_sets_the_training_schedule(ratio, schedule):
 def test_bad_sizes_are_clear_errors(kwargs, message):
     with pytest.raises(ValueError, match=message):
         tiny_mpo("CartPole-v1", **kwargs)
+
+
+@pytest.mark.parametrize("verbose", [0, 1])
+def test_learning_without_a_log_folder_leaves_no_empty_sb3_folders(tmp_path, monkeypatch, capsys, verbose):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where SB3's configure() makes its SB3-<time> folders
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    model = tiny_mpo("CartPole-v1", learning_starts=10, verbose=verbose)
+    model.learn(64, log_interval=1)
+    model.learn(32, reset_num_timesteps=False, log_interval=1)
+    assert not list(tmp_path.glob("SB3-*"))
+    assert ("n_updates" in capsys.readouterr().out) == (verbose == 1)  # the logger still prints at verbose=1
+    # with a folder (tensorboard) SB3's own logger setup is used unchanged
+    model = tiny_mpo("CartPole-v1", learning_starts=10, tensorboard_log=str(tmp_path / "tb"))
+    model.learn(32)
+    assert list((tmp_path / "tb").glob("MPO_1/events.out.tfevents.*"))

@@ -20,6 +20,7 @@ means a waypoint controller only has to pass the world-frame direction to the ne
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 PROPRIO_DIM = 27
 WALKER_OBS_DIM = PROPRIO_DIM + 2
@@ -103,3 +104,22 @@ def heading_frame_observation(proprio: np.ndarray, direction: np.ndarray) -> np.
     out[..., _LIN_VEL] = rotate_xy(proprio[..., _LIN_VEL], -yaw)
     local_dir = rotate_xy(direction, -yaw)
     return np.concatenate([out, local_dir], axis=-1).astype(np.float32)
+
+
+def canonical_proprio_torch(proprio: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`heading_frame_observation`'s canonical proprioception in torch (differentiable, batched), and the yaw.
+
+    :param proprio: ``[..., 27]`` the ant's proprioception
+    :return: ``([..., 27]`` yaw-free proprioception, ``[...]`` yaw)
+    """
+    quat = proprio[..., _QUAT]
+    w, x, y, z = quat.unbind(-1)
+    yaw = torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    cw, sz = torch.cos(0.5 * yaw), -torch.sin(0.5 * yaw)
+    canon = torch.stack([cw * w - sz * z, cw * x - sz * y, cw * y + sz * x, cw * z + sz * w], dim=-1)
+    canon = torch.where(canon[..., :1] < 0.0, -canon, canon)
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    vx, vy, vz = proprio[..., 13], proprio[..., 14], proprio[..., 15]
+    velocity = torch.stack([c * vx + s * vy, -s * vx + c * vy, vz], dim=-1)  # rotated by -yaw
+    out = torch.cat([proprio[..., :1], canon, proprio[..., 5:13], velocity, proprio[..., 16:]], dim=-1)
+    return out, yaw

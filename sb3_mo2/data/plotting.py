@@ -189,3 +189,122 @@ def plot_option_rollout(
     _legend_below(ax, [*marks, *dots], ncol=3)
     ax.set_title(title)
     return _save(fig, path)
+
+
+def _option_segments(ax: Any, xy: np.ndarray, options: np.ndarray, colours: Any, lw: float = 1.8) -> None:
+    """Draw ``xy`` as consecutive runs of one option each, every run in its option's colour."""
+    options = np.asarray(options, dtype=int)
+    change = np.flatnonzero(np.diff(options)) + 1
+    for start, end in zip(np.concatenate([[0], change]), np.concatenate([change, [len(options)]])):
+        stop = min(end + 1, len(xy))  # overlap by one point so that the runs join up
+        ax.plot(xy[start:stop, 0], xy[start:stop, 1], lw=lw, color=colours(int(options[start]) % 10), zorder=2)
+
+
+def plot_option_switches(
+    maze: MazeGraph,
+    trips: Sequence[dict[str, Any]],
+    num_options: int,
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """Dataset trips segmented by learnt options: each step coloured by the option the hindsight posterior gives it,
+    with a dot where the posterior switches to a new option. Long single-coloured runs are temporally extended options.
+
+    One panel per trip (at most four), with a legend for every mark: walls, junction cells, each option's colour,
+    switch points, start and goal.
+
+    :param maze: the maze graph
+    :param trips: dicts with ``xy`` (``[n, 2]`` positions), ``options`` (``[n]`` the option of each step),
+        ``switches`` (indices of the steps where a new option starts, excluding step 0) and optionally ``goal``
+        (the trip's goal xy) and ``label`` (the panel title)
+    :param num_options: number of options (fixes the colours)
+    :param path: where to save the picture (PNG)
+    :param title: figure title
+    :return: the saved path
+    """
+    from matplotlib.lines import Line2D
+
+    if not trips:
+        raise ValueError("plot_option_switches needs at least one trip")
+    trips = list(trips)[:4]
+    plt = _pyplot()
+    ncols = min(len(trips), 2)
+    nrows = (len(trips) + ncols - 1) // ncols
+    fig, axes = plt.subplots(nrows, ncols, figsize=(6.2 * ncols, 5.0 * nrows + 1.0), squeeze=False, layout="constrained")
+    colours = plt.get_cmap("tab10")
+    for ax, trip in zip(axes.flat, trips):
+        xy = np.asarray(trip["xy"], dtype=float).reshape(-1, 2)
+        options = np.asarray(trip["options"], dtype=int)
+        switches = np.asarray(trip.get("switches", []), dtype=int)
+        draw_maze(ax, maze)
+        _option_segments(ax, xy, options, colours, lw=2.4)
+        if switches.size:
+            ax.scatter(
+                *xy[switches].T, s=22, c=[colours(int(o) % 10) for o in options[switches]], edgecolor="k", lw=0.6, zorder=3
+            )
+        ax.plot(*xy[0], ls="", marker="o", ms=8, color="w", mec="k", zorder=4)
+        if trip.get("goal") is not None:
+            ax.plot(*np.asarray(trip["goal"]), ls="", marker="*", ms=14, color="gold", mec="k", zorder=4)
+        ax.set_title(trip.get("label", ""), fontsize=10)
+    for ax in list(axes.flat)[len(trips) :]:
+        ax.axis("off")
+    handles = [
+        *maze_legend_handles(),
+        *(Line2D([], [], color=colours(o % 10), lw=2, label=f"option {o}") for o in range(num_options)),
+        Line2D([], [], ls="", marker="o", ms=6, color="0.6", mec="k", label="switch: a new option starts"),
+        Line2D([], [], ls="", marker="o", ms=7, color="w", mec="k", label="start"),
+        Line2D([], [], ls="", marker="*", ms=11, color="gold", mec="k", label="goal"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=9, frameon=False)
+    fig.suptitle(title, fontsize=11)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_option_route(
+    maze: MazeGraph,
+    segments: Sequence[tuple[int, np.ndarray]],
+    path: str | Path,
+    option_names: Sequence[str],
+    title: str = "",
+    goal_xy: np.ndarray | None = None,
+) -> Path:
+    """One episode of a controller over options: the path coloured by the executing option, a dot where each
+    option execution ends, the start and the goal (the transfer result of the quickstart).
+
+    :param maze: the maze graph
+    :param segments: ``(option, xy [k, 2])`` per option execution, in order
+    :param path: where to save the picture (PNG)
+    :param option_names: a legend label per option
+    :param title: figure title
+    :param goal_xy: the goal, drawn as a star
+    :return: the saved path
+    """
+    from matplotlib.lines import Line2D
+
+    if not segments:
+        raise ValueError("plot_option_route needs at least one option execution")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 6.4))
+    draw_maze(ax, maze)
+    colours = plt.get_cmap("tab10")
+    for option, xy in segments:
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        ax.plot(xy[:, 0], xy[:, 1], lw=2.2, color=colours(int(option) % 10), zorder=2)
+        ax.plot(*xy[-1], ls="", marker="o", ms=5, color=colours(int(option) % 10), mec="k", mew=0.5, zorder=3)
+    ax.plot(*np.asarray(segments[0][1]).reshape(-1, 2)[0], ls="", marker="o", ms=10, color="w", mec="k", zorder=4)
+    if goal_xy is not None:
+        ax.plot(*np.asarray(goal_xy), ls="", marker="*", ms=16, color="gold", mec="k", zorder=4)
+    handles = [
+        *maze_legend_handles(),
+        Line2D([], [], ls="", marker="o", ms=9, color="w", mec="k", label="start"),
+        Line2D([], [], ls="", marker="*", ms=13, color="gold", mec="k", label="goal"),
+        Line2D([], [], ls="", marker="o", ms=5, color="0.6", mec="k", label="an option execution ends"),
+        *(Line2D([], [], color=colours(k % 10), lw=2, label=name) for k, name in enumerate(option_names)),
+    ]
+    _legend_below(ax, handles, ncol=3)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)

@@ -161,6 +161,19 @@ class SequenceDataset:
             raise ValueError(f"the {split!r} split of {self.dataset_id!r} is empty (val_fraction=0, or too few episodes)")
         return starts
 
+    def train_state_sample(self, max_rows: int, seed: int = 0) -> torch.Tensor:
+        """Up to ``max_rows`` states of the training split's episodes (all of them when there are fewer), unnormalised.
+
+        :param max_rows: the most rows returned
+        :param seed: seeds the choice of rows (none is drawn when all are returned)
+        """
+        lengths = self._flat.lengths
+        in_train = np.repeat(np.isin(np.arange(lengths.size), self.train_episodes), lengths)
+        rows = np.flatnonzero(in_train)
+        if rows.size > max_rows:
+            rows = np.sort(np.random.default_rng(seed).choice(rows, size=max_rows, replace=False))
+        return self._states[torch.from_numpy(rows)]
+
     def clipped_action_fraction(self, split: str = "train", tolerance: float = 1e-6) -> float:
         """Share of a split's steps with at least one action dimension at a bound of the action space.
 

@@ -148,7 +148,7 @@ def option_stall_metrics(
     window: int = STALL_WINDOW,
     distance: float = STALL_DISTANCE,
     seed: int = 0,
-    deterministic: bool = False,
+    deterministic: bool | None = None,
 ) -> dict[str, float]:
     """How many options stall when executed alone from the env's spawn.
 
@@ -172,7 +172,7 @@ def option_stall_metrics(
     :param distance: how far (env xy units; metres in both mazes) the agent may get in the window and still stall
         (default 0.05)
     :param seed: seeds the resets, the termination draws and the options' action noise
-    :param deterministic: execute pi^L's mean actions
+    :param deterministic: execute pi^L's mean actions (``None``: the options' own ``execute_mean``)
     :return: ``stalled_options`` (mean over resets of the number of options that stalled), ``stall_fraction`` (share
         of all executions that stalled), ``options_executed`` (mean options executed per reset: all, or the available
         ones) and ``execution_steps_mean`` (primitive steps per execution)

@@ -57,6 +57,10 @@ class OptionSet(Protocol):
       initiation sets). ``OptionEnv`` reports it as ``info["action_mask"]`` (after ``reset`` and every ``step``) and
       from ``action_masks()``; ``MPO`` masks unavailable options out of acting, its E-step and its bootstrap value.
       At least one option must be available in every state. Without the method every option is available.
+
+    And one optional attribute: ``execute_mean: bool``, the options' own choice of how they are executed (trained
+    options record it from the trainer's ``execute_mean``). ``OptionEnv(deterministic_actions=None)`` (the default)
+    then passes it to ``act`` as ``deterministic``; without it, options act stochastically, as before.
     """
 
     num_options: int
@@ -101,7 +105,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ``info["discount"] = gamma^k``. Use the same value as the learning algorithm.
     :param max_option_steps: at most this many primitive steps per option execution
         (default ``DEFAULT_MAX_OPTION_STEPS`` = 100, the offline snippet length).
-    :param deterministic_actions: passed to ``options.act`` as ``deterministic``.
+    :param deterministic_actions: passed to ``options.act`` as ``deterministic``; ``None`` (default): the options'
+        own ``execute_mean`` attribute when they have one, else ``False`` (sampled actions).
     :param availability: give the options an ``available(state)`` method (initiation sets) they lack, or replace
         theirs: ``"controller"`` / ``"controller:<min_prob>"`` (available where the offline controller pi^C(o | s) >=
         min_prob, default 0.05), ``"continuation"`` / ``"continuation:<max_beta>"`` (available where the option's
@@ -111,6 +116,11 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :param stall_termination: ``(window, min_distance)`` or ``True`` for ``(50, 0.05)``: an execution also
         terminates once the agent's xy has moved less than ``min_distance`` over its last ``window`` primitive steps
         (:mod:`sb3_mo2.options.stall`; an execution-time addition, not part of the paper). None (default): off
+    :param terminate_unavailable: an execution also terminates at a state where its option is not available (it has
+        left its initiation set; needs ``available``, e.g. from ``availability``). With ``availability="controller:p"``
+        learnt options then hand back control where pi^C would not start them, e.g. before the wall at a corridor's
+        end (:func:`sb3_mo2.options.availability.with_unavailable_termination`; an execution-time addition). Off by
+        default
     :param record_transitions: if True, ``info["primitive_transitions"]`` holds the per-timestep execution:
         ``states`` [k+1, D] (s_t, ..., s_{t+k}), ``actions`` [k, A], ``rewards`` [k] and ``betas`` [k] with
         ``betas[i] = beta(s_{t+i+1}, o)``, the termination probability at each state reached (also at the last
@@ -133,11 +143,12 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         options: Any,
         gamma: float = 0.99,
         max_option_steps: int = DEFAULT_MAX_OPTION_STEPS,
-        deterministic_actions: bool = False,
+        deterministic_actions: bool | None = None,
         record_transitions: bool = False,
         availability: Any = None,
         stall_termination: Any = None,
         decision_cost: float = 0.0,
+        terminate_unavailable: bool = False,
     ) -> None:
         # Recorded so that ``env.spec`` can rebuild the wrapper (``gymnasium.make`` / the env checker's re-creation).
         gym.utils.RecordConstructorArgs.__init__(
@@ -150,6 +161,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             availability=availability,
             stall_termination=stall_termination,
             decision_cost=decision_cost,
+            terminate_unavailable=terminate_unavailable,
         )
         gym.Wrapper.__init__(self, env)
         if isinstance(options, (str, os.PathLike)):
@@ -159,6 +171,10 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             from sb3_mo2.options.availability import with_availability
 
             options = with_availability(options, availability)
+        if terminate_unavailable:
+            from sb3_mo2.options.availability import with_unavailable_termination
+
+            options = with_unavailable_termination(options)
         if stall_termination is not None and stall_termination is not False:
             from sb3_mo2.options.stall import with_stall_termination
 
@@ -176,6 +192,8 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.gamma = float(gamma)
         self.decision_cost = float(decision_cost)
         self.max_option_steps = int(max_option_steps)
+        if deterministic_actions is None:
+            deterministic_actions = bool(getattr(options, "execute_mean", False))
         self.deterministic_actions = bool(deterministic_actions)
         self.record_transitions = bool(record_transitions)
         self.num_options = int(options.num_options)

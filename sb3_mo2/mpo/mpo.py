@@ -21,6 +21,8 @@ that cannot move (benchmarks/RESULTS.md, "Transfer").
 
 from __future__ import annotations
 
+import numbers
+import sys
 import warnings
 from typing import Any, ClassVar, TypeVar
 
@@ -30,6 +32,7 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
@@ -40,7 +43,7 @@ from stable_baselines3.common.utils import (
     safe_mean,
 )
 
-from sb3_mo2.common.checks import check_int
+from sb3_mo2.common.checks import check_float, check_int
 from sb3_mo2.mpo.buffers import VALUE_LEARNING_MODES, OptionDictReplayBuffer, OptionReplayBuffer
 from sb3_mo2.mpo.losses import MIN_LOG_DUAL, categorical_mpo_update, dual_value, intra_option_target, inverse_dual_value
 from sb3_mo2.mpo.policies import CategoricalActor, DiscreteCritic, MlpPolicy, MPOPolicy, MultiInputPolicy
@@ -58,6 +61,26 @@ _TARGET_PASS_ROWS = 256
 SHORT_EXECUTION_STEPS = 2
 #: After every this many option executions, warn (once per run) if more than half of them were short.
 SHORT_EXECUTION_CHECK = 200
+
+
+def _check_unit_interval(name: str, value: Any) -> float:
+    """``value`` as a float in (0, 1] (a discount or a target-update coefficient), else a one-line error."""
+    value = float(check_float(f"MPO: {name}", value))  # type: ignore[arg-type]
+    if not 0.0 < value <= 1.0:
+        raise ValueError(f"MPO: {name} must be in (0, 1], got {value}")
+    return value
+
+
+def _check_learning_rate(name: str, value: Any) -> None:
+    """A learning rate: a number > 0, or a schedule (a callable of the remaining progress) that starts > 0."""
+    if callable(value):
+        try:
+            start = value(1.0)
+        except Exception as exc:
+            raise ValueError(f"MPO: {name} is a schedule that fails at progress 1.0: {exc}") from None
+        check_float(f"MPO: {name} (the schedule's value at the start)", start, positive=True)
+    else:
+        check_float(f"MPO: {name}", value, positive=True)
 
 
 def _slice_samples(data: Any, rows: slice) -> Any:
@@ -164,6 +187,31 @@ class MPO(OffPolicyAlgorithm):
         buffer_size = int(check_int("MPO: buffer_size", buffer_size, minimum=1))
         learning_starts = int(check_int("MPO: learning_starts", learning_starts, minimum=0))
         n_step = int(check_int("MPO: n_step", n_step, minimum=1))
+        _check_unit_interval("gamma", gamma)
+        _check_unit_interval("tau", tau)
+        _check_learning_rate("learning_rate", learning_rate)
+        if critic_learning_rate is not None:
+            _check_learning_rate("critic_learning_rate", critic_learning_rate)
+        for name, value in (
+            ("dual_learning_rate", dual_learning_rate),
+            ("epsilon", epsilon),
+            ("epsilon_kl", epsilon_kl),
+            ("init_temperature", init_temperature),
+            ("init_alpha", init_alpha),
+            ("max_grad_norm", max_grad_norm),
+        ):
+            check_float(f"MPO: {name}", value, positive=True)
+        target_update_interval = int(check_int("MPO: target_update_interval", target_update_interval, minimum=1))
+        stats_window_size = int(check_int("MPO: stats_window_size", stats_window_size, minimum=1))
+        try:
+            gradient_steps = -1 if gradient_steps == -1 else int(check_int("gradient_steps", gradient_steps, minimum=1))
+        except (ValueError, TypeError):
+            raise ValueError(
+                "MPO: gradient_steps must be an integer >= 1, or -1 (as many as the env steps collected), "
+                f"got {gradient_steps!r}"
+            ) from None
+        if isinstance(train_freq, numbers.Real):
+            train_freq = int(check_int("MPO: train_freq", train_freq, minimum=1))
         if n_step > 1 and value_learning == "mdp":
             raise ValueError(
                 f"MPO: n_step={n_step} needs value_learning='smdp' (the intra-option target of 'mdp' bootstraps through "
@@ -201,17 +249,6 @@ class MPO(OffPolicyAlgorithm):
             raise ValueError(f"MPO: value_learning must be one of {VALUE_LEARNING_MODES}, got {value_learning!r}")
         if critic_loss not in ("mse", "huber"):
             raise ValueError(f"MPO: critic_loss must be 'mse' or 'huber', got {critic_loss!r}")
-        for name, value in (
-            ("epsilon", epsilon),
-            ("epsilon_kl", epsilon_kl),
-            ("init_temperature", init_temperature),
-            ("init_alpha", init_alpha),
-            ("dual_learning_rate", dual_learning_rate),
-        ):
-            if not value > 0:
-                raise ValueError(f"MPO: {name} must be > 0, got {value}")
-        if target_update_interval < 1:
-            raise ValueError(f"MPO: target_update_interval must be >= 1, got {target_update_interval}")
         self.critic_learning_rate = critic_learning_rate
         self.dual_learning_rate = float(dual_learning_rate)
         self.target_update_interval = int(target_update_interval)
@@ -241,6 +278,8 @@ class MPO(OffPolicyAlgorithm):
 
         :param data_grad_ratio: r > 0; r >= 1: one gradient step every round(r) steps; r < 1: round(1 / r) per step
         """
+        if isinstance(data_grad_ratio, bool) or not isinstance(data_grad_ratio, numbers.Real):
+            raise ValueError(f"MPO: data_grad_ratio must be a finite number > 0, got {data_grad_ratio!r}")
         ratio = float(data_grad_ratio)
         if not np.isfinite(ratio) or ratio <= 0:
             raise ValueError(f"MPO: data_grad_ratio must be a finite number > 0, got {data_grad_ratio!r}")
@@ -367,7 +406,16 @@ class MPO(OffPolicyAlgorithm):
         if reset_num_timesteps:
             self._executions = self._short_executions = 0
             self._warned_short_executions = False
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if self._custom_logger or self.tensorboard_log is not None:
+            return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        # Without a log folder SB3's configure() still creates an empty tempdir/SB3-<date-time> folder on every learn()
+        # call; a stdout-only (or silent) logger needs no folder.
+        self._logger = Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if self.verbose >= 1 else [])
+        self._custom_logger = True
+        try:
+            return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        finally:
+            self._custom_logger = False
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """Set a new env (see SB3's ``set_env``); the option availability used by ``predict`` is read from it.

@@ -63,7 +63,7 @@ _INT_KEYS = {
     "verbose",
 }
 _FLOAT_KEYS = {"learning_rate", "transition_learning_rate", "sigma_min", "std_min", "std_max", "val_fraction", "mean_range"}
-_LIST_KEYS = {"net_arch", "transition_net_arch", "transition_dims"}
+_LIST_KEYS = {"net_arch", "transition_net_arch", "transition_dims", "low_level_net_arch"}
 
 
 def validate_trainer_config(config: Mapping[str, Any], source: str = "config") -> dict[str, Any]:

@@ -122,7 +122,7 @@ def rollout_metrics(
     n_episodes: int = 2,
     max_steps: int | None = None,
     seed: int = 0,
-    deterministic: bool = False,
+    deterministic: bool | None = None,
 ) -> dict[str, float]:
     """CE(p~T) (paper eq. 8): call-and-return rollouts of the frozen options in the source env.
 
@@ -137,7 +137,7 @@ def rollout_metrics(
     :param n_episodes: rollouts
     :param max_steps: cap on the steps of an episode (default: the env's own time limit)
     :param seed: seeds the env resets, the option choices, the actions and the terminations
-    :param deterministic: use pi^L's mean actions
+    :param deterministic: use pi^L's mean actions (``None``: the options' own ``execute_mean``)
     :return: ``ce``, ``transitions_per_episode``, ``episode_length``, ``rollout_switch_rate``
     """
     if n_episodes < 1:

@@ -15,6 +15,9 @@
   is the first success of Bernoulli(beta(s_k, o)) along the rest of the snippet, ``s_f = s_k``, and
   ``log p~T(s_f | s_t, o, a_t)`` is maximised with the dataset action ``a_t``.
 
+Beyond the paper, an optional label term ``heading_weight * mean log pi^L(a_t | s_t, o = label_t)`` with hindsight
+heading labels (:mod:`sb3_mo2.offline.heading`) joins the options loss, and a warm start trains on it alone.
+
 Censored targets (no termination fires before the snippet ends): ``censored="drop"`` (default) leaves them out of
 O_tran. Using the snippet's last state instead (``censored="last"``) labels a state that the option merely passed
 as its terminal state; those blurred targets widen p~T around every start state, which makes every termination
@@ -25,11 +28,17 @@ fraction dropped is reported as ``censored_frac``.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
 
+from sb3_mo2.offline.heading import (
+    heading_controller_log_likelihood,
+    heading_label_log_likelihood,
+    heading_termination_log_likelihood,
+)
 from sb3_mo2.options.inference import PosteriorOutput
 from sb3_mo2.options.policy import OptionOutputs, OptionPolicy
 from sb3_mo2.options.transition_model import TransitionModel
@@ -92,6 +101,7 @@ def pred_objective(
     generator: torch.Generator | None = None,
     action_low: torch.Tensor | None = None,
     action_high: torch.Tensor | None = None,
+    fraction: float = 1.0,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """O_pred of eq. 9 (with ``alpha`` applied) and the unweighted per-step predictability for logging.
 
@@ -105,21 +115,35 @@ def pred_objective(
     :param generator: randomness for the reparameterised action and terminal-state samples
     :param action_low: lower action bounds ``[A]``: the sampled actions are clipped to them (``None``: not clipped)
     :param action_high: upper action bounds ``[A]``
+    :param fraction: evaluate O_pred on this share of the counted (b, t), drawn uniformly without replacement (at
+        least one): an unbiased estimate of the mean over all of them at ``fraction`` of the cost of p~T's pass over
+        ``[B, T, M]`` inputs (1: all, the exact mean)
     :return: ``(O_pred, mean over counted (b, t) of sum_o pi^H (log p~T - m))``
     """
-    batch, seq_len, num_options = posterior.log_prior.shape
+    _batch, seq_len, num_options = posterior.log_prior.shape
     mean, log_std = outputs.action_mean, outputs.action_log_std
+    log_prior, init_prob = posterior.log_prior, posterior.init_prob
+    mask = pred_mask(episode_start, seq_len).to(mean.dtype)
+    if fraction < 1.0:
+        counted = mask.flatten().nonzero().squeeze(-1)
+        keep = max(1, math.ceil(fraction * counted.numel()))
+        rows = counted[torch.randperm(counted.numel(), generator=generator, device=counted.device)[:keep]]
+        b_idx, t_idx = rows // seq_len, rows % seq_len
+        # the chosen (b, t) as a [1, keep] "snippet": every row below is counted
+        mean, log_std = mean[b_idx, t_idx].unsqueeze(0), log_std[b_idx, t_idx].unsqueeze(0)
+        states = states[b_idx, t_idx].unsqueeze(0)
+        log_prior, init_prob = log_prior[b_idx, t_idx].unsqueeze(0), init_prob[b_idx, t_idx].unsqueeze(0)
+        mask = mask.new_ones(1, keep)
     noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
     actions = mean + torch.exp(log_std) * noise  # a~ ~ pi^L(. | s_t, o), [B, T, M, A]
     if action_low is not None and action_high is not None:
         actions = torch.maximum(torch.minimum(actions, action_high), action_low)  # what the env executes
-    onehot = torch.eye(num_options, dtype=states.dtype, device=states.device).expand(batch, seq_len, -1, -1)
-    states_o = states.unsqueeze(-2).expand(-1, -1, num_options, -1)
-    log_p = transition_model.expected_log_prob(states_o, onehot, actions, generator=generator, detach_params=True)
-    predictability = (posterior.log_prior.exp() * (log_p - m)).sum(-1)  # [B, T]
-    mask = pred_mask(episode_start, seq_len).to(predictability.dtype)
+    onehot = torch.eye(num_options, dtype=states.dtype, device=states.device)  # broadcast against [B, T, M, .]
+    # [B, T, 1, D]: p~T evaluates the state part of its first layer once per (b, t) for all M options
+    log_p = transition_model.expected_log_prob(states.unsqueeze(-2), onehot, actions, generator=generator, detach_params=True)
+    predictability = (log_prior.exp() * (log_p - m)).sum(-1)  # [B, T]
     count = mask.sum().clamp(min=1.0)
-    o_pred = alpha * (posterior.init_prob * predictability * mask).sum() / count
+    o_pred = alpha * (init_prob * predictability * mask).sum() / count
     return o_pred, ((predictability * mask).sum() / count).detach()
 
 
@@ -202,6 +226,12 @@ def compute_losses(
     max_switches: int | None = None,
     censored: str = "drop",
     generator: torch.Generator | None = None,
+    heading_labels: torch.Tensor | None = None,
+    heading_weight: float = 0.0,
+    warm_start: bool = False,
+    pred_fraction: float = 1.0,
+    heading_controller_weight: float = 0.0,
+    heading_termination_weight: float = 0.0,
 ) -> LossOutput:
     """All losses of one gradient step on a batch of snippets (one forward pass of the option networks).
 
@@ -215,11 +245,35 @@ def compute_losses(
     :param max_switches: None (HO2, MO2) or N (HO2-lim), used for O_bc and O_pred's posterior
     :param censored: how O_tran treats options that do not terminate inside the snippet
     :param generator: all sampling randomness of the step
+    :param heading_labels: long ``[B, T]`` hindsight heading labels (:func:`sb3_mo2.offline.heading.heading_labels`,
+        -1 where none), for the label term ``L_head = mean log pi^L(a_t | s_t, o = label_t)``; ``None``: no label term
+    :param heading_weight: the label terms' weight in the options loss after the warm start,
+        ``-(O_bc + O_pred + heading_weight (L_head + w_C L_C + w_beta L_beta))``
+    :param warm_start: train the options on the label terms alone, ``-(L_head + w_C L_C + w_beta L_beta)`` (the warm
+        start; p~T as usual)
+    :param heading_controller_weight: ``w_C``, weight of ``L_C = mean log pi^C(label_t | s_t)`` (0: off)
+    :param heading_termination_weight: ``w_beta``, weight of ``L_beta``, the log-likelihood of the label changes under
+        beta (:func:`sb3_mo2.offline.heading.heading_termination_log_likelihood`; 0: off)
+    :param pred_fraction: the share of (b, t) on which O_pred is estimated (:func:`pred_objective`'s ``fraction``)
     """
     posterior, outputs = options.posterior(states, actions, max_switches=max_switches)
     o_bc = bc_objective(posterior)
     stats: dict[str, float] = {"bc": o_bc.item(), "switch_rate": switch_rate(posterior).item()}
-    if alpha != 0.0:
+    if warm_start and heading_labels is None:
+        raise ValueError("warm_start=True needs heading_labels")
+    o_head = o_bc.new_zeros(())
+    if heading_labels is not None:
+        o_head = heading_label_log_likelihood(outputs.log_pi_low, heading_labels)
+        stats["heading_bc"] = o_head.item()
+        if heading_controller_weight:
+            o_ctrl = heading_controller_log_likelihood(outputs.controller_logits, heading_labels)
+            stats["heading_controller"] = o_ctrl.item()
+            o_head = o_head + heading_controller_weight * o_ctrl
+        if heading_termination_weight:
+            o_term = heading_termination_log_likelihood(outputs.termination_logits, heading_labels)
+            stats["heading_termination"] = o_term.item()
+            o_head = o_head + heading_termination_weight * o_term
+    if alpha != 0.0 and not warm_start:
         o_pred, predictability = pred_objective(
             posterior,
             outputs,
@@ -231,6 +285,7 @@ def compute_losses(
             generator,
             action_low=options.low_level.action_low,
             action_high=options.low_level.action_high,
+            fraction=pred_fraction,
         )
         stats["pred"] = o_pred.item()
         stats["predictability"] = predictability.item()
@@ -240,6 +295,7 @@ def compute_losses(
     stats["tran_log_prob"] = o_tran.item()
     stats["transition_loss"] = -stats["tran_log_prob"]
     stats["censored_frac"] = float(censored_frac)
-    options_loss = -(o_bc + o_pred)
+    # o_head holds L_head + w_C L_C + w_beta L_beta; heading_weight scales all of it after the warm start
+    options_loss = -o_head if warm_start else -(o_bc + o_pred + heading_weight * o_head)
     stats["options_loss"] = options_loss.item()
     return LossOutput(options_loss, -o_tran, stats)

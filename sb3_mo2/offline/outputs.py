@@ -5,6 +5,8 @@
   such as ``/proc``), that a path is not under a regular file, and that an existing result is only replaced on request.
 - :func:`atomic_torch_save`: ``torch.save`` to a temporary file next to the target, then ``os.replace``; on any
   failure the temporary file is removed and the error names the file and the reason in one line.
+- :func:`periodic_checkpoints` / :func:`prune_checkpoints`: the trainer's periodic checkpoints of a run name
+  (``<name>_checkpoint_<step>_steps.pt``), and keeping only the latest N of them.
 
 This module imports torch only inside :func:`atomic_torch_save`, so that the command line's parser stays fast.
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 from pathlib import Path
 from typing import Any
@@ -24,6 +27,8 @@ __all__ = [
     "check_output_dir",
     "check_output_file",
     "first_line",
+    "periodic_checkpoints",
+    "prune_checkpoints",
 ]
 
 
@@ -164,3 +169,40 @@ def atomic_torch_save(payload: Any, path: str | os.PathLike, what: str = "file")
             os.remove(tmp)
         raise
     return path
+
+
+def periodic_checkpoints(directory: str | os.PathLike, run_name: str) -> list[tuple[int, Path]]:
+    """The periodic checkpoints ``<run_name>_checkpoint_<step>_steps.pt`` in ``directory``, oldest first.
+
+    :param directory: the checkpoint directory (missing: no checkpoints)
+    :param run_name: the trainer's run name (``tb_log_name``, by default the method)
+    :return: ``(step, path)`` pairs sorted by step
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        return []
+    pattern = re.compile(rf"{re.escape(run_name)}_checkpoint_(\d+)_steps\.pt")
+    found = [(int(m.group(1)), path) for path in directory.iterdir() if (m := pattern.fullmatch(path.name))]
+    return sorted(found)
+
+
+def prune_checkpoints(directory: str | os.PathLike, run_name: str, keep: int, up_to_step: int) -> list[Path]:
+    """Delete all but the ``keep`` latest periodic checkpoints of ``run_name`` at steps up to ``up_to_step``.
+
+    Checkpoints beyond ``up_to_step`` (an earlier, longer run that this one is writing over) are left alone.
+
+    :param directory: the checkpoint directory
+    :param run_name: the trainer's run name
+    :param keep: how many to keep (>= 1)
+    :param up_to_step: the current step of the run
+    :return: the deleted paths
+    """
+    if keep < 1:
+        raise ValueError(f"keep must be >= 1, got {keep}")
+    candidates = [path for step, path in periodic_checkpoints(directory, run_name) if step <= up_to_step]
+    deleted = []
+    for path in candidates[:-keep]:
+        with contextlib.suppress(OSError):  # a checkpoint that cannot be deleted costs disk space, not the run
+            path.unlink()
+            deleted.append(path)
+    return deleted

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 import time
 import warnings
@@ -19,16 +20,24 @@ from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3.common.logger import Logger, configure
+from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
 from stable_baselines3.common.utils import get_latest_run_id
 from tqdm.auto import tqdm
 
 from sb3_mo2.common.checks import check_float as _check_float
 from sb3_mo2.common.checks import check_int as _check_int
+from sb3_mo2.offline.heading import heading_labels
 from sb3_mo2.offline.metrics import posterior_metrics
 from sb3_mo2.offline.objectives import CENSORED_MODES, compute_losses
-from sb3_mo2.offline.outputs import atomic_torch_save, check_output_dir
-from sb3_mo2.options.networks import DEFAULT_MEAN_RANGE, LIKELIHOODS
+from sb3_mo2.offline.outputs import atomic_torch_save, check_output_dir, prune_checkpoints
+from sb3_mo2.options.networks import (
+    DEFAULT_FIXED_STD,
+    DEFAULT_MEAN_RANGE,
+    LIKELIHOODS,
+    LOW_LEVEL_STD_MODES,
+    LOW_LEVEL_TORSOS,
+    check_input_dims,
+)
 from sb3_mo2.options.policy import CHECKPOINT_FORMAT, OptionPolicy, load_torch_file, to_safe_metadata
 from sb3_mo2.options.transition_model import TransitionModel
 from sb3_mo2.version import __version__
@@ -41,6 +50,9 @@ METHODS = ("mo2", "ho2", "ho2-lim")
 CLIPPED_ACTION_THRESHOLD = 0.01
 _TIMING_STEPS = 5  # learn() times this many steps and warns when the whole run would take more than an hour
 CHECKPOINT_FORMAT_VERSION = 1
+#: ``low_level_inputs="no_xy"``: pi^L sees every state dimension but the position (dims 0, 1 of these layouts)
+NO_XY = "no_xy"
+XY_LAYOUTS = ("point", "ant")
 
 # the constructor arguments saved in checkpoints (everything but the dataset object)
 _CONFIG_KEYS = (
@@ -63,6 +75,19 @@ _CONFIG_KEYS = (
     "std_max",
     "likelihood",
     "mean_range",
+    "low_level_net_arch",
+    "low_level_torso",
+    "low_level_inputs",
+    "low_level_std",
+    "low_level_fixed_std",
+    "execute_mean",
+    "heading_warm_start_steps",
+    "heading_weight",
+    "heading_decay_steps",
+    "heading_horizon",
+    "heading_controller_weight",
+    "heading_termination_weight",
+    "pred_fraction",
     "normalize_states",
     "censored_targets",
     "max_grad_norm",
@@ -73,6 +98,7 @@ _CONFIG_KEYS = (
     "log_interval",
     "checkpoint_interval",
     "checkpoint_dir",
+    "keep_checkpoints",
     "tensorboard_log",
     "tb_log_name",
     "device",
@@ -159,6 +185,30 @@ class OfflineOptionTrainer:
         (the choice and that share are recorded in the options' metadata)
     :param mean_range: pi^L's mean range in half-widths of the action bounds (default: 1 for ``"gaussian"``, 5 for
         ``"censored"``)
+    :param low_level_net_arch: pi^L's hidden layers when they differ from ``net_arch`` (``None``: ``net_arch``)
+    :param low_level_torso: ``"separate"`` (the paper's: one torso per option) or ``"shared"`` (one torso and a head per
+        option; cheaper, and every step trains the shared gait features)
+    :param low_level_inputs: the state dimensions pi^L sees (``None``: all, the paper's; ``"no_xy"``: all but the
+        position x, y of a point or ant maze state); pi^C, beta and p~T always see the full state
+    :param low_level_std: pi^L's std, ``"learned"`` (the paper's state-dependent head), ``"state_independent"`` or
+        ``"fixed"`` (see :class:`~sb3_mo2.options.networks.LowLevelNetwork`)
+    :param low_level_fixed_std: the std of ``low_level_std="fixed"``
+    :param execute_mean: the saved options act with pi^L's mean when ``OptionEnv`` runs them (training is unchanged)
+    :param heading_warm_start_steps: for this many first steps, option k's pi^L is trained only to clone the steps whose
+        x, y displacement over the next ``heading_horizon`` steps points into compass sector k
+        (:mod:`sb3_mo2.offline.heading`; 0: off, the paper's start)
+    :param heading_weight: weight of the label term ``mean log pi^L(a_t | s_t, o = label_t)`` (and of the controller
+        and termination label terms below) in the options loss after the warm start (0: off)
+    :param heading_decay_steps: the label term's weight falls linearly to 0 over this many steps after the warm start
+        (``None``: constant)
+    :param heading_horizon: steps ahead over which the heading labels' displacement is measured
+    :param heading_controller_weight: also train pi^C on the labels, ``w_C mean log pi^C(label_t | s_t)``, in the warm
+        start and (scaled by ``heading_weight``) after it; with the ``controller`` availability rule a controller then
+        starts only options whose heading the data takes at that state (0: off)
+    :param heading_termination_weight: also train beta to fire where the label changes, ``w_beta`` times the
+        log-likelihood of ``[label_t != label_{t-1}]`` under ``beta(s_t, label_{t-1})`` (0: off)
+    :param pred_fraction: MO2's O_pred is estimated on this share of the (b, t) of a batch, drawn uniformly (an
+        unbiased estimate; 1: all of them, exact). p~T's pass over ``[B, T, M]`` inputs is the step's largest part
     :param normalize_states: normalise network inputs with the training split's state mean / std
     :param censored_targets: O_tran's treatment of options that do not terminate inside a snippet (``"drop"`` / ``"last"``)
     :param max_grad_norm: clip each optimiser's gradient norm (``None``: no clipping; the paper does not clip)
@@ -170,6 +220,8 @@ class OfflineOptionTrainer:
     :param log_interval: steps between logger dumps (losses are averaged over the interval)
     :param checkpoint_interval: steps between checkpoints (``None``: only when :meth:`save` is called)
     :param checkpoint_dir: where checkpoints go (default ``"checkpoints"`` when ``checkpoint_interval`` is set)
+    :param keep_checkpoints: keep only this many of the latest periodic checkpoints of this run name (older ones
+        are deleted as new ones are written; ``None``: keep all)
     :param tensorboard_log: tensorboard log root (``None``: no tensorboard)
     :param tb_log_name: run name inside ``tensorboard_log`` (default: the method)
     :param device: ``"auto"``, ``"cpu"``, ``"cuda"``, ...
@@ -200,6 +252,19 @@ class OfflineOptionTrainer:
         std_max: float = 2.0,
         likelihood: str = "auto",
         mean_range: float | None = None,
+        low_level_net_arch: tuple[int, ...] | list[int] | None = None,
+        low_level_torso: str = "separate",
+        low_level_inputs: list[int] | tuple[int, ...] | str | None = None,
+        low_level_std: str = "learned",
+        low_level_fixed_std: float = DEFAULT_FIXED_STD,
+        execute_mean: bool = False,
+        heading_warm_start_steps: int = 0,
+        heading_weight: float = 0.0,
+        heading_decay_steps: int | None = None,
+        heading_horizon: int = 25,
+        heading_controller_weight: float = 0.0,
+        heading_termination_weight: float = 0.0,
+        pred_fraction: float = 1.0,
         normalize_states: bool = True,
         censored_targets: str = "drop",
         max_grad_norm: float | None = None,
@@ -210,6 +275,7 @@ class OfflineOptionTrainer:
         log_interval: int = 100,
         checkpoint_interval: int | None = None,
         checkpoint_dir: str | None = None,
+        keep_checkpoints: int | None = None,
         tensorboard_log: str | None = None,
         tb_log_name: str | None = None,
         device: str | torch.device = "auto",
@@ -250,11 +316,29 @@ class OfflineOptionTrainer:
             _check_int(name, value, minimum=1)
         _check_int("seq_len", seq_len, minimum=1, allow_none=True)
         _check_int("checkpoint_interval", checkpoint_interval, minimum=1, allow_none=True)
+        _check_int("keep_checkpoints", keep_checkpoints, minimum=1, allow_none=True)
         _check_int("eval_interval", eval_interval, minimum=0, allow_none=True)
         _check_int("eval_exploration_episodes", eval_exploration_episodes, minimum=0)
         if likelihood not in ("auto", *LIKELIHOODS):
             raise ValueError(f"likelihood must be 'auto' or one of {LIKELIHOODS}, got {likelihood!r}")
         _check_float("mean_range", mean_range, positive=True, allow_none=True)
+        if low_level_torso not in LOW_LEVEL_TORSOS:
+            raise ValueError(f"low_level_torso must be one of {LOW_LEVEL_TORSOS}, got {low_level_torso!r}")
+        if low_level_std not in LOW_LEVEL_STD_MODES:
+            raise ValueError(f"low_level_std must be one of {LOW_LEVEL_STD_MODES}, got {low_level_std!r}")
+        _check_float("low_level_fixed_std", low_level_fixed_std, positive=True)
+        if low_level_net_arch is not None:
+            low_level_net_arch = _check_layers("low_level_net_arch", low_level_net_arch)
+        if isinstance(low_level_inputs, str) and low_level_inputs != NO_XY:
+            raise ValueError(f"low_level_inputs must be a list of state dims, None or {NO_XY!r}, got {low_level_inputs!r}")
+        _check_int("heading_warm_start_steps", heading_warm_start_steps, minimum=0)
+        _check_float("heading_weight", heading_weight, minimum=0.0)
+        _check_int("heading_decay_steps", heading_decay_steps, minimum=1, allow_none=True)
+        _check_int("heading_horizon", heading_horizon, minimum=1)
+        _check_float("heading_controller_weight", heading_controller_weight, minimum=0.0)
+        _check_float("heading_termination_weight", heading_termination_weight, minimum=0.0)
+        if not 0.0 < _check_float("pred_fraction", pred_fraction) <= 1.0:
+            raise ValueError(f"pred_fraction must be in (0, 1], got {pred_fraction}")
         _check_int("seed", seed)
         _check_int("verbose", verbose, minimum=0)
         for name, value in (
@@ -292,6 +376,18 @@ class OfflineOptionTrainer:
         self.sigma_min = float(sigma_min)
         self.std_min = float(std_min)
         self.std_max = float(std_max)
+        self.low_level_net_arch = None if low_level_net_arch is None else [int(w) for w in low_level_net_arch]
+        self.low_level_torso = low_level_torso
+        self.low_level_std = low_level_std
+        self.low_level_fixed_std = float(low_level_fixed_std)
+        self.execute_mean = bool(execute_mean)
+        self.heading_warm_start_steps = int(heading_warm_start_steps)
+        self.heading_weight = float(heading_weight)
+        self.heading_decay_steps = None if heading_decay_steps is None else int(heading_decay_steps)
+        self.heading_horizon = int(heading_horizon)
+        self.heading_controller_weight = float(heading_controller_weight)
+        self.heading_termination_weight = float(heading_termination_weight)
+        self.pred_fraction = float(pred_fraction)
         self.normalize_states = bool(normalize_states)
         self.censored_targets = censored_targets
         self.max_grad_norm = None if max_grad_norm is None else float(max_grad_norm)
@@ -304,6 +400,7 @@ class OfflineOptionTrainer:
         self.checkpoint_dir = (
             checkpoint_dir if checkpoint_dir is not None else ("checkpoints" if checkpoint_interval else None)
         )
+        self.keep_checkpoints = None if keep_checkpoints is None else int(keep_checkpoints)
         self.tensorboard_log = tensorboard_log
         self.tb_log_name = tb_log_name or method
         self.seed = int(seed)
@@ -323,6 +420,9 @@ class OfflineOptionTrainer:
             likelihood = "censored" if self.clipped_action_fraction > CLIPPED_ACTION_THRESHOLD else "gaussian"
         self.likelihood = likelihood
         self.mean_range = DEFAULT_MEAN_RANGE[likelihood] if mean_range is None else float(mean_range)
+        self.low_level_inputs = self._resolve_low_level_inputs(low_level_inputs)
+        if self.uses_heading_labels:
+            self._check_heading_data()
 
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
@@ -339,6 +439,12 @@ class OfflineOptionTrainer:
                 std_max=self.std_max,
                 likelihood=self.likelihood,
                 mean_range=self.mean_range,
+                low_level_net_arch=self.low_level_net_arch,
+                low_level_torso=self.low_level_torso,
+                low_level_inputs=self.low_level_inputs,
+                low_level_std=self.low_level_std,
+                low_level_fixed_std=self.low_level_fixed_std,
+                execute_mean=self.execute_mean,
                 state_layout=self.dataset.state_layout,
                 env_id=self.dataset.env_id,
                 **stats,
@@ -353,6 +459,9 @@ class OfflineOptionTrainer:
                 sigma_min=self.sigma_min,
                 **stats,
             ).to(self.device)
+        if self.low_level_torso == "heading_frame":
+            # pi^L normalises the ant's yaw-free proprioception itself: statistics of (up to 100k) training states
+            self.options.low_level.set_frame_statistics(self.dataset.train_state_sample(100_000, seed=self.seed))
         self.m = self.transition_model.max_log_prob if m == "auto" else float(m)
         self._m_arg = m
         self.options_optimizer = torch.optim.Adam(self.options.parameters(), lr=self.learning_rate)
@@ -389,6 +498,54 @@ class OfflineOptionTrainer:
         raise TypeError(
             f"dataset must be a Minari dataset id, a minari.MinariDataset or a SequenceDataset, got {type(dataset).__name__}"
         )
+
+    def _resolve_low_level_inputs(self, low_level_inputs: Any) -> list[int] | None:
+        """pi^L's input dims for this dataset (``"no_xy"``: all but x, y), with a one-line error for bad dims."""
+        state_dim = self.dataset.state_dim
+        if self.low_level_torso == "heading_frame" and self.dataset.state_layout != "ant":
+            raise ValueError(
+                f"low_level_torso='heading_frame' needs an ant maze dataset (x, y and the 27-dim proprioception); "
+                f"this dataset's state layout is {self.dataset.state_layout!r}"
+            )
+        if isinstance(low_level_inputs, str):  # NO_XY, checked in __init__
+            if self.dataset.state_layout not in XY_LAYOUTS:
+                raise ValueError(
+                    f"low_level_inputs={NO_XY!r} needs x, y at state dims 0, 1 (a point or ant maze dataset); "
+                    f"this dataset's state layout is {self.dataset.state_layout!r}"
+                )
+            low_level_inputs = list(range(2, state_dim))
+        return check_input_dims(low_level_inputs, state_dim)
+
+    @property
+    def uses_heading_labels(self) -> bool:
+        """Whether training uses hindsight heading labels (a warm start or the label term)."""
+        return self.heading_warm_start_steps > 0 or self.heading_weight > 0
+
+    def _check_heading_data(self) -> None:
+        layout = self.dataset.state_layout
+        if layout not in XY_LAYOUTS or self.dataset.state_dim < 2:
+            raise ValueError(
+                f"heading labels (heading_warm_start_steps / heading_weight) need x, y at state dims 0, 1 (a point or ant "
+                f"maze dataset); this dataset's state layout is {layout!r}"
+            )
+        spread = np.asarray(self.dataset.state_std, dtype=np.float64)[:2]
+        if not np.all(spread > 1e-5):  # state_std adds 1e-6
+            raise ValueError(
+                f"heading labels need moving x, y in state dims 0, 1; their std in this dataset is {spread.tolist()}"
+            )
+        if self.heading_horizon >= self.seq_len:
+            raise ValueError(
+                f"heading_horizon ({self.heading_horizon}) must be shorter than the snippets (seq_len {self.seq_len})"
+            )
+
+    def heading_weight_at(self, step: int) -> float:
+        """The label term's weight at gradient step ``step`` (after the warm start; decaying when set)."""
+        if step < self.heading_warm_start_steps or self.heading_weight == 0:
+            return 0.0
+        if self.heading_decay_steps is None:
+            return self.heading_weight
+        done = (step - self.heading_warm_start_steps) / self.heading_decay_steps
+        return self.heading_weight * max(0.0, 1.0 - done)
 
     @property
     def num_timesteps(self) -> int:
@@ -434,7 +591,11 @@ class OfflineOptionTrainer:
             run_id = latest if (self.num_steps > 0 and latest > 0) else latest + 1  # continue a resumed run's folder
             folder = os.path.join(self.tensorboard_log, f"{self.tb_log_name}_{run_id}")
             formats.append("tensorboard")
-        self.logger = configure(folder, formats or [""])
+            self.logger = configure(folder, formats)
+        else:
+            # SB3's configure(None, ...) makes a fresh /tmp/SB3-<date> folder every call even when nothing is written
+            # there: build the stdout-only (or silent) logger directly
+            self.logger = Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if self.verbose >= 1 else [])
 
     # ------------------------------------------------------------------------------------------- training
     def train_step(self) -> dict[str, float]:
@@ -449,6 +610,12 @@ class OfflineOptionTrainer:
         batch = self.dataset.sample(self.batch_size, "train", generator=self._data_rng).to(self.device)
         self.options.train()
         self.transition_model.train()
+        labels, warm_start, weight = None, False, 0.0
+        if self.uses_heading_labels:
+            warm_start = self.num_steps < self.heading_warm_start_steps
+            weight = self.heading_weight_at(self.num_steps)
+            if warm_start or weight > 0:
+                labels = heading_labels(batch.states[..., :2], self.heading_horizon, self.num_options)
         losses = compute_losses(
             self.options,
             self.transition_model,
@@ -460,6 +627,12 @@ class OfflineOptionTrainer:
             max_switches=self.max_switches,
             censored=self.censored_targets,
             generator=self._torch_gen,
+            heading_labels=labels,
+            heading_weight=weight,
+            warm_start=warm_start,
+            pred_fraction=self.pred_fraction,
+            heading_controller_weight=self.heading_controller_weight,
+            heading_termination_weight=self.heading_termination_weight,
         )
         self.options_optimizer.zero_grad(set_to_none=True)
         self.transition_optimizer.zero_grad(set_to_none=True)
@@ -532,6 +705,10 @@ class OfflineOptionTrainer:
                     self.validate(log=True)
                 if self.checkpoint_interval and self.num_steps % self.checkpoint_interval == 0:
                     self.save(self.checkpoint_path(self.num_steps))
+                    if self.keep_checkpoints:
+                        prune_checkpoints(
+                            self.checkpoint_dir or "checkpoints", self.tb_log_name, self.keep_checkpoints, self.num_steps
+                        )
                 bar.update(1)
                 bar.set_postfix(bc=f"{stats['bc']:.3f}", switch=f"{stats['switch_rate']:.3f}", refresh=False)
                 if callback is not None:
@@ -562,7 +739,8 @@ class OfflineOptionTrainer:
             # the hint only where it would help: a CPU run that is not already at the CPU setting's batch and width
             cpu_sized = self.batch_size <= 32 and max(self.net_arch, default=0) <= 128
             hint = (
-                "; on a CPU use the CPU setting (zoo_configs/options_*_cpu.yml: batch_size=32, net_arch=(128, 128))"
+                "; on a CPU use the CPU setting (--config options_pointmaze_cpu / options_antmaze_cpu: batch_size=32, "
+                "net_arch=(128, 128))"
                 if self.device.type == "cpu" and not cpu_sized
                 else ""
             )

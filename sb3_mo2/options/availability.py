@@ -17,6 +17,11 @@ them one rule, chosen to be computable from the options alone:
 
 ``with_availability(options, rule)`` wraps an options object and adds ``available``; everything else is delegated
 unchanged, so executions are identical to those of the unwrapped options.
+
+``with_unavailable_termination(options)`` (``OptionEnv(terminate_unavailable=True)``) also ends an execution where
+its option stops being available: the option has left its initiation set. Learnt ant options whose beta never fires
+walk into the wall at a corridor's end, where pi^C would not start them (benchmarks/RESULTS.md, "AntMaze options that
+walk and hold a heading"); an option that may not start at a state does not continue through it either.
 """
 
 from __future__ import annotations
@@ -132,12 +137,62 @@ def with_availability(options: Any, rule: str | Callable[[np.ndarray], np.ndarra
     return WithAvailability(options, continuation_support(options, max_beta), f"continuation:{max_beta:g}")
 
 
+class WithUnavailableTermination(OptionsWrapper):
+    """Options whose executions also terminate (beta = 1) at every state where the running option is not available.
+
+    :param options: options with ``available(state)`` (e.g. :func:`with_availability`'s result, or scripted options)
+    """
+
+    def __init__(self, options: Any) -> None:
+        if not callable(getattr(options, "available", None)):
+            raise ValueError(
+                "terminating unavailable options needs options with available(state): give OptionEnv an availability "
+                "rule (e.g. availability='controller:0.2')"
+            )
+        super().__init__(options)
+        self.unavailable_terminations = 0  # executions ended by the rule (a diagnostic)
+
+    def _left(self, state: np.ndarray, option: int) -> bool:
+        if bool(np.asarray(self.options.available(state), dtype=bool)[int(option)]):
+            return False
+        self.unavailable_terminations += 1
+        return True
+
+    def termination_prob(self, state: np.ndarray, option: int) -> float:
+        """1 where ``option`` is not available at ``state``, else the wrapped options' beta(state, option)."""
+        return 1.0 if self._left(state, option) else float(self.options.termination_prob(state, option))
+
+    def termination_prob_and_act(
+        self, state: np.ndarray, option: int, deterministic: bool = False, draw: float | None = None
+    ) -> tuple[float, np.ndarray | None]:
+        """OptionEnv's one-call method: ``(1, None)`` where unavailable, else the wrapped options' (or the two calls)."""
+        if self._left(state, option):
+            return 1.0, None
+        fused = getattr(self.options, "termination_prob_and_act", None)
+        if callable(fused):
+            return fused(state, option, deterministic=deterministic, draw=draw)
+        beta = float(self.options.termination_prob(state, option))
+        if draw is not None and draw < beta:
+            return beta, None
+        return beta, self.options.act(state, option, deterministic=deterministic)
+
+    def __repr__(self) -> str:
+        return f"WithUnavailableTermination({self.options!r})"
+
+
+def with_unavailable_termination(options: Any) -> WithUnavailableTermination:
+    """Wrap ``options`` so that an execution also ends where its option is not available (see the module docstring)."""
+    return WithUnavailableTermination(options)
+
+
 __all__ = [
     "AVAILABILITY_RULES",
     "DEFAULT_MAX_CONTINUATION_BETA",
     "DEFAULT_MIN_CONTROLLER_PROB",
     "WithAvailability",
+    "WithUnavailableTermination",
     "continuation_support",
     "controller_support",
     "with_availability",
+    "with_unavailable_termination",
 ]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -32,6 +33,9 @@ __all__ = ["PosteriorOutput", "hindsight_option_posterior"]
 # Log-weight of (option, count) states that cannot be reached yet. Finite on purpose: logaddexp/logsumexp of
 # all -inf entries have NaN gradients, whereas exp(_UNREACHABLE - finite) is exactly 0 in float32 and float64.
 _UNREACHABLE = -1e30
+#: run :class:`_HO2Recursion`'s sequential loops in numpy for CPU tensors (False: the torch loops, as on a GPU; a switch
+#: for benchmarks and tests, which compare the two)
+NUMPY_LOOPS = True
 
 
 class PosteriorOutput(NamedTuple):
@@ -140,15 +144,18 @@ class _HO2Recursion(torch.autograd.Function):
         batch, steps, num_options = stay.shape
         # time-major, contiguous: each step reads one [B, 3, M] block
         terms = torch.stack([lp_prev, leave, stay], dim=2).transpose(0, 1).contiguous()  # [T-1, B, 3, M]
-        pi_c = log_pi_c.transpose(0, 1).contiguous()  # [T, B, M]
-        out = torch.empty(steps + 1, batch, num_options, dtype=stay.dtype, device=stay.device)
-        prior = pi_c[0]
-        out[0] = prior
-        for t in range(steps):
-            z = terms[t] + prior.unsqueeze(1)  # [B, 3, M]: joint, switch, stay
-            norm_switch = torch.logsumexp(z[:, :2], dim=-1)  # [B, 2]
-            prior = torch.logaddexp(z[:, 2], norm_switch[:, 1:] + pi_c[t + 1]) - norm_switch[:, :1]
-            out[t + 1] = prior
+        pi_c = log_pi_c.detach().transpose(0, 1).contiguous()  # [T, B, M]
+        if NUMPY_LOOPS and terms.device.type == "cpu":
+            out = torch.from_numpy(_forward_loop_numpy(terms.numpy(), pi_c.numpy()))
+        else:
+            out = torch.empty(steps + 1, batch, num_options, dtype=stay.dtype, device=stay.device)
+            prior = pi_c[0]
+            out[0] = prior
+            for t in range(steps):
+                z = terms[t] + prior.unsqueeze(1)  # [B, 3, M]: joint, switch, stay
+                norm_switch = torch.logsumexp(z[:, :2], dim=-1)  # [B, 2]
+                prior = torch.logaddexp(z[:, 2], norm_switch[:, 1:] + pi_c[t + 1]) - norm_switch[:, :1]
+                out[t + 1] = prior
         log_prior = out.transpose(0, 1)
         ctx.save_for_backward(lp_prev, stay, leave, log_pi_c, log_prior)
         return log_prior
@@ -173,12 +180,15 @@ class _HO2Recursion(torch.autograd.Function):
         kernel = kernel.transpose(0, 1).contiguous()  # [T-1, B, M, M]
         grad_out = grad_prior.transpose(0, 1).unsqueeze(-1).contiguous()  # [T, B, M, 1]
         steps = kernel.shape[0]
-        total = torch.empty_like(grad_out)
-        g = grad_out[steps]
-        total[steps] = g
-        for t in range(steps - 1, -1, -1):
-            g = torch.baddbmm(grad_out[t], kernel[t], g)
-            total[t] = g
+        if NUMPY_LOOPS and kernel.device.type == "cpu":
+            total = torch.from_numpy(_backward_loop_numpy(kernel.numpy(), grad_out.numpy()))
+        else:
+            total = torch.empty_like(grad_out)
+            g = grad_out[steps]
+            total[steps] = g
+            for t in range(steps - 1, -1, -1):
+                g = torch.baddbmm(grad_out[t], kernel[t], g)
+                total[t] = g
         total = total.squeeze(-1).transpose(0, 1)  # [B, T, M]: d loss / d P_t, all paths
         g_next = total[:, 1:]
         grad_stay = g_next * r_stay
@@ -187,6 +197,35 @@ class _HO2Recursion(torch.autograd.Function):
         grad_lp_prev = -g_next.sum(-1, keepdim=True) * s_joint
         grad_pi_c = torch.cat([total[:, :1], grad_switch_branch], dim=1)
         return grad_lp_prev, grad_stay, grad_leave, grad_pi_c
+
+
+def _forward_loop_numpy(terms: np.ndarray, pi_c: np.ndarray) -> np.ndarray:
+    """:class:`_HO2Recursion`'s forward loop on CPU arrays (``[T-1, B, 3, M]`` terms, ``[T, B, M]`` log pi^C).
+
+    The same arithmetic as the torch loop; numpy's per-call overhead on these small [B, 3, M] blocks is a fraction of
+    torch's, and the loop is the posterior's sequential part (benchmarks/bench_offline.py).
+    """
+    steps = terms.shape[0]
+    out = np.empty((steps + 1, *pi_c.shape[1:]), dtype=terms.dtype)
+    prior = out[0] = pi_c[0]
+    for t in range(steps):
+        z = terms[t] + prior[:, None, :]  # [B, 3, M]: joint, switch, stay
+        head = z[:, :2]
+        peak = head.max(axis=-1, keepdims=True)
+        norm_switch = peak[..., 0] + np.log(np.exp(head - peak).sum(axis=-1))  # logsumexp, [B, 2]
+        prior = out[t + 1] = np.logaddexp(z[:, 2], norm_switch[:, 1:] + pi_c[t + 1]) - norm_switch[:, :1]
+    return out
+
+
+def _backward_loop_numpy(kernel: np.ndarray, grad_out: np.ndarray) -> np.ndarray:
+    """:class:`_HO2Recursion`'s adjoint loop on CPU arrays: ``G_t = g_t + K_{t+1} G_{t+1}`` (``[T-1, B, M, M]`` kernels,
+    ``[T, B, M, 1]`` incoming gradients)."""
+    steps = kernel.shape[0]
+    total = np.empty_like(grad_out)
+    g = total[steps] = grad_out[steps]
+    for t in range(steps - 1, -1, -1):
+        g = total[t] = grad_out[t] + np.matmul(kernel[t], g)
+    return total
 
 
 def _posterior_limited(

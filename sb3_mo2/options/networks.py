@@ -9,7 +9,9 @@ activations and a linear output; tanh / softmax are applied where an output rang
 - pi^L (:class:`LowLevelNetwork`): one independent torso per option (the options share no weights), each giving a
   diagonal Gaussian over actions: mean = tanh(.) scaled to ``mean_range`` times the action bounds' half-width around
   their centre, std from a log-std head squashed smoothly into ``[log std_min, log std_max]``. The M torsos run as
-  batched matrix products (weights ``[M, in, out]``), not as a Python loop.
+  batched matrix products (weights ``[M, in, out]``), not as a Python loop. Beyond the paper, pi^L may share one
+  torso across the options, see only some state dimensions, and have a state-independent or fixed std
+  (:class:`LowLevelNetwork`).
 
   Two likelihoods (:data:`LIKELIHOODS`) score a dataset action under that Gaussian:
 
@@ -33,6 +35,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -40,11 +43,14 @@ from torch import nn
 
 __all__ = [
     "LIKELIHOODS",
+    "LOW_LEVEL_STD_MODES",
+    "LOW_LEVEL_TORSOS",
     "ControllerNetwork",
     "LowLevelNetwork",
     "StateNormalizer",
     "TerminationNetwork",
     "censored_gaussian_log_prob",
+    "check_input_dims",
     "diag_gaussian_log_prob",
     "mlp",
 ]
@@ -54,6 +60,15 @@ LIKELIHOODS = ("gaussian", "censored")
 #: default ``mean_range`` per likelihood: the censored model's mean may lie beyond the bounds (measured best at 5,
 #: benchmarks/RESULTS.md "A likelihood that fits clipped actions")
 DEFAULT_MEAN_RANGE = {"gaussian": 1.0, "censored": 5.0}
+#: pi^L torsos: one per option (the paper's), one shared by all options with a head per option, or one shared network
+#: fed the ant's proprioception in the frame of each option's compass heading (ant states only)
+LOW_LEVEL_TORSOS = ("separate", "shared", "heading_frame")
+#: the state ``heading_frame`` needs: the ant layout, x, y then the 27-dim proprioception
+ANT_STATE_DIM = 29
+#: pi^L standard deviations: a state-dependent head (the paper's), a learnt constant per option, or a fixed value
+LOW_LEVEL_STD_MODES = ("learned", "state_independent", "fixed")
+#: ``std_mode="fixed"``'s default standard deviation (the ant collector's action noise is 0.1)
+DEFAULT_FIXED_STD = 0.1
 
 
 def mlp(input_dim: int, net_arch: Sequence[int], output_dim: int | None = None) -> nn.Sequential:
@@ -134,12 +149,34 @@ class _BatchedLinear(nn.Module):
 
 
 class LowLevelNetwork(nn.Module):
-    """pi^L(a | s, o) for all M options at once: M independent torsos, each a diagonal Gaussian head.
+    """pi^L(a | s, o) for all M options at once, each option a diagonal Gaussian over actions.
+
+    The paper's pi^L (the defaults) has one independent torso per option and a state-dependent std. Three settings
+    change what pi^L is, each saved with the weights (:meth:`config`):
+
+    - ``torso="shared"``: one torso for all options and a linear head per option. Every dataset step then trains the
+      features of the gait, and the step is cheaper (one torso on ``N`` rows instead of ``M``; ``bench_offline.py``);
+      the options differ only in their heads.
+    - ``torso="heading_frame"`` (ant states only): one network for all options that sees the ant's proprioception
+      with the yaw removed and option k's compass direction ``2 pi k / M`` in the ant's own frame, i.e. the
+      observation of the project's ant walker (:func:`sb3_mo2.ant.frames.heading_frame_observation`) with option
+      k's heading as its command. A planar walker's dynamics do not depend on its yaw, so every dataset step trains
+      the one gait, and option k walks towards heading k by construction: the options are learnt walkers whose
+      heading the posterior, pi^C and beta still have to infer from the data. It never sees x, y. Its inputs are
+      normalised with statistics of the data's yaw-free proprioception (:meth:`set_frame_statistics`).
+    - ``input_dims``: the state dimensions pi^L sees (pi^C, beta and p~T keep the full state). Hiding where the agent
+      is (x, y) from pi^L leaves the option index as the only way to say where to go (information asymmetry, Salter
+      et al., "Priors, hierarchy, and information asymmetry for skill transfer in reinforcement learning", 2022).
+    - ``std_mode``: ``"learned"`` (the paper's: a state-dependent log-std head squashed into
+      ``[log std_min, log std_max]``; ``std_min`` is its floor), ``"state_independent"`` (a learnt log-std per option
+      and action dimension, squashed the same way, as SB3's Gaussian policies) or ``"fixed"`` (``fixed_std`` for
+      every dimension: the likelihood is then a scaled squared error, which fits the mean of hard targets instead of
+      widening the std on them).
 
     :param state_dim: D
     :param action_dim: A
     :param num_options: M
-    :param net_arch: hidden layers of each option's torso
+    :param net_arch: hidden layers of each option's torso (of the shared torso with ``torso="shared"``)
     :param action_low: lower action bounds (the tanh mean is scaled into ``[low, high]``, widened by ``mean_range``)
     :param action_high: upper action bounds
     :param std_min: floor of the standard deviation
@@ -147,6 +184,10 @@ class LowLevelNetwork(nn.Module):
     :param likelihood: ``"gaussian"`` or ``"censored"`` (see the module docstring)
     :param mean_range: the mean lies in ``centre +- mean_range * half-width`` of the bounds (default: 1 for
         ``"gaussian"``, 5 for ``"censored"``)
+    :param torso: ``"separate"`` (paper) or ``"shared"``
+    :param input_dims: the state dimensions pi^L sees (``None``: all)
+    :param std_mode: ``"learned"`` (paper), ``"state_independent"`` or ``"fixed"``
+    :param fixed_std: the standard deviation of ``std_mode="fixed"``
     """
 
     def __init__(
@@ -161,17 +202,40 @@ class LowLevelNetwork(nn.Module):
         std_max: float = 2.0,
         likelihood: str = "gaussian",
         mean_range: float | None = None,
+        torso: str = "separate",
+        input_dims: Sequence[int] | None = None,
+        std_mode: str = "learned",
+        fixed_std: float = DEFAULT_FIXED_STD,
     ) -> None:
         super().__init__()
         if not 0 < std_min < std_max:
             raise ValueError(f"need 0 < std_min < std_max, got std_min={std_min}, std_max={std_max}")
         if likelihood not in LIKELIHOODS:
             raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
+        if torso not in LOW_LEVEL_TORSOS:
+            raise ValueError(f"low-level torso must be one of {LOW_LEVEL_TORSOS}, got {torso!r}")
+        if std_mode not in LOW_LEVEL_STD_MODES:
+            raise ValueError(f"low-level std mode must be one of {LOW_LEVEL_STD_MODES}, got {std_mode!r}")
+        fixed_std = float(fixed_std)
+        if not (math.isfinite(fixed_std) and fixed_std > 0):
+            raise ValueError(f"fixed_std must be a positive number, got {fixed_std!r}")
+        self.input_dims = check_input_dims(input_dims, state_dim)
+        if torso == "heading_frame":
+            if state_dim != ANT_STATE_DIM:
+                raise ValueError(
+                    f"low-level torso 'heading_frame' needs ant states (x, y and the 27-dim proprioception, "
+                    f"{ANT_STATE_DIM} dims), got {state_dim}-dim states"
+                )
+            if self.input_dims is not None:
+                raise ValueError("low-level torso 'heading_frame' chooses its own inputs: leave low-level inputs unset")
         mean_range = DEFAULT_MEAN_RANGE[likelihood] if mean_range is None else float(mean_range)
         if not (math.isfinite(mean_range) and mean_range > 0):
             raise ValueError(f"mean_range must be a positive number, got {mean_range!r}")
         self.likelihood = likelihood
         self.mean_range = mean_range
+        self.torso = torso
+        self.std_mode = std_mode
+        self.fixed_std = fixed_std
         self.num_options = num_options
         self.action_dim = action_dim
         low = torch.as_tensor(action_low, dtype=torch.float32).reshape(action_dim)
@@ -182,29 +246,112 @@ class LowLevelNetwork(nn.Module):
         self.register_buffer("action_bias", (high + low) / 2)
         self.register_buffer("action_low", low.clone(), persistent=False)
         self.register_buffer("action_high", high.clone(), persistent=False)
+        if self.input_dims is not None:
+            self.register_buffer("input_index", torch.tensor(self.input_dims, dtype=torch.long), persistent=False)
         self.log_std_min = math.log(std_min)
         self.log_std_max = math.log(std_max)
         widths = list(net_arch)
         if not widths:
             raise ValueError("the low-level policy needs at least one hidden layer")
-        # first layer: one [D, M * H] matmul shared by the M options' inputs (they all see the same state)
-        self.first = nn.Linear(state_dim, num_options * widths[0])
-        nn.init.uniform_(self.first.weight, -1 / math.sqrt(state_dim), 1 / math.sqrt(state_dim))
-        self.hidden = nn.ModuleList(_BatchedLinear(num_options, a, b) for a, b in itertools.pairwise(widths))
-        self.out = _BatchedLinear(num_options, widths[-1], 2 * action_dim)
-        self._first_width = widths[0]
+        in_dim = state_dim if self.input_dims is None else len(self.input_dims)
+        self.input_dim = in_dim  # heading_frame: 27 yaw-free proprioception dims and the 2-dim direction = 29 too
+        self._head_dim = 2 * action_dim if std_mode == "learned" else action_dim
+        if torso == "separate":
+            # first layer: one [D, M * H] matmul shared by the M options' inputs (they all see the same state)
+            self.first = nn.Linear(in_dim, num_options * widths[0])
+            nn.init.uniform_(self.first.weight, -1 / math.sqrt(in_dim), 1 / math.sqrt(in_dim))
+            self.hidden = nn.ModuleList(_BatchedLinear(num_options, a, b) for a, b in itertools.pairwise(widths))
+            self.out = _BatchedLinear(num_options, widths[-1], self._head_dim)
+            self._first_width = widths[0]
+        elif torso == "shared":
+            self.trunk = mlp(in_dim, widths)
+            self.heads = nn.Linear(widths[-1], num_options * self._head_dim)
+        else:
+            self.trunk = mlp(in_dim, widths)
+            self.heads = nn.Linear(widths[-1], self._head_dim)  # one head: the option enters as the direction input
+            self.register_buffer("frame_mean", torch.zeros(ANT_STATE_DIM - 2))
+            self.register_buffer("frame_std", torch.ones(ANT_STATE_DIM - 2))
+            angles = 2 * math.pi * torch.arange(num_options, dtype=torch.float32) / num_options
+            self.register_buffer("option_angles", angles, persistent=False)
+        if std_mode == "state_independent":
+            # pre-sigmoid value 0: the std starts at the geometric-ish middle of [std_min, std_max], like the learned head
+            self.log_std_param = nn.Parameter(torch.zeros(num_options, action_dim))
+
+    def config(self) -> dict[str, Any]:
+        """The settings beyond the paper's pi^L, as plain values (empty for the paper's network)."""
+        config: dict[str, Any] = {}
+        if self.torso != "separate":
+            config["low_level_torso"] = self.torso
+        if self.input_dims is not None:
+            config["low_level_inputs"] = list(self.input_dims)
+        if self.std_mode != "learned":
+            config["low_level_std"] = self.std_mode
+            if self.std_mode == "fixed":
+                config["low_level_fixed_std"] = self.fixed_std
+        return config
+
+    @property
+    def sees_raw_states(self) -> bool:
+        """Whether :meth:`forward` takes unnormalised states (``torso="heading_frame"`` normalises its own inputs)."""
+        return self.torso == "heading_frame"
+
+    def set_frame_statistics(self, states: torch.Tensor) -> None:
+        """``torso="heading_frame"``: normalise the yaw-free proprioception with the mean / std of these raw states'.
+
+        :param states: ``[N, 29]`` unnormalised ant states (e.g. a sample of the training split)
+        """
+        if self.torso != "heading_frame":
+            raise ValueError(f"frame statistics belong to the 'heading_frame' torso, this one is {self.torso!r}")
+        from sb3_mo2.ant.frames import canonical_proprio_torch
+
+        with torch.no_grad():
+            canon, _ = canonical_proprio_torch(torch.as_tensor(states, dtype=torch.float64).reshape(-1, ANT_STATE_DIM)[:, 2:])
+            std = canon.std(dim=0)
+            self.frame_mean.copy_(canon.mean(dim=0).to(self.frame_mean))
+            self.frame_std.copy_(torch.where(std < 1e-6, torch.ones_like(std), std).to(self.frame_std))
+
+    def _heading_frame_forward(self, states: torch.Tensor) -> torch.Tensor:
+        from sb3_mo2.ant.frames import canonical_proprio_torch
+
+        canon, yaw = canonical_proprio_torch(states[:, 2:])
+        canon = (canon - self.frame_mean) / self.frame_std
+        relative = self.option_angles - yaw.unsqueeze(-1)  # [N, M]: each option's heading in the ant's frame
+        directions = torch.stack([torch.cos(relative), torch.sin(relative)], dim=-1)  # [N, M, 2]
+        first, *rest = self.trunk
+        proprio_dims = ANT_STATE_DIM - 2
+        # the first layer's proprioception part once per state, its direction part per option
+        h = F.linear(canon, first.weight[:, :proprio_dims], first.bias).unsqueeze(1)
+        h = h + F.linear(directions, first.weight[:, proprio_dims:])
+        for module in rest:
+            h = module(h)
+        return self.heads(h)  # [N, M, head]
+
+    def select_inputs(self, states: torch.Tensor) -> torch.Tensor:
+        """The part of (normalised) states ``[..., D]`` that pi^L sees."""
+        return states if self.input_dims is None else states.index_select(-1, self.input_index)
 
     def forward(self, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """:return: mean and log-std, each ``[..., M, A]``"""
+        """:return: mean and log-std, each ``[..., M, A]`` (``torso="heading_frame"``: ``states`` unnormalised)"""
         lead = states.shape[:-1]
-        x = states.reshape(-1, states.shape[-1])
-        h = F.elu(self.first(x)).reshape(x.shape[0], self.num_options, self._first_width).transpose(0, 1)  # [M, N, H]
-        for layer in self.hidden:
-            h = F.elu(layer(h))
-        out = self.out(h).transpose(0, 1)  # [N, M, 2A]
-        mean_raw, log_std_raw = out.chunk(2, dim=-1)
-        mean = torch.tanh(mean_raw) * (self.mean_range * self.action_scale) + self.action_bias
-        log_std = self.log_std_min + (self.log_std_max - self.log_std_min) * torch.sigmoid(log_std_raw)
+        x = self.select_inputs(states).reshape(-1, self.input_dim)
+        if self.torso == "heading_frame":
+            out = self._heading_frame_forward(x)
+        elif self.torso == "separate":
+            h = F.elu(self.first(x)).reshape(x.shape[0], self.num_options, self._first_width).transpose(0, 1)  # [M, N, H]
+            for layer in self.hidden:
+                h = F.elu(layer(h))
+            out = self.out(h).transpose(0, 1)  # [N, M, head]
+        else:
+            out = self.heads(self.trunk(x)).unflatten(-1, (self.num_options, self._head_dim))  # [N, M, head]
+        a_dim = self.action_dim
+        mean = torch.tanh(out[..., :a_dim]) * (self.mean_range * self.action_scale) + self.action_bias
+        if self.std_mode == "learned":
+            log_std = self.log_std_min + (self.log_std_max - self.log_std_min) * torch.sigmoid(out[..., a_dim:])
+        elif self.std_mode == "state_independent":
+            log_std = self.log_std_min + (self.log_std_max - self.log_std_min) * torch.sigmoid(self.log_std_param)
+            log_std = log_std.expand_as(mean)
+        else:
+            log_std = mean.new_full((), math.log(self.fixed_std)).expand_as(mean)
         shape = (*lead, self.num_options, self.action_dim)
         return mean.reshape(shape), log_std.reshape(shape)
 
@@ -218,6 +365,30 @@ class LowLevelNetwork(nn.Module):
         if self.likelihood == "censored":
             return censored_gaussian_log_prob(actions, mean, log_std, self.action_low, self.action_high)
         return diag_gaussian_log_prob(actions, mean, log_std)
+
+
+def check_input_dims(input_dims: Sequence[int] | None, state_dim: int) -> list[int] | None:
+    """Validate pi^L's ``input_dims`` against a D-dim state: distinct integers in ``[0, D)``, at least one.
+
+    :return: the dims as a sorted list, or ``None`` for all dims
+    """
+    if input_dims is None:
+        return None
+    if isinstance(input_dims, (str, bytes)) or not hasattr(input_dims, "__iter__"):
+        raise ValueError(f"low-level inputs must be a list of state dimensions, got {input_dims!r}")
+    dims = []
+    for d in input_dims:
+        if isinstance(d, bool) or int(d) != d:
+            raise ValueError(f"low-level inputs must be integer state dimensions, got {list(input_dims)!r}")
+        dims.append(int(d))
+    if not dims:
+        raise ValueError("low-level inputs must name at least one state dimension")
+    if len(set(dims)) != len(dims):
+        raise ValueError(f"low-level inputs name a dimension twice: {dims}")
+    outside = [d for d in dims if not 0 <= d < state_dim]
+    if outside:
+        raise ValueError(f"low-level inputs {outside} are outside the {state_dim}-dim state (dims 0..{state_dim - 1})")
+    return sorted(dims)
 
 
 def diag_gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:

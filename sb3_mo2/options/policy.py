@@ -15,6 +15,7 @@ from torch import nn
 
 from sb3_mo2.options.inference import PosteriorOutput, hindsight_option_posterior
 from sb3_mo2.options.networks import (
+    DEFAULT_FIXED_STD,
     ControllerNetwork,
     LowLevelNetwork,
     StateNormalizer,
@@ -26,9 +27,10 @@ from sb3_mo2.version import __version__
 __all__ = ["OPTIONS_FORMAT", "OptionOutputs", "OptionPolicy", "load_torch_file", "to_safe_metadata"]
 
 OPTIONS_FORMAT = "sb3_mo2.options"
-OPTIONS_FORMAT_VERSION = 2
-# version 2 added pi^L's ``likelihood`` and ``mean_range``; files of the paper's Gaussian model are still written as
-# version 1 (without those keys), so that older sb3-mo2 releases keep loading them
+OPTIONS_FORMAT_VERSION = 3
+# version 2 added pi^L's ``likelihood`` and ``mean_range``; version 3 pi^L's torso, inputs and std mode and
+# ``execute_mean``. A file is written with the lowest version that holds its settings (the paper's Gaussian model is
+# version 1, without those keys), so that older sb3-mo2 releases keep loading what they can represent
 # trainer checkpoints hold an options payload under "options"; OptionPolicy.load accepts them too
 CHECKPOINT_FORMAT = "sb3_mo2.offline_checkpoint"
 
@@ -68,16 +70,52 @@ def to_safe_metadata(value: Any) -> Any:
 
 
 def load_torch_file(path: str | os.PathLike, device: str | torch.device = "cpu") -> dict[str, Any]:
-    """``torch.load`` with ``weights_only=True`` and a clear error for files that are not torch files."""
+    """``torch.load`` with ``weights_only=True`` (nothing in the file is executed); a file that cannot be an sb3-mo2
+    file gets one line that names it and says what is wrong with it (empty, text, truncated, not a torch file, ...).
+
+    :param path: the file
+    :param device: where to map the tensors
+    :return: the loaded dict
+    :raises FileNotFoundError: when there is no such file
+    :raises ValueError: ``'<path>' is not an sb3-mo2 file: <what is wrong>``
+    """
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no such file: {path!r}")
     try:
         payload = torch.load(path, map_location=device, weights_only=True)
-    except Exception as exc:  # pickle errors, zip errors, unsupported globals
-        raise ValueError(f"{path!r} is not an sb3-mo2 file (torch.load failed: {exc.__class__.__name__}: {exc})") from exc
+    except OSError:  # unreadable (permissions, I/O): the OS's one-line message names the file
+        raise
+    except Exception as exc:  # pickle, zip and unsupported-global errors, whose torch messages span many lines
+        import re
+
+        size = os.path.getsize(path)
+        with open(path, "rb") as handle:
+            head = handle.read(64)
+        text = None
+        for cut in range(4):  # the 64 bytes may end inside a multi-byte character
+            try:
+                text = head[: len(head) - cut].decode("utf-8")
+                break
+            except UnicodeDecodeError:
+                continue
+        unsafe = re.search(r"GLOBAL ([\w.]+)", str(exc))
+        if size == 0:
+            problem = "the file is empty (0 bytes)"
+        elif unsafe:
+            problem = (
+                f"it holds a Python object of type {unsafe.group(1)}, which sb3-mo2 files never do "
+                "(not loaded: unpickling it could run arbitrary code)"
+            )
+        elif head.startswith(b"PK\x03\x04"):
+            problem = f"it is a torch file (zip archive) that is truncated or corrupted ({size} bytes): copy or write it again"
+        elif text is not None and all(c.isprintable() or c in "\t\r\n" for c in text):
+            problem = f"it is a text file, not a torch file (it starts with {text.strip()[:30]!r})"
+        else:
+            problem = f"it is not a torch file ({size} bytes that are neither a torch zip archive nor text)"
+        raise ValueError(f"{path!r} is not an sb3-mo2 file: {problem}") from None
     if not isinstance(payload, dict):
-        raise ValueError(f"{path!r} is not an sb3-mo2 file (it holds a {type(payload).__name__}, not a dict)")
+        raise ValueError(f"{path!r} is not an sb3-mo2 file: it holds a {type(payload).__name__}, not a dict")
     return payload
 
 
@@ -102,6 +140,15 @@ class OptionPolicy(nn.Module):
         Acting is the same for both: the Gaussian sample, clipped to the bounds
     :param mean_range: pi^L's mean lies within ``mean_range`` half-widths of the bounds' centre (default: 1 for
         ``"gaussian"``, 5 for ``"censored"``)
+    :param low_level_net_arch: pi^L's hidden layers, when they differ from ``net_arch`` (e.g. a wide gait network
+        beside a small controller and termination network; ``None``: ``net_arch``)
+    :param low_level_torso: ``"separate"`` (the paper's: one torso per option) or ``"shared"`` (one torso, a head per
+        option); see :class:`~sb3_mo2.options.networks.LowLevelNetwork`
+    :param low_level_inputs: the state dimensions pi^L sees (``None``: all; pi^C and beta always see the full state)
+    :param low_level_std: pi^L's std: ``"learned"`` (the paper's), ``"state_independent"`` or ``"fixed"``
+    :param low_level_fixed_std: the std of ``low_level_std="fixed"``
+    :param execute_mean: the options act with pi^L's mean when executed (``OptionEnv`` reads this as the default of
+        its ``deterministic_actions``); training is unchanged
     :param state_mean: per-dimension state mean for input normalisation (``None``: no normalisation)
     :param state_std: per-dimension state std for input normalisation
     :param state_layout: ``"point"`` or ``"ant"``: how :meth:`state` turns an env observation into an option state
@@ -122,6 +169,12 @@ class OptionPolicy(nn.Module):
         std_max: float = 2.0,
         likelihood: str = "gaussian",
         mean_range: float | None = None,
+        low_level_net_arch: Sequence[int] | None = None,
+        low_level_torso: str = "separate",
+        low_level_inputs: Sequence[int] | None = None,
+        low_level_std: str = "learned",
+        low_level_fixed_std: float = DEFAULT_FIXED_STD,
+        execute_mean: bool = False,
         state_mean: Sequence[float] | np.ndarray | None = None,
         state_std: Sequence[float] | np.ndarray | None = None,
         state_layout: str = "point",
@@ -140,6 +193,9 @@ class OptionPolicy(nn.Module):
         if not self.net_arch or min(self.net_arch) < 1:
             raise ValueError(f"net_arch must list at least one hidden layer width >= 1, got {list(net_arch)}")
         self.controller_component_size = int(controller_component_size)
+        self.low_level_net_arch = None if low_level_net_arch is None else [int(w) for w in low_level_net_arch]
+        if self.low_level_net_arch is not None and (not self.low_level_net_arch or min(self.low_level_net_arch) < 1):
+            raise ValueError(f"low_level_net_arch must list at least one hidden layer width >= 1, got {low_level_net_arch}")
         self.std_min = float(std_min)
         self.std_max = float(std_max)
         self.state_layout = state_layout
@@ -156,14 +212,19 @@ class OptionPolicy(nn.Module):
             self.state_dim,
             self.action_dim,
             self._num_options,
-            self.net_arch,
+            self.net_arch if self.low_level_net_arch is None else self.low_level_net_arch,
             self.action_low,
             self.action_high,
             std_min,
             std_max,
             likelihood=likelihood,
             mean_range=mean_range,
+            torso=low_level_torso,
+            input_dims=low_level_inputs,
+            std_mode=low_level_std,
+            fixed_std=low_level_fixed_std,
         )
+        self.execute_mean = bool(execute_mean)
         self.likelihood = self.low_level.likelihood
         self.mean_range = self.low_level.mean_range
         self.termination = TerminationNetwork(self.state_dim, self._num_options, self.net_arch)
@@ -216,8 +277,20 @@ class OptionPolicy(nn.Module):
         option = self._check_option(option)
         cache = self._numpy_weights()
         weight, bias = cache["low"][option][0]
-        hidden = _elu_(np.dot(weight, self._check_state_np(state)) + bias)
+        inputs = self._check_state_np(state)
+        if cache["frame"] is not None:
+            inputs = self._frame_inputs(inputs, option, cache)
+        hidden = _elu_(np.dot(weight, inputs) + bias)
         return self._action_from_hidden(hidden, option, deterministic, rng, cache)
+
+    @staticmethod
+    def _frame_inputs(state: np.ndarray, option: int, cache: dict[str, Any]) -> np.ndarray:
+        from sb3_mo2.ant.frames import heading_frame_observation
+
+        mean, std, directions = cache["frame"]
+        features = heading_frame_observation(state[2:], directions[option])
+        features[:-2] = (features[:-2] - mean) / std
+        return features
 
     def termination_prob(self, state: np.ndarray, option: int) -> float:
         """beta(state, option): the probability that ``option`` terminates on reaching ``state``."""
@@ -251,6 +324,11 @@ class OptionPolicy(nn.Module):
         """
         option = self._check_option(option)
         cache = self._numpy_weights()
+        if cache["frame"] is not None:  # pi^L's first layer reads other inputs than beta's: two calls
+            beta = self.termination_prob(state, option)
+            if draw is not None and draw < beta:
+                return beta, None
+            return beta, self.act(state, option, deterministic, rng)
         weight, bias, split = cache["first_layers"][option]  # beta's and pi^L(., o)'s first layers, stacked
         hidden = _elu_(np.dot(weight, self._check_state_np(state)) + bias)
         beta = self._termination_from_hidden(hidden[:split], option, cache)
@@ -271,7 +349,11 @@ class OptionPolicy(nn.Module):
         if deterministic:
             action = mean
         else:
-            log_std = cache["log_std_min"] + cache["log_std_range"] / (1.0 + np.exp(-out[a_dim:]))
+            constant = cache["constant_log_std"]
+            if constant is None:
+                log_std = cache["log_std_min"] + cache["log_std_range"] / (1.0 + np.exp(-out[a_dim:]))
+            else:
+                log_std = constant[option]
             noise = (rng if rng is not None else self._rng).standard_normal(a_dim, dtype=np.float32)
             action = mean + np.exp(log_std) * noise
         return np.minimum(np.maximum(action, self.action_low), self.action_high)
@@ -355,7 +437,7 @@ class OptionPolicy(nn.Module):
         if actions.shape[-1] != self.action_dim:
             raise ValueError(f"actions must have {self.action_dim} dims in the last axis, got shape {tuple(actions.shape)}")
         x = self.normalizer(states)
-        mean, log_std = self.low_level(x)
+        mean, log_std = self.low_level(states if self.low_level.sees_raw_states else x)
         log_pi_low = self.low_level.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
         return OptionOutputs(log_pi_low, self.controller(x), self.termination(x), mean, log_std)
 
@@ -386,18 +468,47 @@ class OptionPolicy(nn.Module):
             "state_layout": self.state_layout,
             "env_id": self.env_id,
         }
-        if not self._is_version_1_model():
+        if self._format_version() >= 2:
             config.update(likelihood=self.likelihood, mean_range=self.mean_range)
+        if self.low_level_net_arch is not None:
+            config["low_level_net_arch"] = list(self.low_level_net_arch)
+        config.update(self.low_level.config())
+        if self.execute_mean:
+            config["execute_mean"] = True
         return config
 
-    def _is_version_1_model(self) -> bool:
-        return self.likelihood == "gaussian" and self.mean_range == 1.0
+    def low_level_summary(self) -> str:
+        """pi^L's settings in one line, e.g. ``"pi^L: separate torsos (256, 256), all 29 state dims, learned std"``."""
+        low = self.low_level
+        widths = tuple(self.net_arch if self.low_level_net_arch is None else self.low_level_net_arch)
+        torso = {"shared": "one shared torso", "separate": "separate torsos"}.get(
+            low.torso, "one network in each option's heading frame"
+        )
+        torso = f"{torso} {widths}"
+        if low.torso == "heading_frame":
+            inputs = "yaw-free proprioception and the option's heading (not x, y)"
+        elif low.input_dims is None:
+            inputs = f"all {self.state_dim} state dims"
+        else:
+            hidden = sorted(set(range(self.state_dim)) - set(low.input_dims))
+            inputs = f"{len(low.input_dims)} of {self.state_dim} state dims (not {hidden})"
+        std = {"learned": "learned std", "state_independent": "state-independent std"}.get(
+            low.std_mode, f"fixed std {low.fixed_std:g}"
+        )
+        executed = "executed with the mean action" if self.execute_mean else "executed with sampled actions"
+        return f"pi^L: {torso}, {inputs}, {std}, {self.likelihood} likelihood; {executed}"
+
+    def _format_version(self) -> int:
+        """The lowest options format version that holds these settings."""
+        if self.low_level.config() or self.execute_mean or self.low_level_net_arch is not None:
+            return 3
+        return 1 if (self.likelihood == "gaussian" and self.mean_range == 1.0) else 2
 
     def to_payload(self) -> dict[str, Any]:
         """What :meth:`save` writes: format tag, package version, config, metadata and CPU weights."""
         return {
             "format": OPTIONS_FORMAT,
-            "format_version": 1 if self._is_version_1_model() else OPTIONS_FORMAT_VERSION,
+            "format_version": self._format_version(),
             "sb3_mo2_version": __version__,
             "config": self.config(),
             "metadata": dict(self.metadata),
@@ -509,33 +620,73 @@ class OptionPolicy(nn.Module):
             return [layer(arr(m.weight), arr(m.bias), first=i == 0) for i, m in enumerate(modules)]
 
         low = self.low_level
-        width = low._first_width
-        first_w = arr(low.first.weight).reshape(self.num_options, width, self.state_dim)
-        first_b = arr(low.first.bias).reshape(self.num_options, width)
+
+        def full_width(weight: np.ndarray) -> np.ndarray:
+            # a first layer over pi^L's input dims [out, len(dims)] as one over the whole state [out, D] (zero columns)
+            if low.input_dims is None:
+                return weight
+            full = np.zeros((weight.shape[0], self.state_dim))
+            full[:, low.input_dims] = weight
+            return full
+
         low_layers = []
-        for o in range(self.num_options):
-            # _BatchedLinear stores [M, in, out]: transpose to [out, in]
-            chain = [layer(first_w[o], first_b[o], first=True)]
-            chain += [layer(arr(m.weight)[o].T, arr(m.bias)[o, 0]) for m in [*low.hidden, low.out]]
-            low_layers.append(chain)
+        frame = None
+        if low.torso == "heading_frame":
+            trunk = [m for m in low.trunk if isinstance(m, nn.Linear)]
+            chain = [layer(arr(m.weight), arr(m.bias)) for m in trunk] + [layer(arr(low.heads.weight), arr(low.heads.bias))]
+            low_layers = [chain] * self.num_options
+            angles = arr(low.option_angles)
+            frame = (
+                arr(low.frame_mean).astype(np.float32),
+                arr(low.frame_std).astype(np.float32),
+                np.stack([np.cos(angles), np.sin(angles)], axis=-1),
+            )
+        elif low.torso == "separate":
+            width = low._first_width
+            first_w = arr(low.first.weight).reshape(self.num_options, width, low.input_dim)
+            first_b = arr(low.first.bias).reshape(self.num_options, width)
+            for o in range(self.num_options):
+                # _BatchedLinear stores [M, in, out]: transpose to [out, in]
+                chain = [layer(full_width(first_w[o]), first_b[o], first=True)]
+                chain += [layer(arr(m.weight)[o].T, arr(m.bias)[o, 0]) for m in [*low.hidden, low.out]]
+                low_layers.append(chain)
+        else:
+            trunk = [m for m in low.trunk if isinstance(m, nn.Linear)]
+            trunk_layers = [layer(full_width(arr(trunk[0].weight)), arr(trunk[0].bias), first=True)]
+            trunk_layers += [layer(arr(m.weight), arr(m.bias)) for m in trunk[1:]]
+            head_w = arr(low.heads.weight).reshape(self.num_options, low._head_dim, -1)
+            head_b = arr(low.heads.bias).reshape(self.num_options, low._head_dim)
+            low_layers = [[*trunk_layers, layer(head_w[o], head_b[o])] for o in range(self.num_options)]
+        if low.std_mode == "learned":
+            constant_log_std = None
+        else:
+            with torch.no_grad():  # [M, A]: the same at every state
+                probe = torch.zeros(1, self.state_dim, device=low.action_scale.device)
+                constant_log_std = low(probe)[1][0].cpu().numpy().astype(np.float32)
         termination = linears(self.termination.net)
         controller_torso = linears(self.controller.torso)
         components = layer(arr(self.controller.components.weight), arr(self.controller.components.bias))
         termination_out, termination = termination[-1], termination[:-1]
-        first_layers = [
-            (
-                np.concatenate([termination[0][0], chain[0][0]]),
-                np.concatenate([termination[0][1], chain[0][1]]),
-                termination[0][0].shape[0],
-            )
-            for chain in low_layers
-        ]
+        first_layers = (
+            [
+                (
+                    np.concatenate([termination[0][0], chain[0][0]]),
+                    np.concatenate([termination[0][1], chain[0][1]]),
+                    termination[0][0].shape[0],
+                )
+                for chain in low_layers
+            ]
+            if frame is None
+            else []
+        )
         cache = {
             "low": low_layers,
             "mean_scale": (low.mean_range * arr(low.action_scale)).astype(np.float32),
             "action_bias": arr(low.action_bias).astype(np.float32),
             "log_std_min": np.float32(low.log_std_min),
             "log_std_range": np.float32(low.log_std_max - low.log_std_min),
+            "constant_log_std": constant_log_std,
+            "frame": frame,
             "termination": termination,
             "first_layers": first_layers,
             "termination_out": (termination_out[0], [float(b) for b in termination_out[1]]),

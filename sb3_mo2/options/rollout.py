@@ -40,7 +40,7 @@ def rollout_options(
     rng: np.random.Generator,
     seed: int | None = None,
     max_steps: int | None = None,
-    deterministic: bool = False,
+    deterministic: bool | None = None,
 ) -> OptionRollout:
     """Run one episode of call-and-return option execution.
 
@@ -53,8 +53,10 @@ def rollout_options(
     :param rng: the generator for option choices, actions and terminations
     :param seed: passed to ``env.reset``
     :param max_steps: cap on the episode's steps (default: until the env ends it)
-    :param deterministic: use pi^L's mean actions
+    :param deterministic: use pi^L's mean actions (``None``: the options' own ``execute_mean``, else sampled)
     """
+    if deterministic is None:
+        deterministic = bool(getattr(options, "execute_mean", False))
     obs, _ = env.reset(seed=seed)
     state = options.state(obs)
     option = options.sample_option(state, rng)

@@ -88,13 +88,20 @@ class TransitionModel(nn.Module):
     def _params(
         self, states: torch.Tensor, options_onehot: torch.Tensor, actions: torch.Tensor, detach_params: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        x = torch.cat([self.normalizer(states), options_onehot.to(states.dtype), actions], dim=-1)
-        if detach_params:
-            # gradients reach the inputs but not the model's parameters (O_pred trains the options only)
-            for module in self.net:
-                x = F.linear(x, module.weight.detach(), module.bias.detach()) if isinstance(module, nn.Linear) else module(x)
-        else:
-            x = self.net(x)
+        # The first layer on [s, o, a] is W_s s + W_o o + W_a a + b, computed part by part on each input's own shape and
+        # broadcast: O_pred passes states [B, T, 1, D] shared by the M options' [B, T, M, A] actions, so the state part
+        # runs once per (b, t) instead of M times, and no [..., D + M + A] input is copied together.
+        # detach_params: gradients reach the inputs but not the model's parameters (O_pred trains the options only).
+        def param(t: torch.Tensor) -> torch.Tensor:
+            return t.detach() if detach_params else t
+
+        first, *rest = self.net
+        weight, d_s, d_o = param(first.weight), self.state_dim, self.num_options
+        x = F.linear(self.normalizer(states), weight[:, :d_s], param(first.bias))
+        x = x + F.linear(options_onehot.to(states.dtype), weight[:, d_s : d_s + d_o])
+        x = x + F.linear(actions, weight[:, d_s + d_o :])
+        for module in rest:
+            x = F.linear(x, param(module.weight), param(module.bias)) if isinstance(module, nn.Linear) else module(x)
         k, d = self.n_components, self.target_dim
         logits = x[..., :k]
         offsets = x[..., k : k + k * d].unflatten(-1, (k, d))
@@ -208,9 +215,56 @@ class TransitionModel(nn.Module):
         logits, means, sigmas = self._params(states, options_onehot, actions, detach_params)
         noise = torch.randn(means.shape, generator=generator, dtype=means.dtype, device=means.device)
         draws = means + sigmas * noise  # [..., K, d]: one draw per component
-        dist = _mixture(logits, means, sigmas)
-        # log p~T of every component's draw under the whole mixture: move the draws' K axis ahead of the batch
-        log_p = dist.log_prob(draws.movedim(-2, 0)).movedim(0, -1)  # [..., K]
+        # log p~T of every component's draw j under the whole mixture, written out (one fused pass instead of
+        # MixtureSameFamily's per-draw broadcasting): z[..., j, c, :] = (draw_j - mean_c) / sigma_c
+        log_w = torch.log_softmax(logits, dim=-1)  # [..., K]
+        z = (draws.unsqueeze(-2) - means.unsqueeze(-3)) / sigmas.unsqueeze(-3)  # [..., K draws, K components, d]
+        log_normal = -0.5 * (z * z).sum(-1) - torch.log(sigmas).sum(-1).unsqueeze(-2)  # [..., K, K]
+        log_normal = log_normal - 0.5 * self.target_dim * math.log(2 * math.pi)
+        log_p = torch.logsumexp(log_w.unsqueeze(-2) + log_normal, dim=-1)  # [..., K draws]
+        return (log_w.exp() * log_p).sum(-1)
+
+    def reference_params(
+        self, states: torch.Tensor, options_onehot: torch.Tensor, actions: torch.Tensor, detach_params: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`_params` the plain way (sb3-mo2 <= 0.13): one first layer on the concatenated ``[s, o, a]``, the
+        inputs broadcast to a common shape first. The same function; kept as the reference for the tests and for
+        ``benchmarks/bench_offline.py --baseline``."""
+        shape = torch.broadcast_shapes(states.shape[:-1], options_onehot.shape[:-1], actions.shape[:-1])
+        x = torch.cat(
+            [
+                self.normalizer(states).expand(*shape, -1),
+                options_onehot.to(states.dtype).expand(*shape, -1),
+                actions.expand(*shape, -1),
+            ],
+            dim=-1,
+        )
+        for module in self.net:
+            if isinstance(module, nn.Linear):
+                weight, bias = module.weight, module.bias
+                x = F.linear(x, weight.detach(), bias.detach()) if detach_params else F.linear(x, weight, bias)
+            else:
+                x = module(x)
+        k, d = self.n_components, self.target_dim
+        offsets = x[..., k : k + k * d].unflatten(-1, (k, d))
+        spreads = x[..., k + k * d :].unflatten(-1, (k, d))
+        means = self.project(states).unsqueeze(-2) + self.target_scale * offsets
+        return x[..., :k], means, self.sigma_min + self.target_scale * F.softplus(spreads)
+
+    def reference_expected_log_prob(
+        self,
+        states: torch.Tensor,
+        options_onehot: torch.Tensor,
+        actions: torch.Tensor,
+        generator: torch.Generator | None = None,
+        detach_params: bool = False,
+    ) -> torch.Tensor:
+        """:meth:`expected_log_prob` through :meth:`reference_params` and ``MixtureSameFamily`` (sb3-mo2 <= 0.13):
+        the same estimate from the same random draws; the reference for tests and benchmarks."""
+        logits, means, sigmas = self.reference_params(states, options_onehot, actions, detach_params)
+        noise = torch.randn(means.shape, generator=generator, dtype=means.dtype, device=means.device)
+        draws = means + sigmas * noise
+        log_p = _mixture(logits, means, sigmas).log_prob(draws.movedim(-2, 0)).movedim(0, -1)  # [..., K]
         return (torch.softmax(logits, dim=-1) * log_p).sum(-1)
 
     def config(self) -> dict[str, Any]:
