@@ -468,3 +468,41 @@ def test_terminate_unavailable_ends_an_execution_that_leaves_its_initiation_set(
         with_unavailable_termination(make_policy())
     env.close()
     plain.close()
+
+
+def test_packaged_heading_options_pass_the_checkers_and_walk_their_heading():
+    from gymnasium.utils.env_checker import check_env
+
+    from sb3_mo2.ant.walker_env import AntDirectionEnv
+    from sb3_mo2.envs.option_env import OptionEnv
+    from sb3_mo2.envs.registration import make_maze_env
+
+    env = OptionEnv(
+        make_maze_env("sb3_mo2/AntMazeTransfer-v0"),
+        "pretrained:antmaze_mo2_heading",
+        max_option_steps=20,
+        availability="controller:0.1",
+        terminate_unavailable=True,
+    )
+    options = OptionPolicy.load("pretrained:antmaze_mo2_heading")
+    assert options.low_level.torso == "heading_frame" and options.execute_mean and env.deterministic_actions
+    check_env(env, skip_render_check=True)
+    # on the open floor, option k walks towards compass heading 2 pi k / 4 (E, N, W, S) from the maze's spawn
+    maze = make_maze_env("sb3_mo2/AntMazeTransfer-v0")
+    for option in range(4):
+        maze.reset(seed=0)
+        floor = AntDirectionEnv()
+        floor.reset(seed=0)
+        ant = maze.unwrapped.ant_env
+        floor.ant.set_state(ant.data.qpos.copy(), ant.data.qvel.copy())
+        start = floor.xy().copy()
+        for _ in range(100):
+            state = options.state({"observation": floor.proprio(), "achieved_goal": floor.xy()})
+            floor.ant.step(options.act(state, option, deterministic=True))
+        moved = floor.xy() - start
+        angle = math.degrees(math.atan2(moved[1], moved[0]))
+        assert np.hypot(*moved) > 3.0
+        assert abs((angle - 90 * option + 180) % 360 - 180) < 30, (option, angle)
+        floor.close()
+    maze.close()
+    env.close()

@@ -72,7 +72,8 @@ def metrics_epilog(width: int = 100) -> str:
     """
     name_width = max(len(name) for name in METRIC_DESCRIPTIONS) + 2
     lines = textwrap.wrap(
-        "metric columns (one row each in the table; docs/metrics.md has the definitions and reference values):", width
+        "metric columns (one row each in the table; the repository's docs/metrics.md defines them, with reference values):",
+        width,
     )
     for section, names in METRIC_SECTIONS.items():
         lines += ["", *textwrap.wrap(f"{section}:", width, subsequent_indent="  ", break_on_hyphens=False)]
