@@ -168,13 +168,7 @@ class WithUnavailableTermination(OptionsWrapper):
         """OptionEnv's one-call method: ``(1, None)`` where unavailable, else the wrapped options' (or the two calls)."""
         if self._left(state, option):
             return 1.0, None
-        fused = getattr(self.options, "termination_prob_and_act", None)
-        if callable(fused):
-            return fused(state, option, deterministic=deterministic, draw=draw)
-        beta = float(self.options.termination_prob(state, option))
-        if draw is not None and draw < beta:
-            return beta, None
-        return beta, self.options.act(state, option, deterministic=deterministic)
+        return self._wrapped_termination_prob_and_act(state, option, deterministic, draw)
 
     def __repr__(self) -> str:
         return f"WithUnavailableTermination({self.options!r})"

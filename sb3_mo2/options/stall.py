@@ -93,13 +93,7 @@ class WithStallTermination(OptionsWrapper):
         if self._stalled(state, option):
             self.stall_terminations += 1
             return 1.0, None
-        fused = getattr(self.options, "termination_prob_and_act", None)
-        if callable(fused):
-            return fused(state, option, deterministic=deterministic, draw=draw)
-        beta = float(self.options.termination_prob(state, option))
-        if draw is not None and draw < beta:
-            return beta, None
-        return beta, self.options.act(state, option, deterministic=deterministic)
+        return self._wrapped_termination_prob_and_act(state, option, deterministic, draw)
 
     def __repr__(self) -> str:
         return f"WithStallTermination({self.options!r}, window={self.window}, min_distance={self.min_distance})"

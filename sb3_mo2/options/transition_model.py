@@ -102,13 +102,16 @@ class TransitionModel(nn.Module):
         x = x + F.linear(actions, weight[:, d_s + d_o :])
         for module in rest:
             x = F.linear(x, param(module.weight), param(module.bias)) if isinstance(module, nn.Linear) else module(x)
+        return self._mixture_params(x, states)
+
+    def _mixture_params(self, x: torch.Tensor, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The network's output ``[..., K (1 + 2 d)]`` as mixture logits, means (offsets from the projected state, in
+        units of its std) and standard deviations (``sigma_min`` plus a softplus)."""
         k, d = self.n_components, self.target_dim
-        logits = x[..., :k]
         offsets = x[..., k : k + k * d].unflatten(-1, (k, d))
         spreads = x[..., k + k * d :].unflatten(-1, (k, d))
         means = self.project(states).unsqueeze(-2) + self.target_scale * offsets
-        sigmas = self.sigma_min + self.target_scale * F.softplus(spreads)
-        return logits, means, sigmas
+        return x[..., :k], means, self.sigma_min + self.target_scale * F.softplus(spreads)
 
     def distribution(
         self, states: torch.Tensor, options_onehot: torch.Tensor, actions: torch.Tensor, detach_params: bool = False
@@ -245,11 +248,7 @@ class TransitionModel(nn.Module):
                 x = F.linear(x, weight.detach(), bias.detach()) if detach_params else F.linear(x, weight, bias)
             else:
                 x = module(x)
-        k, d = self.n_components, self.target_dim
-        offsets = x[..., k : k + k * d].unflatten(-1, (k, d))
-        spreads = x[..., k + k * d :].unflatten(-1, (k, d))
-        means = self.project(states).unsqueeze(-2) + self.target_scale * offsets
-        return x[..., :k], means, self.sigma_min + self.target_scale * F.softplus(spreads)
+        return self._mixture_params(x, states)
 
     def reference_expected_log_prob(
         self,
