@@ -12,10 +12,10 @@ action 8), 4 options:
 
 ``--configs NAME ...`` adds the network settings of option-training configs (``zoo_configs/*.yml``, by name: batch,
 snippet length, widths, pi^L's torso / inputs / std, ``pred_fraction``) as further settings, and ``--baseline`` adds,
-before each setting, the same setting run with the step of sb3-mo2 <= 0.13 (p~T's first layer on the concatenated
-input and ``MixtureSameFamily``, :meth:`TransitionModel.reference_expected_log_prob`): with the paper's pi^L and
-``pred_fraction`` 1 that is the earlier release's step. All steps of one run are timed interleaved, so the machine's
-load falls on them alike, and ``x base`` is each step's speed-up over the first row::
+before each setting, the same setting run with the step of commit 40f6913 (before session 14: p~T's first layer on
+the concatenated input, ``MixtureSameFamily`` as in :meth:`TransitionModel.reference_expected_log_prob`, the posterior's
+torch loops): with the paper's pi^L and ``pred_fraction`` 1 that is the earlier code's step. All steps of one run are
+timed interleaved, so the machine's load falls on them alike, and ``x base`` is each step's speed-up over the first row::
 
     python benchmarks/bench_offline.py                 # both settings, MO2 and HO2, 1 thread
     python benchmarks/bench_offline.py --settings cpu --methods mo2 --repeats 20
@@ -111,7 +111,7 @@ def make_options(setting: str | dict[str, Any], dims: str = "point") -> OptionPo
 
 @contextmanager
 def reference_step() -> Any:
-    """Inside the block, p~T and the posterior run the step of sb3-mo2 <= 0.13 (p~T's reference methods, the
+    """Inside the block, p~T and the posterior run the step of commit 40f6913, before session 14 (p~T's reference methods, the
     posterior's torch loops)."""
     fast = TransitionModel._params, TransitionModel.expected_log_prob
     TransitionModel._params = TransitionModel.reference_params  # type: ignore[method-assign]
@@ -252,7 +252,7 @@ def main() -> None:
     parser.add_argument("--configs", nargs="*", default=[], help="option-training configs whose step settings to add")
     parser.add_argument("--dims", default="point", choices=sorted(DIMS), help="tensor shapes: the point or the ant maze's")
     parser.add_argument("--methods", nargs="+", default=["mo2", "ho2", "ho2-lim"], choices=["mo2", "ho2", "ho2-lim"])
-    parser.add_argument("--baseline", action="store_true", help="also time each setting with sb3-mo2 <= 0.13's step")
+    parser.add_argument("--baseline", action="store_true", help="also time each setting with commit 40f6913's step")
     parser.add_argument("--repeats", type=int, default=None, help="timed repeats (default: 5 paper, 20 otherwise)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--skip-policy", action="store_true", help="skip the OptionPolicy calls/s measurement")
@@ -278,7 +278,7 @@ def main() -> None:
         core = "ho2" if method == "ho2-lim" else method
         for name, setting in settings:
             if args.baseline:
-                functions[f"{name} (0.13)"] = make_step_functions(setting, core, args.dims, max_switches, baseline=True)
+                functions[f"{name} (before)"] = make_step_functions(setting, core, args.dims, max_switches, baseline=True)
             functions[name] = make_step_functions(setting, core, args.dims, max_switches)
         flat = {f"{row}|{part}": fn for row, parts in functions.items() for part, fn in parts.items()}
         medians = timed(flat, repeats)

@@ -298,6 +298,7 @@ def test_heading_weight_schedule(pointmaze_dataset_id):
         ({"low_level_inputs": [0, 4]}, r"low-level inputs \[4\] are outside the 4-dim state"),
         ({"low_level_inputs": "no_z"}, "low_level_inputs must be a list of state dims, None or 'no_xy'"),
         ({"pred_fraction": 0.0}, r"pred_fraction must be in \(0, 1\]"),
+        ({"heading_controller_weight": 1.0}, "act through the heading labels"),
         ({"heading_weight": -1.0}, "heading_weight"),
         ({"heading_warm_start_steps": 10, "heading_horizon": 20}, r"heading_horizon \(20\) must be shorter"),
     ],

@@ -71,9 +71,9 @@ CartPole-v1:
 # training env (sb3_mo2.FlipTermination, wrapped inside OptionEnv) 872 of 873 training episodes ended in a flip.
 # Session 14: MO2 with a heading-frame pi^L and hindsight heading labels (options_antmaze_cpu_heading.yml,
 # pretrained:antmaze_mo2_heading) walks and holds a heading; with availability controller:0.1, terminate_unavailable,
-# max_option_steps 100, epsilon 0.1 / epsilon_kl 0.01 and flip termination in training, 20k decisions: 23-28% of the
-# training episodes reach G, stochastic success 0.16-0.18 and greedy 0.02 / 0.14 over the last 5 evaluations (2 seeds
-# of the 4k-step set); 70% of training episodes still end in a flip at a wall. The corridor options stay the default.
+# max_option_steps 100, epsilon 0.1 / epsilon_kl 0.01 and flip termination in training, 20k decisions: 29-31% of the
+# training episodes reach G, greedy success 0.22 / 0.16 over the last 5 evaluations (seeds 0 / 1); ~70% of training
+# episodes still end in a flip at a wall. The corridor options stay the default.
 sb3_mo2/PointMazeTransfer-v0:
   n_timesteps: !!float 3e4
   policy: 'MlpPolicy'

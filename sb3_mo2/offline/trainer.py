@@ -337,6 +337,11 @@ class OfflineOptionTrainer:
         _check_int("heading_horizon", heading_horizon, minimum=1)
         _check_float("heading_controller_weight", heading_controller_weight, minimum=0.0)
         _check_float("heading_termination_weight", heading_termination_weight, minimum=0.0)
+        if (heading_controller_weight or heading_termination_weight) and not (heading_weight or heading_warm_start_steps):
+            raise ValueError(
+                "heading_controller_weight / heading_termination_weight act through the heading labels: also set "
+                "heading_weight > 0 or heading_warm_start_steps > 0"
+            )
         if not 0.0 < _check_float("pred_fraction", pred_fraction) <= 1.0:
             raise ValueError(f"pred_fraction must be in (0, 1], got {pred_fraction}")
         _check_int("seed", seed)
