@@ -507,3 +507,14 @@ def test_packaged_heading_options_pass_the_checkers_and_walk_their_heading():
         floor.close()
     maze.close()
     env.close()
+
+
+def test_pred_fraction_on_snippets_with_nothing_counted_gives_zero():
+    policy = make_policy("shared")
+    model = TransitionModel(D, A, M, net_arch=(8,))
+    states, actions = torch.randn(3, 1, D), torch.rand(3, 1, A) * 2 - 1
+    posterior, outputs = policy.posterior(states, actions)
+    o_pred, logged = pred_objective(
+        posterior, outputs, states, torch.zeros(3, dtype=torch.bool), model, 1.0, 0.0, fraction=0.5
+    )
+    assert o_pred.item() == 0.0 and logged.item() == 0.0

@@ -124,7 +124,7 @@ def pred_objective(
     mean, log_std = outputs.action_mean, outputs.action_log_std
     log_prior, init_prob = posterior.log_prior, posterior.init_prob
     mask = pred_mask(episode_start, seq_len).to(mean.dtype)
-    if fraction < 1.0:
+    if fraction < 1.0 and bool(mask.any()):  # (nothing counted: the exact path below gives 0)
         counted = mask.flatten().nonzero().squeeze(-1)
         keep = max(1, math.ceil(fraction * counted.numel()))
         rows = counted[torch.randperm(counted.numel(), generator=generator, device=counted.device)[:keep]]
