@@ -14,6 +14,17 @@ import pytest
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 TINY_DATASET_ID = "sb3_mo2_test/pointmaze-tiny-v0"
+#: trainer settings small enough for a gradient step in milliseconds (lists, so they also serve as YAML config values)
+TINY_TRAINER = {
+    "seq_len": 20,
+    "batch_size": 8,
+    "net_arch": [16, 16],
+    "controller_component_size": 8,
+    "transition_net_arch": [16, 16],
+    "eval_interval": None,
+    "log_interval": 2,
+    "verbose": 0,
+}
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 

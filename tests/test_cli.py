@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import TINY_TRAINER
 
 from sb3_mo2.cli import QUICKSTART_TRAINER_SETTINGS, build_parser, main
 
@@ -205,17 +206,7 @@ def test_parser_defaults():
 
 
 # ------------------------------------------------------------------------------------------ resuming a run
-TINY_RUN = {
-    "method": "mo2",
-    "seq_len": 20,
-    "batch_size": 8,
-    "net_arch": [16, 16],
-    "controller_component_size": 8,
-    "transition_net_arch": [16, 16],
-    "eval_interval": None,
-    "log_interval": 2,
-    "verbose": 0,
-}
+TINY_RUN = {"method": "mo2", **TINY_TRAINER}
 
 
 @pytest.fixture

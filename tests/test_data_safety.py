@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from conftest import TINY_TRAINER
 
 from sb3_mo2.cli import main
 from sb3_mo2.offline.outputs import OutputError, atomic_torch_save, check_free_space
@@ -24,18 +25,7 @@ from sb3_mo2.options.policy import OptionPolicy
 
 REPO = Path(__file__).resolve().parents[1]
 
-TINY = {
-    "method": "mo2",
-    "total_steps": 3,
-    "seq_len": 20,
-    "batch_size": 8,
-    "net_arch": [16, 16],
-    "controller_component_size": 8,
-    "transition_net_arch": [16, 16],
-    "eval_interval": None,
-    "log_interval": 2,
-    "verbose": 0,
-}
+TINY = {"method": "mo2", "total_steps": 3, **TINY_TRAINER}
 
 
 pytestmark = pytest.mark.usefixtures("restore_torch_threads")

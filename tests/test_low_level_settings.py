@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from conftest import TINY_TRAINER
 
 from sb3_mo2.offline.heading import heading_label_log_likelihood, heading_labels
 from sb3_mo2.offline.objectives import compute_losses, pred_objective
@@ -20,16 +21,7 @@ D, A, M = 29, 8, 4
 SETTINGS = list(
     itertools.product(["separate", "shared"], [None, list(range(2, D))], ["learned", "state_independent", "fixed"])
 )
-TINY = {
-    "seq_len": 20,
-    "batch_size": 8,
-    "net_arch": (16, 16),
-    "controller_component_size": 8,
-    "transition_net_arch": (16, 16),
-    "eval_interval": None,
-    "log_interval": 2,
-    "verbose": 0,
-}
+TINY = dict(TINY_TRAINER)
 
 
 def make_policy(torso: str = "separate", inputs: list[int] | None = None, std: str = "learned", **kwargs) -> OptionPolicy:

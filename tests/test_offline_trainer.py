@@ -9,22 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import TINY_TRAINER
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_mo2.offline.config import build_trainer, load_trainer_config
 from sb3_mo2.offline.trainer import HO2, MO2, OfflineOptionTrainer
 from sb3_mo2.options.policy import OptionPolicy
 
-TINY = {
-    "seq_len": 20,
-    "batch_size": 8,
-    "net_arch": (16, 16),
-    "controller_component_size": 8,
-    "transition_net_arch": (16, 16),
-    "eval_interval": None,
-    "log_interval": 2,
-    "verbose": 0,
-}
+TINY = dict(TINY_TRAINER)
 ZOO = Path(__file__).resolve().parents[1] / "zoo_configs"
 
 
