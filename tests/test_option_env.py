@@ -545,7 +545,9 @@ def test_controller_availability_rule_for_learnt_options():
         a, b = env.step(option), plain.step(option)
         np.testing.assert_array_equal(a[0], b[0])
         assert a[4]["option_duration"] == b[4]["option_duration"]
-    with pytest.raises(ValueError, match="unknown availability rule 'support'"):
+    with pytest.raises(ValueError, match="unknown availability rule 'suport'"):
+        OptionEnv(gym.make("sb3_mo2/PointMazeTransfer-v0"), "pretrained:pointmaze_mo2", availability="suport")
+    with pytest.raises(ValueError, match="needs options that walk a heading"):
         OptionEnv(gym.make("sb3_mo2/PointMazeTransfer-v0"), "pretrained:pointmaze_mo2", availability="support")
     with pytest.raises(TypeError, match="needs options with controller_probs"):
         OptionEnv(CounterEnv(), ScriptedOptions({0: 0.0}), availability="controller")

@@ -110,8 +110,11 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :param availability: give the options an ``available(state)`` method (initiation sets) they lack, or replace
         theirs: ``"controller"`` / ``"controller:<min_prob>"`` (available where the offline controller pi^C(o | s) >=
         min_prob, default 0.05), ``"continuation"`` / ``"continuation:<max_beta>"`` (available where the option's
-        termination probability beta(s, o) < max_beta, default 0.5: no option that would stop at once; see
-        :mod:`sb3_mo2.options.availability`) or a callable ``available(state) -> bool[M]``.
+        termination probability beta(s, o) < max_beta, default 0.5: no option that would stop at once),
+        ``"support"`` / ``"support:<lookahead>[:<min_share>]"`` (heading options: available where the point
+        ``lookahead`` ahead along the option's heading lies where the offline data went; :mod:`sb3_mo2.options.support`),
+        several joined by ``+`` (all must allow it; see :mod:`sb3_mo2.options.availability`), or a callable
+        ``available(state) -> bool[M]``.
         None (default): the options' own ``available`` if they define one, else every option is always available
     :param stall_termination: ``(window, min_distance)`` or ``True`` for ``(50, 0.05)``: an execution also
         terminates once the agent's xy has moved less than ``min_distance`` over its last ``window`` primitive steps

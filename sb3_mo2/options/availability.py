@@ -15,6 +15,14 @@ them one rule, chosen to be computable from the options alone:
   critic noise compound in a self-loop (issue #9 of the project's tracker; ``benchmarks/RESULTS.md``). Only
   ``termination_prob`` is needed, so it fits any options that follow the protocol.
 
+- ``"support"`` (the data went there; :mod:`sb3_mo2.options.support`): for options that walk a heading (heading-frame
+  AntMaze options), option k is available where the point ``lookahead`` ahead along its heading lies in the x, y
+  support of the offline data (``"support:<lookahead>"`` or ``"support:<lookahead>:<min_share>"``). It needs the
+  options' ``option_headings`` and ``position_support``, which the offline trainer saves with heading-frame options.
+
+Rules combine with ``+`` (``"support+controller:0.1"``): an option is available where every rule allows it; where
+their intersection is empty, the first rule's choice holds.
+
 ``with_availability(options, rule)`` wraps an options object and adds ``available``; everything else is delegated
 unchanged, so executions are identical to those of the unwrapped options.
 
@@ -37,7 +45,7 @@ from sb3_mo2.options.wrapping import OptionsWrapper
 DEFAULT_MIN_CONTROLLER_PROB = 0.05
 #: Default termination-probability threshold of the ``"continuation"`` rule.
 DEFAULT_MAX_CONTINUATION_BETA = 0.5
-AVAILABILITY_RULES = ("controller", "continuation")
+AVAILABILITY_RULES = ("controller", "continuation", "support")
 
 
 class WithAvailability(OptionsWrapper):
@@ -115,26 +123,56 @@ def with_availability(options: Any, rule: str | Callable[[np.ndarray], np.ndarra
     """Wrap ``options`` with an availability rule.
 
     :param options: the options
-    :param rule: ``"controller"`` / ``"controller:<min_prob>"`` or ``"continuation"`` / ``"continuation:<max_beta>"``
-        (see the module docstring), or a callable ``available(state) -> bool[num_options]``
+    :param rule: ``"controller"`` / ``"controller:<min_prob>"``, ``"continuation"`` / ``"continuation:<max_beta>"``,
+        ``"support"`` / ``"support:<lookahead>[:<min_share>]"`` (see the module docstring), several of them joined by
+        ``+``, or a callable ``available(state) -> bool[num_options]``
     :return: the wrapped options
     """
     if callable(rule):
         return WithAvailability(options, rule, getattr(rule, "__name__", "custom"))
     if not isinstance(rule, str):
         raise TypeError(f"availability must be a rule name or a callable, got {type(rule).__name__}")
+    parts = [part.strip() for part in rule.split("+")]
+    if len(parts) == 1:
+        available, description = _parse_rule(options, parts[0])
+        return WithAvailability(options, available, description)
+    rules = [_parse_rule(options, part) for part in parts]
+
+    def combined(state: np.ndarray) -> np.ndarray:
+        masks = [np.asarray(fn(state), dtype=bool) for fn, _ in rules]
+        mask = np.logical_and.reduce(masks)
+        return mask if mask.any() else masks[0]
+
+    return WithAvailability(options, combined, "+".join(description for _, description in rules))
+
+
+def _parse_rule(options: Any, rule: str) -> tuple[Callable[[np.ndarray], np.ndarray], str]:
+    """One rule string -> (``available`` function, canonical description)."""
     name, _, argument = rule.partition(":")
     if name not in AVAILABILITY_RULES:
         raise ValueError(f"unknown availability rule {rule!r}; known: {', '.join(AVAILABILITY_RULES)} (or a callable)")
+    if name == "support":
+        from sb3_mo2.options.support import DEFAULT_SUPPORT_LOOKAHEAD, DEFAULT_SUPPORT_MIN_SHARE, heading_support
+
+        values = argument.split(":") if argument else []
+        try:
+            numbers = [float(v) for v in values]
+        except ValueError:
+            raise ValueError(f"availability rule {rule!r}: expected support:<lookahead>[:<min_share>]") from None
+        if len(numbers) > 2:
+            raise ValueError(f"availability rule {rule!r}: expected support:<lookahead>[:<min_share>]")
+        lookahead = numbers[0] if numbers else DEFAULT_SUPPORT_LOOKAHEAD
+        min_share = numbers[1] if len(numbers) > 1 else DEFAULT_SUPPORT_MIN_SHARE
+        return heading_support(options, lookahead, min_share), f"support:{lookahead:g}:{min_share:g}"
     try:
         threshold = float(argument) if argument else None
     except ValueError:
         raise ValueError(f"availability rule {rule!r}: {argument!r} is not a probability") from None
     if name == "controller":
         min_prob = DEFAULT_MIN_CONTROLLER_PROB if threshold is None else threshold
-        return WithAvailability(options, controller_support(options, min_prob), f"controller:{min_prob:g}")
+        return controller_support(options, min_prob), f"controller:{min_prob:g}"
     max_beta = DEFAULT_MAX_CONTINUATION_BETA if threshold is None else threshold
-    return WithAvailability(options, continuation_support(options, max_beta), f"continuation:{max_beta:g}")
+    return continuation_support(options, max_beta), f"continuation:{max_beta:g}"
 
 
 class WithUnavailableTermination(OptionsWrapper):

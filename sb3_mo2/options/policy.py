@@ -22,6 +22,7 @@ from sb3_mo2.options.networks import (
     TerminationNetwork,
 )
 from sb3_mo2.options.pretrained import resolve_options_path
+from sb3_mo2.options.support import PositionSupport
 from sb3_mo2.version import __version__
 
 __all__ = ["OPTIONS_FORMAT", "OptionOutputs", "OptionPolicy", "load_torch_file", "to_safe_metadata"]
@@ -225,6 +226,8 @@ class OptionPolicy(nn.Module):
             fixed_std=low_level_fixed_std,
         )
         self.execute_mean = bool(execute_mean)
+        #: where the training data's x, y went (:mod:`sb3_mo2.options.support`; saved with heading-frame options)
+        self.position_support: PositionSupport | None = None
         self.likelihood = self.low_level.likelihood
         self.mean_range = self.low_level.mean_range
         self.termination = TerminationNetwork(self.state_dim, self._num_options, self.net_arch)
@@ -504,9 +507,19 @@ class OptionPolicy(nn.Module):
             return 3
         return 1 if (self.likelihood == "gaussian" and self.mean_range == 1.0) else 2
 
+    @property
+    def option_headings(self) -> np.ndarray | None:
+        """Heading-frame options (``low_level_torso="heading_frame"``): the world-frame compass heading each option
+        walks, ``2 pi k / M`` radians (0 = +x, pi / 2 = +y); ``None`` for other pi^L (an optional part of OptionEnv's
+        options protocol, read by the ``"support"`` availability rule)."""
+        if self.low_level.torso != "heading_frame":
+            return None
+        return 2 * np.pi * np.arange(self.num_options) / self.num_options
+
     def to_payload(self) -> dict[str, Any]:
-        """What :meth:`save` writes: format tag, package version, config, metadata and CPU weights."""
-        return {
+        """What :meth:`save` writes: format tag, package version, config, metadata, CPU weights and, when set, the
+        position support (an extra key that earlier readers of the same format version ignore)."""
+        payload = {
             "format": OPTIONS_FORMAT,
             "format_version": self._format_version(),
             "sb3_mo2_version": __version__,
@@ -514,6 +527,9 @@ class OptionPolicy(nn.Module):
             "metadata": dict(self.metadata),
             "state_dict": {k: v.detach().cpu().clone() for k, v in self.state_dict().items()},
         }
+        if self.position_support is not None:
+            payload["position_support"] = self.position_support.to_dict()
+        return payload
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the options to ONE file (a dict saved with ``torch.save``), atomically: a failed write (disk full,
@@ -550,6 +566,8 @@ class OptionPolicy(nn.Module):
             config["state_std"] = state_dict["normalizer.std"].cpu().numpy()
         policy = cls(**config, metadata=payload.get("metadata"))
         policy.load_state_dict(state_dict)
+        if payload.get("position_support") is not None:
+            policy.position_support = PositionSupport.from_dict(payload["position_support"])
         return policy.to(device)
 
     @classmethod
