@@ -26,31 +26,22 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-import yaml
 
-ROOT = Path(__file__).resolve().parent.parent
-
+from sb3_mo2.common.configs import config_file
+from sb3_mo2.common.hyperparams import load_zoo_entry
 
 # ---------------------------------------------------------------------------------------------------- configs
 
 
 def _zoo_entry(path: Path, env_id: str) -> dict[str, Any]:
-    """An rl-zoo3 YAML entry turned into constructor keyword arguments (policy_kwargs string, lin_ schedules)."""
-    from torch import nn  # noqa: F401  (used by the policy_kwargs strings)
-
-    entry = dict(yaml.safe_load(path.read_text())[env_id])
-    n_timesteps = int(entry.pop("n_timesteps"))
-    if isinstance(entry.get("policy_kwargs"), str):
-        entry["policy_kwargs"] = eval(entry["policy_kwargs"])
-    lr = entry.get("learning_rate")
-    if isinstance(lr, str) and lr.startswith("lin_"):
-        initial = float(lr.split("_")[1])
-        entry["learning_rate"] = lambda progress: progress * initial
-    return {"n_timesteps": n_timesteps, **entry}
+    """An rl-zoo3 YAML entry as constructor keyword arguments plus ``n_timesteps`` and ``policy``
+    (``sb3_mo2.common.hyperparams``: the policy_kwargs string evaluated, ``lin_`` as rl-zoo3's linear schedule)."""
+    entry = load_zoo_entry(env_id, path)
+    return {"n_timesteps": entry.n_timesteps, "policy": entry.policy, **entry.kwargs()}
 
 
 def mpo_cartpole_config() -> dict[str, Any]:
-    return _zoo_entry(ROOT / "zoo_configs" / "mpo.yml", "CartPole-v1")
+    return _zoo_entry(config_file("mpo"), "CartPole-v1")
 
 
 def dqn_cartpole_config() -> dict[str, Any]:

@@ -1,6 +1,7 @@
 """Gradient steps per second of the offline trainer's step, against the floor of its networks, and the posterior's share.
 
-For each setting (``paper``: 256 x 100 snippets, (256, 256) networks; ``cpu``: 32 x 100, (128, 128)), on synthetic
+For each setting (``paper``: 256 x 100 snippets, (256, 256) networks; ``cpu``: 32 x 100, (128, 128); both read from
+``zoo_configs/options_pointmaze_paper.yml`` / ``options_pointmaze_cpu.yml`` by name), on synthetic
 tensors shaped like the point maze's (``--dims point``: state 4, action 2) or the ant maze's (``--dims ant``: state 29,
 action 8), 4 options:
 
@@ -40,10 +41,8 @@ from sb3_mo2.options.inference import hindsight_option_posterior
 from sb3_mo2.options.policy import OptionPolicy
 from sb3_mo2.options.transition_model import TransitionModel
 
-SETTINGS: dict[str, dict[str, Any]] = {
-    "paper": {"batch": 256, "seq_len": 100, "net_arch": (256, 256), "component": 128},
-    "cpu": {"batch": 32, "seq_len": 100, "net_arch": (128, 128), "component": 64},
-}
+#: ``--settings`` names -> the option-training config whose step-shaping settings they are (read by name below)
+SETTING_CONFIGS = {"paper": "options_pointmaze_paper", "cpu": "options_pointmaze_cpu"}
 DIMS = {"point": (4, 2), "ant": (29, 8)}
 NUM_OPTIONS = 4
 STATE_DIM, ACTION_DIM = DIMS["point"]  # the dims of bench_policy_calls
@@ -70,6 +69,10 @@ def setting_from_config(name: str) -> dict[str, Any]:
     if config.get("low_level_inputs") == "no_xy":
         setting["policy"]["low_level_inputs"] = "no_xy"
     return setting
+
+
+#: the named settings: batch, seq_len, net_arch, component, ... of ``SETTING_CONFIGS`` (no second copy of the YAML)
+SETTINGS: dict[str, dict[str, Any]] = {name: setting_from_config(config) for name, config in SETTING_CONFIGS.items()}
 
 
 def timed(fns: dict[str, Callable[[], None]], repeats: int, warmup: int = 2) -> dict[str, float]:

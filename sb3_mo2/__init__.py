@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from sb3_mo2.envs.registration import register_envs
+from sb3_mo2.common.registration import register_envs
 from sb3_mo2.version import __version__
 
 register_envs()

@@ -154,26 +154,34 @@ def _run_collect(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------------------------ quickstart
-# The CPU setting of zoo_configs/options_pointmaze_cpu.yml (tests/test_cli.py keeps the two in step), embedded so that
-# the quickstart runs from an installed package too.
-QUICKSTART_TRAINER_SETTINGS: dict[str, Any] = {
-    "method": "mo2",
-    "total_steps": 4000,
-    "alpha": 0.2,
-    "m": "auto",
-    "num_options": 4,
-    "batch_size": 32,
-    "seq_len": 100,
-    "learning_rate": 3e-4,
-    "transition_learning_rate": 3e-4,
-    "net_arch": [128, 128],
-    "controller_component_size": 64,
-    "transition_net_arch": [128, 128],
-    "n_components": 4,
-    "transition_dims": [0, 1],
-    "sigma_min": 1e-3,
-    "censored_targets": "drop",
-}
+#: The config whose setting the quickstart trains with (read by name: ``zoo_configs/`` ships inside the package).
+QUICKSTART_CONFIG = "options_pointmaze_cpu"
+#: Keys of that config that say where and how a run logs, not what it learns; the quickstart sets its own.
+_RUN_ONLY_KEYS = (
+    "dataset",
+    "eval_interval",
+    "n_eval_batches",
+    "log_interval",
+    "checkpoint_interval",
+    "checkpoint_dir",
+    "tensorboard_log",
+    "device",
+    "seed",
+)
+
+
+def quickstart_trainer_settings() -> dict[str, Any]:
+    """The CPU setting the quickstart trains with: ``zoo_configs/options_pointmaze_cpu.yml`` without its run keys.
+
+    :return: ``method``, ``total_steps`` and the trainer's keyword arguments
+    """
+    from sb3_mo2.common.configs import read_config
+
+    return {key: value for key, value in read_config(QUICKSTART_CONFIG).items() if key not in _RUN_ONLY_KEYS}
+
+
+#: :func:`quickstart_trainer_settings`, read once.
+QUICKSTART_TRAINER_SETTINGS: dict[str, Any] = quickstart_trainer_settings()
 
 
 def _add_quickstart(sub: argparse._SubParsersAction) -> None:
@@ -781,6 +789,30 @@ def _run_evaluate_options(args: argparse.Namespace) -> int:
     return 0
 
 
+# -------------------------------------------------------------------------------------------------------- transfer
+_TRANSFER_HELP = (
+    "the online transfer experiment (paper Figure 4): run (MPO over frozen options), flat (SAC / TQC baselines), "
+    "routes, summarise (table over seeds), plot (the figure); `sb3-mo2 transfer --help` for each"
+)
+
+
+def _add_transfer(sub: argparse._SubParsersAction) -> None:
+    # Listed here for `sb3-mo2 --help`; main() hands `sb3-mo2 transfer ...` to the experiment's own parser, which
+    # imports torch only when it runs.
+    p = _add_parser(sub, "transfer", _TRANSFER_HELP)
+    p.add_argument(
+        "rest",
+        nargs=argparse.REMAINDER,
+        help="the transfer command and its arguments (their defaults: sb3-mo2 transfer CMD --help)",
+    )
+
+
+def _run_transfer(args: argparse.Namespace) -> int:
+    from sb3_mo2.experiments.transfer import main as transfer_main
+
+    return transfer_main(args.rest, prog=("sb3-mo2", "transfer"))
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sb3-mo2``."""
     from sb3_mo2.version import __version__
@@ -794,6 +826,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_quickstart(sub)
     _add_train_options(sub)
     _add_evaluate_options(sub)
+    _add_transfer(sub)
     return parser
 
 
@@ -802,6 +835,7 @@ _COMMANDS = {
     "quickstart": _run_quickstart,
     "train-options": _run_train_options,
     "evaluate-options": _run_evaluate_options,
+    "transfer": _run_transfer,
 }
 
 
@@ -811,6 +845,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     :param argv: arguments (default: ``sys.argv[1:]``)
     :return: the exit code
     """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["transfer"]:  # its own parser: `sb3-mo2 transfer run --help` shows the run command's flags
+        return _run_transfer(argparse.Namespace(rest=argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         return _COMMANDS[args.command](args)

@@ -219,9 +219,9 @@ def train_corridor_controller(decisions: int, seed: int = 0, n_episodes: int = 1
     """
     import gymnasium as gym
 
+    from sb3_mo2.common.registration import POINT_MAZE_TRANSFER_ID
     from sb3_mo2.data.maze import MazeGraph
     from sb3_mo2.envs.option_env import OptionEnv
-    from sb3_mo2.envs.registration import POINT_MAZE_TRANSFER_ID
     from sb3_mo2.mpo import MPO
 
     if decisions < 1 or n_episodes < 1:

@@ -3,9 +3,9 @@
 rl-zoo3 builds its ``--algo`` choices from its ``ALGOS`` dict when the script parses its arguments, so the only
 way to add an algorithm is to put it in that dict first; this module does that (``"mpo"`` -> ``sb3_mo2.MPO``),
 imports ``sb3_mo2`` so that the transfer envs are registered, and then runs rl-zoo3's own ``train`` or ``enjoy``.
-``--algo`` defaults to ``mpo``, and for ``train`` ``--conf-file`` defaults to the repository's
-``zoo_configs/mpo.yml`` in a clone (an editable install), else to the copy shipped in the package
-(``sb3_mo2/configs/mpo.yml``, kept identical by the tests), so the launcher works from a wheel too.
+``--algo`` defaults to ``mpo``, and for ``train`` ``--conf-file`` defaults to the project's ``zoo_configs/mpo.yml``
+(``sb3_mo2/configs/mpo.yml`` inside the package: in a clone a link to ``zoo_configs/``, in a wheel the file itself),
+so the launcher works from a wheel too.
 Needs rl-zoo3: ``pip install "sb3-mo2[zoo]"``.
 
 Example::
@@ -18,14 +18,11 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
-#: The repository's rl-zoo3 hyperparameters for MPO (the file that is edited).
-REPO_CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "mpo.yml"
-#: Its copy shipped as package data (used when the package is installed from a wheel).
-PACKAGED_CONFIG = Path(__file__).resolve().parent / "configs" / "mpo.yml"
-#: The ``--conf-file`` used for ``train`` when none is given.
-DEFAULT_CONFIG = REPO_CONFIG if REPO_CONFIG.is_file() else PACKAGED_CONFIG
+from sb3_mo2.common.configs import CONFIG_DIR
+
+#: The ``--conf-file`` used for ``train`` when none is given: the project's rl-zoo3 hyperparameters for MPO.
+DEFAULT_CONFIG = CONFIG_DIR / "mpo.yml"
 
 _COMMANDS = ("train", "enjoy")
 
@@ -35,7 +32,7 @@ def register_with_rl_zoo() -> None:
     import rl_zoo3.utils
 
     import sb3_mo2  # noqa: F401  (registers sb3_mo2/PointMazeTransfer-v0 and sb3_mo2/AntMazeTransfer-v0)
-    from sb3_mo2.envs.registration import ensure_robotics_registered
+    from sb3_mo2.common.registration import ensure_robotics_registered
     from sb3_mo2.mpo import MPO
 
     ensure_robotics_registered()  # so that PointMaze_Large-v3 and friends resolve too

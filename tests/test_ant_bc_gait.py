@@ -1,4 +1,4 @@
-"""benchmarks/ant_bc_gait.py: BC of the ant collector's data, with and without the replayed walker command."""
+"""sb3_mo2.experiments.ant_bc_gait: BC of the ant collector's data, with and without the replayed walker command."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import load_benchmark_script
 
 from sb3_mo2.ant.collect import collect_antmaze_dataset
 from sb3_mo2.ant.walker import AntWalker
@@ -25,7 +24,8 @@ def ant_dataset(minari_root: str) -> str:
 
 
 def test_rows_report_the_expert_and_both_inputs(ant_dataset: str, tmp_path: Path) -> None:
-    script = load_benchmark_script("ant_bc_gait")
+    import sb3_mo2.experiments.ant_bc_gait as script
+
     out = tmp_path / "bc.json"
     argv = ["--dataset", ant_dataset, "--steps", "2", "4", "--batch", "64", "--goals", "1", "--episodes", "1"]
     rows = script.main([*argv, "--episode-steps", "30", "--json", str(out)])
@@ -49,6 +49,7 @@ def test_rows_report_the_expert_and_both_inputs(ant_dataset: str, tmp_path: Path
 
 
 def test_steps_must_increase(ant_dataset: str) -> None:
-    script = load_benchmark_script("ant_bc_gait")
+    import sb3_mo2.experiments.ant_bc_gait as script
+
     with pytest.raises(SystemExit):
         script.main(["--dataset", ant_dataset, "--steps", "8", "4"])

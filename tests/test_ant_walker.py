@@ -16,8 +16,8 @@ from sb3_mo2.ant.frames import heading_frame_observation, rotate_xy, yaw_from_qu
 from sb3_mo2.ant.train_walker import export_weights, latest_checkpoint, rng_state, set_rng_state, train
 from sb3_mo2.ant.walker import AntWalker
 from sb3_mo2.ant.walker_env import AntDirectionEnv
+from sb3_mo2.common.registration import make_maze_env
 from sb3_mo2.data.maze import MazeGraph
-from sb3_mo2.envs.registration import make_maze_env
 
 ANT_MAZE_ID = "AntMaze_Large_Diverse_GR-v5"
 

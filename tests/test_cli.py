@@ -126,10 +126,16 @@ def test_most_likely_options_is_the_best_option_sequence():
     assert most_likely_options(log_pi_low, controller, termination).tolist() == list(best)
 
 
-def test_quickstart_uses_the_cpu_setting_of_the_zoo_config():
-    config = yaml.safe_load((REPO / "zoo_configs" / "options_pointmaze_cpu.yml").read_text())
-    for key, value in QUICKSTART_TRAINER_SETTINGS.items():
-        assert config[key] == value, key
+def test_quickstart_reads_the_cpu_setting_from_the_zoo_config_by_name():
+    from sb3_mo2.cli import QUICKSTART_CONFIG, quickstart_trainer_settings
+
+    config = yaml.safe_load((REPO / "zoo_configs" / f"{QUICKSTART_CONFIG}.yml").read_text())
+    assert quickstart_trainer_settings() == QUICKSTART_TRAINER_SETTINGS
+    # the config's learning settings, without where the run logs (the quickstart writes into its own folder)
+    assert {k: config[k] for k in QUICKSTART_TRAINER_SETTINGS} == QUICKSTART_TRAINER_SETTINGS
+    assert QUICKSTART_TRAINER_SETTINGS["batch_size"] == 32 and QUICKSTART_TRAINER_SETTINGS["total_steps"] == 4000
+    assert not {"dataset", "checkpoint_dir", "tensorboard_log", "device", "seed"} & set(QUICKSTART_TRAINER_SETTINGS)
+    assert build_parser().parse_args(["quickstart"]).train_steps == config["total_steps"]
 
 
 def test_train_then_evaluate_options(pointmaze_dataset_id, tmp_path, capsys):

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sb3_mo2.common.registration import make_maze_env
 from sb3_mo2.data.controllers import WaypointController
 from sb3_mo2.data.maze import MazeGraph
-from sb3_mo2.envs.registration import make_maze_env
 
 
 def _drive(env, obs, controller, goal_cell, max_steps=800):

@@ -1,14 +1,11 @@
 """Nothing lost, nothing silent (issue #12): failing saves, --overwrite, --steps, clashing runs, re-collected
-datasets, Ctrl-C, and the packaged configs of a wheel install."""
+datasets, Ctrl-C; the README's snippets and pictures' legends. Packaging: tests/test_packaging.py."""
 
 from __future__ import annotations
 
-import filecmp
 import importlib
 import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import minari
@@ -285,54 +282,6 @@ def test_ctrl_c_saves_a_checkpoint_and_prints_the_resume_command(tiny_config, tm
     assert signal.getsignal(signal.SIGINT) is handler_before  # the handler is restored
 
 
-# -------------------------------------------------------------------------------- packaging: configs in the wheel
-def test_packaged_configs_are_copies_of_zoo_configs():
-    packaged = REPO / "sb3_mo2" / "configs"
-    names = sorted(p.name for p in (REPO / "zoo_configs").glob("*.yml"))
-    assert names == sorted(p.name for p in packaged.glob("*.yml"))
-    stale = [n for n in names if not filecmp.cmp(REPO / "zoo_configs" / n, packaged / n, shallow=False)]
-    assert not stale, f"zoo_configs/ is the source: run `cp zoo_configs/*.yml sb3_mo2/configs/` (stale: {stale})"
-
-
-def test_packaged_config_names_resolve(tmp_path, monkeypatch):
-    from sb3_mo2.offline.config import load_trainer_config
-
-    monkeypatch.chdir(tmp_path)  # no zoo_configs/ here
-    assert load_trainer_config("zoo_configs/options_pointmaze_cpu.yml")["total_steps"] == 4000
-    assert load_trainer_config("options_pointmaze_paper")["batch_size"] == 256
-    with pytest.raises(FileNotFoundError, match=r"packaged configs: .*options_pointmaze_cpu"):
-        load_trainer_config("options_nowhere")
-
-
-@pytest.mark.slow
-def test_wheel_install_runs_the_zoo_launcher_with_the_packaged_config(tmp_path):
-    source = tmp_path / "src"
-    files = subprocess.run(
-        ["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO, capture_output=True, text=True, check=True
-    ).stdout.split()
-    for name in files:
-        if (REPO / name).is_file():
-            (source / name).parent.mkdir(parents=True, exist_ok=True)
-            (source / name).write_bytes((REPO / name).read_bytes())
-    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    subprocess.run(
-        [*pip, "wheel", ".", "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "dist")], cwd=source, check=True
-    )
-    (wheel,) = (tmp_path / "dist").glob("sb3_mo2-*.whl")
-    site = tmp_path / "site"
-    subprocess.run([*pip, "install", "--no-deps", "--no-index", "--target", str(site), str(wheel)], check=True)
-    run_dir = tmp_path / "run"
-    run_dir.mkdir()
-    env = {**os.environ, "PYTHONPATH": str(site), "OMP_NUM_THREADS": "1"}
-    argv = [sys.executable, "-m", "sb3_mo2.zoo", "train", "--env", "CartPole-v1", "-n", "64", "--seed", "0", "-f", "logs"]
-    result = subprocess.run([*argv, "--eval-freq", "-1"], cwd=run_dir, env=env, capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, result.stderr[-2000:]
-    assert f"Loading hyperparameters from: {site / 'sb3_mo2' / 'configs' / 'mpo.yml'}" in result.stdout
-    enjoy = [sys.executable, "-m", "sb3_mo2.zoo", "enjoy", "--env", "CartPole-v1", "-f", "logs", "--no-render", "-n", "20"]
-    result = subprocess.run(enjoy, cwd=run_dir, env=env, capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, result.stderr[-2000:]
-
-
 # ------------------------------------------------------------------------------------------------- the README
 def readme_blocks(language: str) -> list[str]:
     text = (REPO / "README.md").read_text()
@@ -430,17 +379,3 @@ def test_a_run_that_will_take_hours_warns_at_start_up(pointmaze_dataset_id, monk
     message = next(str(w.message) for w in record if "per gradient step" in str(w.message))
     # the CPU-setting hint only where it would help: not for a run already at the CPU setting's batch and width
     assert ("on a CPU use the CPU setting" in message) == (batch_size > 32)
-
-
-def test_zoo_extra_and_packaged_configs_are_declared(monkeypatch):
-    import tomllib
-
-    project = tomllib.loads((REPO / "pyproject.toml").read_text())
-    zoo = project["project"]["optional-dependencies"]["zoo"]
-    assert any(req.startswith("rl_zoo3") for req in zoo) and "requests" in zoo
-    assert "configs/*.yml" in project["tool"]["setuptools"]["package-data"]["sb3_mo2"]
-    from sb3_mo2 import zoo as launcher
-
-    monkeypatch.setitem(sys.modules, "rl_zoo3", None)  # as if rl-zoo3 were not installed
-    with pytest.raises(SystemExit, match=r'needs rl-zoo3, which is not installed: pip install "sb3-mo2\[zoo\]"'):
-        launcher.main(["train", "--env", "CartPole-v1"])

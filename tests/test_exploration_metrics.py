@@ -245,9 +245,9 @@ def test_evaluate_options_command_passes_the_exploration_flags(tmp_path, monkeyp
 
 
 def test_exploration_depth_script_takes_the_episode_length_and_writes_it(tmp_path, capsys):
-    from conftest import load_benchmark_script
 
-    script = load_benchmark_script("exploration_depth")
+    import sb3_mo2.experiments.exploration as script
+
     out = tmp_path / "depth.json"
     argv = ["--env", "point", "--episodes", "2", "--episode-steps", "120", "--options", "scripted:corridor"]
     (row,) = script.main([*argv, "--json", str(out)])

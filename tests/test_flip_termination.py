@@ -9,8 +9,8 @@ import pytest
 import sb3_mo2
 from sb3_mo2.ant.flip_termination import FlipTermination
 from sb3_mo2.ant.frames import is_flipped
+from sb3_mo2.common.registration import make_maze_env
 from sb3_mo2.envs.option_env import OptionEnv
-from sb3_mo2.envs.registration import make_maze_env
 
 ANT_ID = "sb3_mo2/AntMazeTransfer-v0"
 
@@ -120,11 +120,9 @@ def test_random_controller_depth_reports_how_often_and_when_the_ant_flips() -> N
 def test_ant_option_flips_script_runs_every_option_in_both_places(tmp_path) -> None:
     import json
 
-    from conftest import load_benchmark_script
-
+    import sb3_mo2.experiments.ant_flips as script
     from sb3_mo2.options.pretrained import resolve_options_path
 
-    script = load_benchmark_script("ant_option_flips")
     out = tmp_path / "flips.json"
     rows = script.main(["--options", "pretrained:antmaze_mo2", "--episodes", "1", "--steps", "15", "--json", str(out)])
     assert [(r["option"], r["where"]) for r in rows] == [(o, w) for o in range(4) for w in ("maze", "open floor")]

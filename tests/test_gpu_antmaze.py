@@ -1,4 +1,4 @@
-"""benchmarks/gpu_antmaze.py at a tiny size on the CPU: parallel collection, a time budget, the results it brings back."""
+"""sb3_mo2.experiments.gpu_antmaze at a tiny size on the CPU: parallel collection, a time budget, the results."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ import json
 import minari
 import pytest
 import torch
-from conftest import load_benchmark_script
 
 from sb3_mo2.options.policy import OptionPolicy
 
@@ -26,7 +25,8 @@ TINY_SETTINGS = [
 
 @pytest.mark.slow
 def test_gpu_script_collects_in_parallel_trains_and_brings_back_results(tmp_path):
-    script = load_benchmark_script("gpu_antmaze")
+    import sb3_mo2.experiments.gpu_antmaze as script
+
     torch.set_num_threads(1)
     result = script.main(
         [
@@ -47,7 +47,8 @@ def test_gpu_script_collects_in_parallel_trains_and_brings_back_results(tmp_path
 
 
 def test_overrides_are_read_as_yaml_and_bad_ones_are_refused():
-    script = load_benchmark_script("gpu_antmaze")
+    import sb3_mo2.experiments.gpu_antmaze as script
+
     assert script.parse_overrides(["net_arch=[64, 64]", "alpha=0.2", "device=cuda", "x=null"]) == {
         "net_arch": [64, 64],
         "alpha": 0.2,

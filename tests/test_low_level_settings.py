@@ -108,8 +108,8 @@ def test_fixed_std_likelihood_is_a_scaled_squared_error():
 
 
 def test_option_env_executes_the_mean_when_the_options_say_so():
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.envs.option_env import OptionEnv
-    from sb3_mo2.envs.registration import make_maze_env
 
     env = make_maze_env("sb3_mo2/PointMazeTransfer-v0")
     torch.manual_seed(0)
@@ -441,8 +441,8 @@ class _LineOptions:
 
 
 def test_terminate_unavailable_ends_an_execution_that_leaves_its_initiation_set():
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.envs.option_env import OptionEnv
-    from sb3_mo2.envs.registration import make_maze_env
     from sb3_mo2.options.availability import with_unavailable_termination
 
     options = _LineOptions()
@@ -467,8 +467,8 @@ def test_packaged_heading_options_pass_the_checkers_and_walk_their_heading():
     from gymnasium.utils.env_checker import check_env
 
     from sb3_mo2.ant.walker_env import AntDirectionEnv
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.envs.option_env import OptionEnv
-    from sb3_mo2.envs.registration import make_maze_env
 
     env = OptionEnv(
         make_maze_env("sb3_mo2/AntMazeTransfer-v0"),

@@ -7,8 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
+from sb3_mo2.common.registration import make_maze_env
 from sb3_mo2.data.maze import MazeGraph
-from sb3_mo2.envs.registration import make_maze_env
 
 
 @pytest.fixture(scope="module", params=["PointMaze_Large-v3", "AntMaze_Large_Diverse_GR-v5"])

@@ -78,7 +78,7 @@ class _ScriptedOptions:
 
 @pytest.fixture
 def point_env():
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.common.registration import make_maze_env
 
     env = make_maze_env("PointMaze_Large-v3")
     yield env

@@ -370,7 +370,7 @@ def test_zoo_config_entries_build_models(tmp_path):
     import yaml
     from rl_zoo3.utils import get_wrapper_class
 
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.zoo import DEFAULT_CONFIG
 
     config = yaml.safe_load(DEFAULT_CONFIG.read_text())

@@ -320,7 +320,7 @@ def ant_state(obs):
 def test_maze_envs_pass_the_checkers(env_id, kwargs, state_dim, action_dim, state_fn, monkeypatch):
     import stable_baselines3.common.env_checker as sb3_checker
 
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.common.registration import make_maze_env
 
     def build() -> OptionEnv:
         return OptionEnv(make_maze_env(env_id, **kwargs), MazeOptions(state_dim, action_dim, state_fn), max_option_steps=10)
@@ -342,7 +342,7 @@ def test_maze_envs_pass_the_checkers(env_id, kwargs, state_dim, action_dim, stat
 
 def test_options_from_a_saved_file(tmp_path):
     pytest.importorskip("sb3_mo2.options.policy")
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.options.policy import OptionPolicy
 
     options = OptionPolicy(
@@ -380,7 +380,7 @@ class _ProtocolOnly:
 def test_fused_and_plain_execution_agree(deterministic):
     # OptionPolicy's termination_prob_and_act takes OptionEnv's one-call path; both paths must produce the same
     # executions for the same seed (one termination draw per non-final step, an action only when continuing).
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.options.policy import OptionPolicy
 
     torch = pytest.importorskip("torch")
@@ -414,7 +414,7 @@ def test_fused_and_plain_execution_agree(deterministic):
 def test_packaged_trained_options_pass_the_checkers(method, prefix, env_id, state_dim, monkeypatch):
     import stable_baselines3.common.env_checker as sb3_checker
 
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.options.pretrained import list_pretrained
 
     name = f"{prefix}_{method}"
@@ -430,7 +430,7 @@ def test_packaged_trained_options_pass_the_checkers(method, prefix, env_id, stat
 
 
 def test_unknown_packaged_options_name():
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.common.registration import make_maze_env
 
     with pytest.raises(FileNotFoundError, match="pointmaze_mo2"):  # the message lists what exists
         OptionEnv(make_maze_env("sb3_mo2/PointMazeTransfer-v0"), "pretrained:no-such-options")
@@ -441,7 +441,7 @@ def test_inconsistent_one_call_method_is_a_clear_error():
         def termination_prob_and_act(self, state, option, deterministic=False, draw=None):
             return 0.0, None  # never terminates, yet gives no action
 
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.options.policy import OptionPolicy
 
     options = OptionPolicy(state_dim=4, action_dim=2, action_low=[-1, -1], action_high=[1, 1], net_arch=(8,))

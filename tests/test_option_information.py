@@ -1,4 +1,4 @@
-"""benchmarks/option_information.py: what options encode (cell vs heading), its estimators against analytic values."""
+"""sb3_mo2.experiments.information: what options encode (cell vs heading), its estimators against analytic values."""
 
 from __future__ import annotations
 
@@ -8,11 +8,9 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import load_benchmark_script
 
+import sb3_mo2.experiments.information as oi
 from sb3_mo2.options.policy import OptionPolicy
-
-oi = load_benchmark_script("option_information")
 
 
 def test_mutual_information_and_entropy_match_analytic_values():

@@ -245,7 +245,7 @@ def test_check_env():
 
 
 def test_check_env_real_point_maze():
-    from sb3_mo2.envs.registration import make_maze_env
+    from sb3_mo2.common.registration import make_maze_env
 
     env = make_maze_env("PointMaze_Large-v3")
     try:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
+from sb3_mo2.common.registration import make_maze_env
 from sb3_mo2.envs.option_env import OptionEnv
-from sb3_mo2.envs.registration import make_maze_env
 from sb3_mo2.options.stall import WithStallTermination, with_stall_termination
 
 

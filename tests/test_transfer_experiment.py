@@ -1,4 +1,5 @@
-"""benchmarks/transfer_experiment.py: tiny run / flat / summarise end to end, the zoo hyperparameters, the evaluation."""
+"""sb3_mo2.experiments.transfer (``sb3-mo2 transfer``, ``benchmarks/transfer_experiment.py``): tiny run / flat /
+summarise / plot end to end, the zoo hyperparameters, the evaluation."""
 
 from __future__ import annotations
 
@@ -8,24 +9,18 @@ import io
 import json
 import math
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import load_benchmark_script
 from gymnasium import spaces
 from stable_baselines3.common.monitor import Monitor
 
+import sb3_mo2.experiments.transfer as te
+from sb3_mo2.common.hyperparams import ZOO_ONLY_KEYS
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _load_script() -> ModuleType:
-    return load_benchmark_script("transfer_experiment")
-
-
-te = _load_script()
 
 TINY_RUN = [
     "--env",
@@ -178,6 +173,45 @@ def test_summarise_table_plot_and_json(runs, tmp_path):
         assert mean5 == pytest.approx(np.mean([float(r["success_greedy"]) for r in rows[-5:]]))
 
 
+def test_plot_draws_one_curve_per_label_with_the_legend_outside(runs, tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    from sb3_mo2.experiments import figures
+
+    drawn = []
+    monkeypatch.setattr(plt, "close", lambda fig: drawn.append(fig))  # keep the figure to look at it
+    figure = tmp_path / "figure4.png"
+    printed = _main(["plot", str(figure), "--out", str(runs["out"]), "--group", f"MO2 options={RUN_GROUP}"])
+    assert f"plot: {figure}" in printed and figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (ax,) = drawn[-1].axes
+    (line,) = ax.get_lines()  # the flat group was not asked for; the two seeds are one curve
+    assert line.get_label() == "MO2 options (2 seeds)" and line.get_color() == figures.METHOD_COLOURS["mo2"]
+    legend = ax.get_legend()
+    assert legend is not None and legend.get_bbox_to_anchor().y0 < ax.get_window_extent().y0  # below the axes
+    with pytest.raises(SystemExit, match="no finished runs of group"):
+        te.main(["plot", str(figure), "--out", str(runs["out"]), "--group", "X=no_such_group"])
+    assert te.parse_group_labels(["SAC=a,b", "c"]) == {"a": "SAC", "b": "SAC", "c": "c"}
+    for bad in (["=a"], ["A=a", "B=a"]):
+        with pytest.raises(ValueError):
+            te.parse_group_labels(bad)
+
+
+def test_the_cli_runs_the_same_commands_and_records_its_own_command_line(runs, tmp_path, capsys):
+    from sb3_mo2.cli import main as cli_main
+
+    argv = ["run", "--options", "scripted:corridor", "--decisions", "30", *TINY_RUN, "--out", str(tmp_path)]
+    assert cli_main(["transfer", *argv]) == 0
+    (summary_path,) = tmp_path.glob("*/summary.json")
+    summary = json.loads(summary_path.read_text())
+    assert summary["command"].startswith("sb3-mo2 transfer run --options scripted:corridor")
+    assert summary["config"]["zoo_config"] == "zoo_configs/mpo.yml"
+    assert cli_main(["transfer", "summarise", "--out", str(tmp_path)]) == 0
+    assert "| point_scripted-corridor_smdp | 0 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        cli_main(["transfer", "--help"])
+    assert "usage: sb3-mo2 transfer" in capsys.readouterr().out
+
+
 def test_zoo_hyperparams_and_overrides():
     from torch import nn
 
@@ -187,7 +221,7 @@ def test_zoo_hyperparams_and_overrides():
         ("sb3_mo2/AntMazeTransfer-v0", 300, (1.0, 1.0)),
     ):
         hyperparams, option_env = te.load_zoo_hyperparams(env_id)
-        assert not set(te.ZOO_ONLY_KEYS) & set(hyperparams)  # env_kwargs (the training time limit) included
+        assert not set(ZOO_ONLY_KEYS) & set(hyperparams)  # env_kwargs (the training time limit) included
         assert option_env["options"] == "scripted:corridor" and option_env["max_option_steps"] == max_option_steps
         assert option_env["gamma"] == hyperparams["gamma"] == 0.999
         resolved = te.resolve_hyperparams(hyperparams)

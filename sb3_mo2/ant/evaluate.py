@@ -150,8 +150,8 @@ def evaluate_controller(
     :param progress_bar: show tqdm
     :param trajectories: if a list is given, each episode's xy trajectory [T + 1, 2] is appended to it
     """
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.data.maze import MazeGraph
-    from sb3_mo2.envs.registration import make_maze_env
 
     env = make_maze_env(env_id, continuing_task=False, max_episode_steps=max_episode_steps)
     maze = MazeGraph.from_env(env)

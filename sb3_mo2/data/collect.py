@@ -30,9 +30,9 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
+from sb3_mo2.common.registration import make_maze_env
 from sb3_mo2.data.controllers import WaypointController
 from sb3_mo2.data.maze import MazeGraph
-from sb3_mo2.envs.registration import make_maze_env
 
 DEFAULT_POINTMAZE_DATASET_ID = "sb3_mo2/pointmaze-large-v0"
 POINTMAZE_ENV_ID = "PointMaze_Large-v3"
@@ -395,5 +395,5 @@ def datasets_root() -> str:
 
 
 def make_env_for(dataset_env_id: str, **kwargs: Any) -> gym.Env:
-    """Make the env a dataset was collected in (alias of :func:`~sb3_mo2.envs.registration.make_maze_env`)."""
+    """Make the env a dataset was collected in (alias of :func:`~sb3_mo2.common.registration.make_maze_env`)."""
     return make_maze_env(dataset_env_id, **kwargs)

@@ -92,7 +92,7 @@ class MazeGraph:
     @classmethod
     def from_env_id(cls, env_id: str, **make_kwargs: Any) -> MazeGraph:
         """Build the graph of a registered maze env id (the env is created and closed again)."""
-        from sb3_mo2.envs.registration import make_maze_env
+        from sb3_mo2.common.registration import make_maze_env
 
         env = make_maze_env(env_id, **make_kwargs)
         try:

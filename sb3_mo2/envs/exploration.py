@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from sb3_mo2.common.registration import ANT_MAZE_TRANSFER_ID, POINT_MAZE_TRANSFER_ID, make_maze_env
 from sb3_mo2.data.maze import MazeGraph
 from sb3_mo2.envs.option_env import DEFAULT_MAX_OPTION_STEPS, OptionEnv
-from sb3_mo2.envs.registration import ANT_MAZE_TRANSFER_ID, POINT_MAZE_TRANSFER_ID, make_maze_env
 from sb3_mo2.options.stall import DEFAULT_STALL
 
 #: The transfer maze of each maze family (the options' state layout).

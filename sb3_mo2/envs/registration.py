@@ -1,58 +1,19 @@
-"""Gymnasium registration of the transfer mazes (paper appendix C) and lazy access to gymnasium-robotics."""
+"""The earlier home of :mod:`sb3_mo2.common.registration` (the transfer mazes' registration), kept as a re-export."""
 
-from __future__ import annotations
+from sb3_mo2.common.registration import (
+    ANT_MAZE_TRANSFER_ID,
+    POINT_MAZE_TRANSFER_ID,
+    TRANSFER_ENV_IDS,
+    ensure_robotics_registered,
+    make_maze_env,
+    register_envs,
+)
 
-import contextlib
-import io
-from typing import Any
-
-import gymnasium as gym
-
-POINT_MAZE_TRANSFER_ID = "sb3_mo2/PointMazeTransfer-v0"
-ANT_MAZE_TRANSFER_ID = "sb3_mo2/AntMazeTransfer-v0"
-
-_ROBOTICS_REGISTERED = False
-
-
-def ensure_robotics_registered() -> None:
-    """Import gymnasium-robotics once so that its ids (``PointMaze_Large-v3``, ``AntMaze_Large_Diverse_GR-v5``, ...) exist.
-
-    gymnasium-robotics prints a notice about its Adroit envs to stderr on import; it is silenced here.
-    """
-    global _ROBOTICS_REGISTERED
-    if _ROBOTICS_REGISTERED:
-        return
-    with contextlib.redirect_stderr(io.StringIO()):
-        import gymnasium_robotics
-
-    gym.register_envs(gymnasium_robotics)
-    _ROBOTICS_REGISTERED = True
-
-
-def register_envs() -> None:
-    """Register ``sb3_mo2/PointMazeTransfer-v0`` and ``sb3_mo2/AntMazeTransfer-v0``; idempotent, run by ``import sb3_mo2``."""
-    if POINT_MAZE_TRANSFER_ID not in gym.registry:
-        gym.register(
-            id=POINT_MAZE_TRANSFER_ID,
-            entry_point="sb3_mo2.envs.transfer:make_point_maze_transfer",
-            max_episode_steps=800,
-        )
-    if ANT_MAZE_TRANSFER_ID not in gym.registry:
-        gym.register(
-            id=ANT_MAZE_TRANSFER_ID,
-            entry_point="sb3_mo2.envs.transfer:make_ant_maze_transfer",
-            max_episode_steps=1000,
-        )
-
-
-def make_maze_env(env_id: str, **kwargs: Any) -> gym.Env:
-    """``gym.make`` for maze ids, making sure gymnasium-robotics and the transfer envs are registered first.
-
-    For AntMaze v5 ids the proprioceptive observation is kept at 27 dims (``include_cfrc_ext_in_observation=False``)
-    unless the caller says otherwise, as docs/design.md requires.
-    """
-    ensure_robotics_registered()
-    register_envs()
-    if "AntMaze" in env_id and env_id.endswith("-v5"):
-        kwargs.setdefault("include_cfrc_ext_in_observation", False)
-    return gym.make(env_id, **kwargs)
+__all__ = [
+    "ANT_MAZE_TRANSFER_ID",
+    "POINT_MAZE_TRANSFER_ID",
+    "TRANSFER_ENV_IDS",
+    "ensure_robotics_registered",
+    "make_maze_env",
+    "register_envs",
+]

@@ -10,7 +10,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from sb3_mo2.envs.registration import ensure_robotics_registered
+from sb3_mo2.common.registration import ensure_robotics_registered
 
 R, G = "r", "g"
 

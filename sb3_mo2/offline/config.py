@@ -11,8 +11,8 @@ A config is one flat mapping: ``dataset`` (a Minari id), ``method`` (``mo2`` / `
     batch_size: 256
 
 Unknown keys are an error (a typo would otherwise silently fall back to a default). The configs of ``zoo_configs/``
-also ship inside the package (``sb3_mo2/configs/``): :func:`resolve_config_path` finds them by name
-(``options_pointmaze_cpu``) when no such file exists, so they work from a non-editable install too.
+also ship inside the package (``sb3_mo2/configs/``, :mod:`sb3_mo2.common.configs`): :func:`resolve_config_path` finds
+them by name (``options_pointmaze_cpu``) when no such file exists, so they work from a non-editable install too.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from typing import Any
 
 import yaml
 
+from sb3_mo2.common.configs import CONFIG_DIR, config_file
+
 __all__ = [
     "CONFIG_KEYS",
     "PACKAGED_CONFIGS",
@@ -34,8 +36,8 @@ __all__ = [
     "validate_trainer_config",
 ]
 
-#: The configs shipped with the package (copies of the repository's ``zoo_configs/*.yml``).
-PACKAGED_CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+#: The configs shipped with the package (in a clone: a link to the repository's ``zoo_configs/``).
+PACKAGED_CONFIGS = CONFIG_DIR
 
 _RUN_KEYS = ("dataset", "method", "total_steps")
 
@@ -114,12 +116,7 @@ def resolve_config_path(path: str | os.PathLike) -> Path:
         return candidate
     if candidate.is_dir():
         raise ValueError(f"config {os.fspath(path)!r} is a directory, not a YAML file")
-    name = candidate.name if candidate.suffix in (".yml", ".yaml") else f"{candidate.name}.yml"
-    packaged = PACKAGED_CONFIGS / name
-    if packaged.is_file():
-        return packaged
-    available = sorted(p.stem for p in PACKAGED_CONFIGS.glob("*.yml"))
-    raise FileNotFoundError(f"config {os.fspath(path)!r} not found (packaged configs: {', '.join(available) or 'none'})")
+    return config_file(candidate)
 
 
 def load_trainer_config(path: str | os.PathLike) -> dict[str, Any]:

@@ -208,9 +208,9 @@ def evaluate_options(
         mazes, 2 in ant mazes; see :func:`sb3_mo2.envs.exploration.option_stall_metrics`)
     :return: a flat dict of floats
     """
+    from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.data.maze import MazeGraph
     from sb3_mo2.data.sequences import SequenceDataset
-    from sb3_mo2.envs.registration import make_maze_env
 
     if not isinstance(dataset, SequenceDataset):
         meta = options.metadata
