@@ -14,9 +14,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-# = sb3_mo2.data.collect.DEFAULT_POINTMAZE_DATASET_ID (tests/test_bad_inputs.py keeps the two in step); not imported
-# from there because that module imports gymnasium and torch, which would make `sb3-mo2 --help` slow.
-DEFAULT_POINTMAZE_DATASET_ID = "sb3_mo2/pointmaze-large-v0"
+from sb3_mo2.common.collectors import COLLECTORS
+
+#: the point maze collector's dataset id (the registry imports no collector, so `sb3-mo2 --help` stays fast)
+DEFAULT_POINTMAZE_DATASET_ID = COLLECTORS["pointmaze-large"].dataset_id
 
 # picture formats matplotlib writes without extra packages
 _PICTURE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
@@ -83,7 +84,7 @@ def _add_parser(
 
 
 def _check_picture_path(path: str, what: str) -> None:
-    from sb3_mo2.offline.outputs import check_output_file
+    from sb3_mo2.common.outputs import check_output_file
 
     if Path(path).suffix.lower() not in _PICTURE_SUFFIXES:
         raise ValueError(f"{what} {path!r} needs a picture suffix ({', '.join(_PICTURE_SUFFIXES)})")
@@ -93,7 +94,7 @@ def _check_picture_path(path: str, what: str) -> None:
 # --------------------------------------------------------------------------------------------------------- collect
 def _add_collect(sub: argparse._SubParsersAction) -> None:
     p = _add_parser(sub, "collect", "collect a D4RL-style maze dataset into Minari's format")
-    p.add_argument("env", help="which collector: pointmaze-large (or antmaze-large-diverse, with the ant walker)")
+    p.add_argument("env", help=f"which collector: {' or '.join(COLLECTORS)} (the ant maze's drives the ant walker)")
     p.add_argument(
         "--steps", type=_positive_int, default=1_000_000, help="environment steps to collect (D4RL Maze2D: 4000000)"
     )
@@ -101,13 +102,15 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--dataset-id",
         default=None,
-        help=f"Minari dataset id (defaults: {DEFAULT_POINTMAZE_DATASET_ID}, sb3_mo2/antmaze-large-diverse-v0)",
+        help=f"Minari dataset id (defaults: {', '.join(spec.dataset_id for spec in COLLECTORS.values())})",
     )
     p.add_argument(
         "--noise",
         type=_finite_float,
         default=None,
-        help="std of the Gaussian action noise (default: pointmaze 0.5 as D4RL, antmaze 0.1)",
+        help="std of the Gaussian action noise (default: "
+        + ", ".join(f"{name} {spec.noise:g}" for name, spec in COLLECTORS.items())
+        + "; the point maze's is D4RL's)",
     )
     p.add_argument(
         "--max-episode-steps",
@@ -127,12 +130,12 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
 def _run_collect(args: argparse.Namespace) -> int:
     if args.plot:  # before collecting: a bad picture path must not cost a collection
         _check_picture_path(args.plot, "--plot")
-    from sb3_mo2.data.collect import SUPPORTED_COLLECTORS, collect, datasets_root
-
-    known = {*SUPPORTED_COLLECTORS, "antmaze-large-diverse"}
-    if args.env not in known:
-        print(f"error: no collector for {args.env!r}; supported: {', '.join(sorted(known))}", file=sys.stderr)
+    if args.env not in COLLECTORS:
+        print(f"error: no collector for {args.env!r}; supported: {', '.join(sorted(COLLECTORS))}", file=sys.stderr)
         return 2
+    from sb3_mo2.common.collectors import collect
+    from sb3_mo2.data.collect import datasets_root
+
     kwargs = {
         "n_steps": args.steps,
         "seed": args.seed,
@@ -290,7 +293,7 @@ def _quickstart_dataset(args: argparse.Namespace) -> Any:
 def _run_quickstart(args: argparse.Namespace) -> int:
     import time
 
-    from sb3_mo2.offline.outputs import check_output_dir
+    from sb3_mo2.common.outputs import check_output_dir
 
     out = check_output_dir(args.output_dir, what="--output-dir")  # before anything is collected or trained
     if args.dataset_id is not None:
@@ -418,7 +421,12 @@ def _add_train_options(sub: argparse._SubParsersAction) -> None:
         help="total gradient steps to reach, >= 1 (default: the config's total_steps; required with --resume)",
     )
     p.add_argument("--seed", type=int, default=None, help="seeds initialisation, data split and sampling (default: 0)")
-    p.add_argument("--alpha", type=_finite_float, default=None, help="O_pred weight (MO2; default: the config's, else 1.0)")
+    p.add_argument(
+        "--alpha",
+        type=_finite_float,
+        default=None,
+        help="MO2's predictability weight alpha (the O_pred weight; default: the config's, else 1.0)",
+    )
     p.add_argument("--max-switches", type=_non_negative_int, default=None, help="switch cap N (HO2-lim; default 1)")
     p.add_argument("--device", default=None, help="torch device: auto, cpu, cuda, cuda:1, ... (default: auto)")
     p.add_argument(
@@ -472,7 +480,7 @@ def _same_file(a: Path, b: str | None) -> bool:
 
 def _check_result_files(options: Path, checkpoint: Path, overwrite: bool, resume: str | None) -> None:
     """The two result files can be written and belong to no other run (the resumed run's own files may be replaced)."""
-    from sb3_mo2.offline.outputs import check_output_file
+    from sb3_mo2.common.outputs import check_output_file
 
     if options.resolve() == checkpoint.resolve() or _same_file(options, resume):
         raise ValueError(f"--save-path {str(options)!r} would overwrite the trainer checkpoint; pick another name")
@@ -483,7 +491,7 @@ def _check_result_files(options: Path, checkpoint: Path, overwrite: bool, resume
 
 def _periodic_checkpoints(trainer: Any) -> list[tuple[int, Path]]:
     """``(step, path)`` of the periodic checkpoints of the trainer's run name in its checkpoint directory, oldest first."""
-    from sb3_mo2.offline.outputs import periodic_checkpoints
+    from sb3_mo2.common.outputs import periodic_checkpoints
 
     return periodic_checkpoints(trainer.checkpoint_dir or "checkpoints", trainer.tb_log_name)
 
@@ -518,7 +526,7 @@ def _fallback_checkpoint(trainer: Any) -> str | None:
     import os
     import tempfile
 
-    from sb3_mo2.offline.outputs import OutputError
+    from sb3_mo2.common.outputs import OutputError
 
     path = Path(tempfile.gettempdir()) / f"sb3_mo2_{trainer.tb_log_name}_{trainer.num_steps}_steps_{os.getpid()}.pt"
     try:
@@ -529,7 +537,7 @@ def _fallback_checkpoint(trainer: Any) -> str | None:
 
 def _save_checkpoint_or_fallback(trainer: Any, checkpoint: Path) -> tuple[str | None, str | None]:
     """``(written path, error)``: the checkpoint, else a fallback copy in the temporary directory."""
-    from sb3_mo2.offline.outputs import OutputError
+    from sb3_mo2.common.outputs import OutputError
 
     try:
         return trainer.save(checkpoint), None
@@ -572,9 +580,9 @@ def _earlier_run_error(args: argparse.Namespace, checkpoint: Path, options_path:
 
 
 def _run_train_options(args: argparse.Namespace) -> int:
+    from sb3_mo2.common.outputs import check_free_space
     from sb3_mo2.offline.config import build_trainer, load_trainer_config, validate_trainer_config
     from sb3_mo2.offline.metrics import evaluate_options, format_metrics_report
-    from sb3_mo2.offline.outputs import check_free_space
     from sb3_mo2.offline.trainer import OfflineOptionTrainer, TrainingInterrupted, resolve_device
 
     _set_num_threads(args.num_threads)
@@ -664,7 +672,7 @@ def _run_train_options(args: argparse.Namespace) -> int:
         hint = _resume_hint(args, trainer, written, f"<more than {total_steps}>", options_path)
         print(f"error: {error}; {where}; {hint}", file=sys.stderr)
         return 1
-    from sb3_mo2.offline.outputs import OutputError
+    from sb3_mo2.common.outputs import OutputError
 
     try:
         trainer.save_options(options_path)

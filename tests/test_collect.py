@@ -102,3 +102,24 @@ def test_an_invalid_id_error_suggests_an_id_minari_accepts(bad_id):
     suggestion = str(info.value).rsplit(" or ", 1)[1].strip("'")
     assert suggestion != bad_id
     parse_dataset_id(suggestion)  # the id the message proposes is one the user can actually use
+
+
+def test_collectors_are_a_registry_of_entry_points(monkeypatch):
+    import sys
+
+    from sb3_mo2.common import collectors
+
+    assert list(collectors.COLLECTORS) == ["pointmaze-large", "antmaze-large-diverse"]
+    assert collectors.collector("antmaze-large-diverse").load().__module__ == "sb3_mo2.ant.collect"
+    monkeypatch.setitem(collectors.COLLECTORS, "dummy", collectors.COLLECTORS["pointmaze-large"])  # restored after
+    spec = collectors.register_collector("dummy", "json:dumps", env_id="none", dataset_id="x/y-v0", noise=0.0)
+    assert collectors.collect("dummy", obj=[1]) == "[1]" and spec.noise == 0.0
+    with pytest.raises(ValueError, match=r"no collector for 'nowhere'; supported: .*pointmaze-large"):
+        collectors.collect("nowhere")
+    with pytest.raises(ValueError, match="module:function"):
+        collectors.register_collector("bad", "json.dumps", env_id="none", dataset_id="x/y-v0", noise=0.0)
+    assert "sb3_mo2.data.collect" in sys.modules  # the point maze's module reads its defaults from the registry
+    from sb3_mo2.data.collect import DEFAULT_POINTMAZE_DATASET_ID, SUPPORTED_COLLECTORS
+
+    assert collectors.COLLECTORS["pointmaze-large"].dataset_id == DEFAULT_POINTMAZE_DATASET_ID
+    assert SUPPORTED_COLLECTORS["antmaze-large-diverse"] == "AntMaze_Large_Diverse_GR-v5"

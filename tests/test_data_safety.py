@@ -16,7 +16,7 @@ import yaml
 from conftest import TINY_TRAINER
 
 from sb3_mo2.cli import main
-from sb3_mo2.offline.outputs import OutputError, atomic_torch_save, check_free_space
+from sb3_mo2.common.outputs import OutputError, atomic_torch_save, check_free_space
 from sb3_mo2.offline.trainer import DatasetMismatchError, OfflineOptionTrainer
 from sb3_mo2.options.policy import OptionPolicy
 

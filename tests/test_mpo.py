@@ -113,7 +113,7 @@ def test_run(policy, env):
     assert isinstance(model.policy, MultiInputPolicy if policy == "MultiInputPolicy" else MlpPolicy)
     model.learn(150)
     assert model._n_updates == 120
-    assert np.isfinite(model.temperature) and np.isfinite(model.alpha)
+    assert np.isfinite(model.temperature) and np.isfinite(model.kl_dual)
     obs = model.env.reset()
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (1,) and model.action_space.contains(int(action[0]))
@@ -175,7 +175,7 @@ def test_mdp_needs_an_option_env_and_matching_gamma():
 def test_save_load_restores_networks_duals_and_optimizer(tmp_path):
     model = tiny_mpo("CartPole-v1", dual_learning_rate=0.05)
     model.learn(200)
-    assert model.temperature != pytest.approx(1.0) and model.alpha != pytest.approx(1.0)
+    assert model.temperature != pytest.approx(1.0) and model.kl_dual != pytest.approx(1.0)
     model.save(tmp_path / "mpo.zip")
     loaded = MPO.load(tmp_path / "mpo.zip", env=model.env)
     assert th.equal(loaded.log_temperature, model.log_temperature) and th.equal(loaded.log_alpha, model.log_alpha)
@@ -276,7 +276,7 @@ def test_one_update_matches_a_reference_implementation(value_learning, critic_lo
         epsilon=0.2,
         epsilon_kl=0.05,
         init_temperature=2.0,
-        init_alpha=0.5,
+        init_kl_dual=0.5,
     )
     model.learn(80)
     data = model.replay_buffer.sample(32)
@@ -335,7 +335,9 @@ def test_logs_and_progress_bar(tmp_path):
     header = (tmp_path / "csv" / "progress.csv").read_text().splitlines()[0].split(",")
     for key in (
         "train/eta",
-        "train/alpha",
+        "train/kl_dual",
+        "train/actor_loss",
+        "train/loss_kl_dual",
         "train/kl",
         "train/kl_q",
         "train/entropy_q",
@@ -555,3 +557,20 @@ def test_learning_without_a_log_folder_leaves_no_empty_sb3_folders(tmp_path, mon
     model = tiny_mpo("CartPole-v1", learning_starts=10, tensorboard_log=str(tmp_path / "tb"))
     model.learn(32)
     assert list((tmp_path / "tb").glob("MPO_1/events.out.tfevents.*"))
+
+
+def test_cnn_policy_alias_and_the_m_step_dual_under_its_own_name(tmp_path):
+    from sb3_mo2.mpo import CnnPolicy
+
+    assert MPO.policy_aliases["CnnPolicy"] is CnnPolicy
+    image_space = spaces.Box(0, 255, (3, 36, 36), np.uint8)  # NatureCNN's smallest input is 36 x 36
+    policy = CnnPolicy(image_space, spaces.Discrete(2), lambda _: 1e-3)
+    obs = th.as_tensor(image_space.sample()[None]).float()
+    assert policy.actor(obs).shape == (1, 2)
+    with pytest.warns(FutureWarning, match="init_alpha is deprecated, use init_kl_dual"):
+        model = tiny_mpo(option_env(), init_alpha=0.25, gamma=GAMMA)
+    assert model.kl_dual == pytest.approx(0.25, rel=1e-4)
+    with pytest.warns(FutureWarning, match="MPO.alpha is deprecated"):
+        assert model.alpha == model.kl_dual
+    model.save(tmp_path / "mpo.zip")
+    assert MPO.load(tmp_path / "mpo.zip").init_kl_dual == pytest.approx(0.25)

@@ -129,6 +129,32 @@ def test_callbacks_stop_training(pointmaze_dataset_id):
     assert callback.n_calls == 3 and trainer.num_steps == 5 and callback.num_timesteps == 5
 
 
+def test_sb3_checkpoint_and_progress_bar_callbacks_work_with_learn(pointmaze_dataset_id, tmp_path, capsys):
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, ConvertCallback, ProgressBarCallback
+
+    trainer = MO2(pointmaze_dataset_id, alpha=0.2, seed=3, **TINY)
+    checkpoints = CheckpointCallback(save_freq=2, save_path=str(tmp_path / "sb3"), name_prefix="mo2")
+    bar = ProgressBarCallback()
+    seen: list[int] = []
+    record = ConvertCallback(lambda locals_, _: seen.append(locals_["self"].num_steps))
+    trainer.learn(4, progress_bar=False, callback=CallbackList([checkpoints, bar, record]))
+    assert seen == [1, 2, 3, 4]  # a callable returning None keeps going, as the trainer's callbacks always did
+    assert bar.pbar.n == 4 and trainer.get_env().num_envs == 1
+    saved = sorted(p.name for p in (tmp_path / "sb3").iterdir())
+    assert saved == ["mo2_2_steps.zip", "mo2_4_steps.zip"]
+    resumed = OfflineOptionTrainer.resume(tmp_path / "sb3" / "mo2_2_steps.zip")
+    assert resumed.num_steps == 2 and resumed.method == "mo2"
+    resumed.learn(4, progress_bar=False)  # the resumed run continues the same run exactly
+    state, reference = resumed.options.state_dict(), trainer.options.state_dict()
+    assert all(torch.equal(state[k], reference[k]) for k in reference)
+    # a list is converted as SB3 converts it, and the trainer's own periodic checkpoints run as callbacks too
+    periodic = HO2(pointmaze_dataset_id, checkpoint_interval=2, checkpoint_dir=str(tmp_path / "own"), **TINY)
+    periodic.learn(4, progress_bar=False, callback=[checkpoints, lambda locals_, _: None])  # None: keep going
+    assert sorted(p.name for p in (tmp_path / "own").iterdir()) == ["ho2_checkpoint_2_steps.pt", "ho2_checkpoint_4_steps.pt"]
+    with pytest.raises(TypeError, match="callback must be a BaseCallback"):
+        periodic.learn(6, progress_bar=False, callback=42)
+
+
 def test_tensorboard_logging_and_validation(pointmaze_dataset_id, tmp_path):
     trainer = HO2(pointmaze_dataset_id, max_switches=1, tensorboard_log=str(tmp_path / "tb"), **dict(TINY, eval_interval=2))
     trainer.learn(4, progress_bar=False)

@@ -341,7 +341,6 @@ def test_maze_envs_pass_the_checkers(env_id, kwargs, state_dim, action_dim, stat
 
 
 def test_options_from_a_saved_file(tmp_path):
-    pytest.importorskip("sb3_mo2.options.policy")
     from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.options.policy import OptionPolicy
 
@@ -380,10 +379,11 @@ class _ProtocolOnly:
 def test_fused_and_plain_execution_agree(deterministic):
     # OptionPolicy's termination_prob_and_act takes OptionEnv's one-call path; both paths must produce the same
     # executions for the same seed (one termination draw per non-final step, an action only when continuing).
+    import torch
+
     from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.options.policy import OptionPolicy
 
-    torch = pytest.importorskip("torch")
     torch.manual_seed(0)
     options = OptionPolicy(
         state_dim=4, action_dim=2, action_low=[-1, -1], action_high=[1, 1], net_arch=(16, 16), env_id="PointMaze_Large-v3"

@@ -183,7 +183,7 @@ def test_save_load_round_trip(tmp_path):
 
 
 def test_failed_save_keeps_the_earlier_file(tmp_path, monkeypatch):
-    from sb3_mo2.offline.outputs import OutputError
+    from sb3_mo2.common.outputs import OutputError
 
     path = tmp_path / "opts.pt"
     make_policy(metadata={"version": "old"}).save(path)

@@ -33,13 +33,14 @@ from tqdm.auto import tqdm
 from sb3_mo2.ant.controller import DEFAULT_ACTION_SCALE, AntWaypointController
 from sb3_mo2.ant.frames import is_flipped
 from sb3_mo2.ant.walker import AntWalker
+from sb3_mo2.common.collectors import COLLECTORS
 from sb3_mo2.common.registration import make_maze_env
 from sb3_mo2.data.collect import EpisodeArrays, check_new_dataset_id, set_random_goal, write_minari_dataset
 from sb3_mo2.data.maze import MazeGraph
 
-DEFAULT_ANTMAZE_DATASET_ID = "sb3_mo2/antmaze-large-diverse-v0"
+DEFAULT_ANTMAZE_DATASET_ID = COLLECTORS["antmaze-large-diverse"].dataset_id
 ANTMAZE_ENV_ID = "AntMaze_Large_Diverse_GR-v5"
-DEFAULT_ANT_NOISE = 0.1
+DEFAULT_ANT_NOISE = COLLECTORS["antmaze-large-diverse"].noise
 SUCCESS_RADIUS = 0.45  # gymnasium-robotics' maze success distance (m)
 
 

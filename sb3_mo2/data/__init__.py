@@ -1,24 +1,42 @@
-"""Mazes, the D4RL waypoint controller, dataset collection and snippet sampling."""
+"""Mazes, the D4RL waypoint controller, dataset collection and snippet sampling.
 
-from sb3_mo2.data.collect import DEFAULT_POINTMAZE_DATASET_ID, SUPPORTED_COLLECTORS, collect, collect_pointmaze_dataset
-from sb3_mo2.data.controllers import WaypointController
-from sb3_mo2.data.datasets import DatasetNotFoundError, load_minari_dataset
-from sb3_mo2.data.maze import MazeGraph
-from sb3_mo2.data.sequences import SequenceDataset, SnippetBatch
-from sb3_mo2.data.states import STATE_LAYOUTS, layout_for_env_id, state_from_obs
+The names below are imported on first use (like the package's own), so ``import sb3_mo2.data`` (and the command
+line's parser) imports neither torch nor Minari; :mod:`.sequences` and :mod:`.datasets` bring those when used.
+"""
 
-__all__ = [
-    "DEFAULT_POINTMAZE_DATASET_ID",
-    "STATE_LAYOUTS",
-    "SUPPORTED_COLLECTORS",
-    "DatasetNotFoundError",
-    "MazeGraph",
-    "SequenceDataset",
-    "SnippetBatch",
-    "WaypointController",
-    "collect",
-    "collect_pointmaze_dataset",
-    "layout_for_env_id",
-    "load_minari_dataset",
-    "state_from_obs",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+# public name -> module that defines it
+_LAZY_EXPORTS: dict[str, str] = {
+    "DEFAULT_POINTMAZE_DATASET_ID": "sb3_mo2.data.collect",
+    "SUPPORTED_COLLECTORS": "sb3_mo2.data.collect",
+    "collect": "sb3_mo2.data.collect",
+    "collect_pointmaze_dataset": "sb3_mo2.data.collect",
+    "WaypointController": "sb3_mo2.data.controllers",
+    "DatasetNotFoundError": "sb3_mo2.data.datasets",
+    "load_minari_dataset": "sb3_mo2.data.datasets",
+    "MazeGraph": "sb3_mo2.data.maze",
+    "SequenceDataset": "sb3_mo2.data.sequences",
+    "SnippetBatch": "sb3_mo2.data.sequences",
+    "STATE_LAYOUTS": "sb3_mo2.data.states",
+    "layout_for_env_id": "sb3_mo2.data.states",
+    "state_from_obs": "sb3_mo2.data.states",
+}
+
+__all__ = sorted(_LAZY_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module_name = _LAZY_EXPORTS.get(name)
+    if module_name is None:
+        raise AttributeError(f"module 'sb3_mo2.data' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module_name), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

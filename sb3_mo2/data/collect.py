@@ -30,19 +30,19 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
+from sb3_mo2.common.collectors import COLLECTORS
+from sb3_mo2.common.collectors import collect as run_collector
 from sb3_mo2.common.registration import make_maze_env
 from sb3_mo2.data.controllers import WaypointController
 from sb3_mo2.data.maze import MazeGraph
 
-DEFAULT_POINTMAZE_DATASET_ID = "sb3_mo2/pointmaze-large-v0"
-POINTMAZE_ENV_ID = "PointMaze_Large-v3"
-
-# collector name (CLI argument) -> (env id, description); `sb3-mo2 collect <name>`
+_POINTMAZE = COLLECTORS["pointmaze-large"]
+DEFAULT_POINTMAZE_DATASET_ID = _POINTMAZE.dataset_id
+POINTMAZE_ENV_ID = _POINTMAZE.env_id
 ARRIVAL_SPEED = 0.5
 
-SUPPORTED_COLLECTORS: dict[str, str] = {
-    "pointmaze-large": POINTMAZE_ENV_ID,
-}
+#: collector name (``sb3-mo2 collect <name>``) -> the env its data come from (:mod:`sb3_mo2.common.collectors`)
+SUPPORTED_COLLECTORS: dict[str, str] = {name: spec.env_id for name, spec in COLLECTORS.items()}
 
 
 @dataclass
@@ -278,7 +278,7 @@ def collect_pointmaze_dataset(
     dataset_id: str = DEFAULT_POINTMAZE_DATASET_ID,
     n_steps: int = 1_000_000,
     seed: int = 0,
-    noise: float = 0.5,
+    noise: float = _POINTMAZE.noise,
     max_episode_steps: int = 1000,
     arrival_speed: float = ARRIVAL_SPEED,
     env_id: str = POINTMAZE_ENV_ID,
@@ -368,23 +368,12 @@ def collect_pointmaze_dataset(
 
 
 def collect(name: str, **kwargs: Any) -> Any:
-    """Dispatch ``sb3-mo2 collect <name>`` to the collector of that environment.
+    """Dispatch ``sb3-mo2 collect <name>`` to the collector of that environment (:func:`sb3_mo2.common.collectors.collect`).
 
     :param name: one of :data:`SUPPORTED_COLLECTORS`
     :param kwargs: passed to the collector
     """
-    if name == "pointmaze-large":
-        return collect_pointmaze_dataset(**kwargs)
-    if name == "antmaze-large-diverse":
-        try:
-            from sb3_mo2.ant.collect import collect_antmaze_dataset  # type: ignore[import-not-found]
-        except ImportError as exc:  # the ant walker ships with its own module
-            raise NotImplementedError(
-                "antmaze-large-diverse collection needs the trained ant walker (sb3_mo2.ant), which is not available"
-            ) from exc
-        return collect_antmaze_dataset(**kwargs)
-    supported = ", ".join(sorted({*SUPPORTED_COLLECTORS, "antmaze-large-diverse"}))
-    raise ValueError(f"no collector for {name!r}; supported: {supported}")
+    return run_collector(name, **kwargs)
 
 
 def datasets_root() -> str:

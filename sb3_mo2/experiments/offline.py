@@ -73,7 +73,7 @@ def latest_checkpoint(checkpoint_dir: str | os.PathLike[str], run_name: str) -> 
     :param run_name: the trainer's run name (``tb_log_name``, by default the method)
     :return: the path, or None when the run has none
     """
-    from sb3_mo2.offline.outputs import periodic_checkpoints
+    from sb3_mo2.common.outputs import periodic_checkpoints
 
     found = periodic_checkpoints(checkpoint_dir, run_name)
     return found[-1][1] if found else None
@@ -102,9 +102,9 @@ def run_offline(
     :param config_label: what ``metrics.json`` records as ``config`` (default: the config file's name)
     :return: the metrics, also written to ``<run_dir>/metrics.json``
     """
+    from sb3_mo2.common.outputs import atomic_torch_save
     from sb3_mo2.offline.config import build_trainer, load_trainer_config
     from sb3_mo2.offline.metrics import evaluate_options
-    from sb3_mo2.offline.outputs import atomic_torch_save
     from sb3_mo2.offline.trainer import OfflineOptionTrainer
 
     run_dir = Path(run_dir)

@@ -2,6 +2,6 @@
 
 from sb3_mo2.mpo.buffers import OptionDictReplayBuffer, OptionReplayBuffer
 from sb3_mo2.mpo.mpo import MPO
-from sb3_mo2.mpo.policies import MlpPolicy, MPOPolicy, MultiInputPolicy
+from sb3_mo2.mpo.policies import CnnPolicy, MlpPolicy, MPOPolicy, MultiInputPolicy
 
-__all__ = ["MPO", "MPOPolicy", "MlpPolicy", "MultiInputPolicy", "OptionDictReplayBuffer", "OptionReplayBuffer"]
+__all__ = ["MPO", "CnnPolicy", "MPOPolicy", "MlpPolicy", "MultiInputPolicy", "OptionDictReplayBuffer", "OptionReplayBuffer"]

@@ -10,7 +10,8 @@ categorical controller over frozen options is trained with MPO on ``OptionEnv``.
   With ``n_step=n`` (semi-MDP only) r sums the option returns of the next n decisions, discount is the product of
   their gamma^k and s' is the state the n-th one reached (see ``sb3_mo2.mpo.buffers``).
 - E-step over all actions: q(a|s) proportional to pi'(a|s) exp(Q'(s,a) / eta), eta the dual of KL(q || pi') <= epsilon.
-- M-step: cross-entropy of pi to q plus alpha * KL(pi' || pi), alpha the dual of KL(pi' || pi) <= epsilon_kl.
+- M-step: cross-entropy of pi to q plus kl_dual * KL(pi' || pi), kl_dual the dual of KL(pi' || pi) <= epsilon_kl
+  (the papers' alpha; named apart here from MO2's predictability weight ``alpha``).
 
 Option availability (initiation sets): on an ``OptionEnv`` whose options define ``available(state)`` (or any env with
 sb3-contrib's ``action_masks()`` method), the unavailable options are masked out exactly, with probability 0, in
@@ -46,13 +47,16 @@ from stable_baselines3.common.utils import (
 from sb3_mo2.common.checks import check_float, check_int
 from sb3_mo2.mpo.buffers import VALUE_LEARNING_MODES, OptionDictReplayBuffer, OptionReplayBuffer
 from sb3_mo2.mpo.losses import MIN_LOG_DUAL, categorical_mpo_update, dual_value, intra_option_target, inverse_dual_value
-from sb3_mo2.mpo.policies import CategoricalActor, DiscreteCritic, MlpPolicy, MPOPolicy, MultiInputPolicy
+from sb3_mo2.mpo.policies import CategoricalActor, CnnPolicy, DiscreteCritic, MlpPolicy, MPOPolicy, MultiInputPolicy
 
 SelfMPO = TypeVar("SelfMPO", bound="MPO")
 
-#: Averaged over the gradient steps of each ``train`` call; the policy diagnostics (loss_policy, entropy_q,
-#: entropy_pi, loss_temperature, loss_alpha) are those of its last minibatch.
-_STAT_NAMES = ("critic_loss", "q_mean", "eta", "alpha", "kl", "kl_q")
+#: Averaged over the gradient steps of each ``train`` call; the policy diagnostics (actor_loss, entropy_q,
+#: entropy_pi, loss_temperature, loss_kl_dual) are those of its last minibatch.
+_STAT_NAMES = ("critic_loss", "q_mean", "eta", "kl_dual", "kl", "kl_q")
+#: The logged names of :func:`~sb3_mo2.mpo.losses.categorical_mpo_update`'s diagnostics: SB3's ``actor_loss`` for
+#: the policy loss, and the M-step dual as ``kl_dual`` (the earlier logs had ``loss_policy`` and ``loss_alpha``).
+_DIAGNOSTIC_NAMES = {"loss_policy": "actor_loss", "loss_alpha": "loss_kl_dual"}
 #: Most replay rows drawn at once in ``train`` (one index draw and one gather per field).
 _MAX_CHUNK_ROWS = 8192
 #: Most replay rows per pass of the target networks in ``train``.
@@ -95,11 +99,11 @@ def _slice_samples(data: Any, rows: slice) -> Any:
 class MPO(OffPolicyAlgorithm):
     """Categorical MPO for Discrete action spaces, with semi-MDP or MDP (intra-option) value learning on OptionEnv.
 
-    :param policy: ``"MlpPolicy"``, ``"MultiInputPolicy"`` or an ``MPOPolicy`` subclass
+    :param policy: ``"MlpPolicy"``, ``"CnnPolicy"``, ``"MultiInputPolicy"`` or an ``MPOPolicy`` subclass
     :param env: the environment (an ``OptionEnv`` for option-level transfer; any Discrete-action env works)
     :param learning_rate: policy (pi) learning rate, constant or schedule (paper: 1e-4)
     :param critic_learning_rate: Q learning rate (None: same as ``learning_rate``; paper: 1e-4)
-    :param dual_learning_rate: Adam learning rate of the duals eta and alpha (acme: 1e-2)
+    :param dual_learning_rate: Adam learning rate of the duals eta and kl_dual (acme: 1e-2)
     :param buffer_size: replay buffer size (primitive transitions in ``"mdp"`` mode)
     :param learning_starts: steps of uniformly random actions before learning starts
     :param batch_size: minibatch size (paper: 256)
@@ -114,7 +118,7 @@ class MPO(OffPolicyAlgorithm):
     :param epsilon: E-step bound on KL(q || pi_target) (paper transfer: 1; acme default 0.1)
     :param epsilon_kl: M-step trust region bound on KL(pi_target || pi) (paper transfer: 1)
     :param init_temperature: initial eta
-    :param init_alpha: initial alpha
+    :param init_kl_dual: initial value of the M-step dual of KL(pi_target || pi) <= epsilon_kl (the papers' alpha)
     :param max_grad_norm: clip of the global gradient norm of actor and critic together (acme: 40)
     :param critic_loss: ``"mse"`` (0.5 squared TD error) or ``"huber"`` (smooth L1)
     :param value_learning: ``"smdp"`` (one TD(0) step per option execution with discount gamma^k) or ``"mdp"``
@@ -136,10 +140,12 @@ class MPO(OffPolicyAlgorithm):
     :param seed: random seed
     :param device: PyTorch device
     :param _init_setup_model: build the networks at construction
+    :param init_alpha: deprecated name of ``init_kl_dual`` (``alpha`` is MO2's predictability weight); warns
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
         "MultiInputPolicy": MultiInputPolicy,
     }
     policy: MPOPolicy
@@ -168,7 +174,7 @@ class MPO(OffPolicyAlgorithm):
         epsilon: float = 0.1,
         epsilon_kl: float = 0.01,
         init_temperature: float = 1.0,
-        init_alpha: float = 1.0,
+        init_kl_dual: float = 1.0,
         max_grad_norm: float = 40.0,
         critic_loss: str = "mse",
         value_learning: str = "smdp",
@@ -182,7 +188,16 @@ class MPO(OffPolicyAlgorithm):
         seed: int | None = None,
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
+        init_alpha: float | None = None,
     ) -> None:
+        if init_alpha is not None:
+            check_float("MPO: init_alpha", init_alpha, positive=True)
+            warnings.warn(
+                "MPO: init_alpha is deprecated, use init_kl_dual (the M-step dual; alpha is MO2's predictability weight)",
+                FutureWarning,
+                stacklevel=2,
+            )
+            init_kl_dual = init_alpha
         batch_size = int(check_int("MPO: batch_size", batch_size, minimum=1))
         buffer_size = int(check_int("MPO: buffer_size", buffer_size, minimum=1))
         learning_starts = int(check_int("MPO: learning_starts", learning_starts, minimum=0))
@@ -197,7 +212,7 @@ class MPO(OffPolicyAlgorithm):
             ("epsilon", epsilon),
             ("epsilon_kl", epsilon_kl),
             ("init_temperature", init_temperature),
-            ("init_alpha", init_alpha),
+            ("init_kl_dual", init_kl_dual),
             ("max_grad_norm", max_grad_norm),
         ):
             check_float(f"MPO: {name}", value, positive=True)
@@ -255,7 +270,7 @@ class MPO(OffPolicyAlgorithm):
         self.epsilon = float(epsilon)
         self.epsilon_kl = float(epsilon_kl)
         self.init_temperature = float(init_temperature)
-        self.init_alpha = float(init_alpha)
+        self.init_kl_dual = float(init_kl_dual)
         self.max_grad_norm = float(max_grad_norm)
         self.critic_loss = critic_loss
         self.value_learning = value_learning
@@ -290,6 +305,8 @@ class MPO(OffPolicyAlgorithm):
     # ------------------------------------------------------------------ setup
 
     def _setup_model(self) -> None:
+        if "init_alpha" in self.__dict__:  # a model saved before init_kl_dual had its name: MPO.load restores it so
+            self.init_kl_dual = float(self.__dict__.pop("init_alpha"))
         if self.replay_buffer_class is None:
             is_dict = isinstance(self.observation_space, spaces.Dict)
             self.replay_buffer_class = OptionDictReplayBuffer if is_dict else OptionReplayBuffer
@@ -334,7 +351,7 @@ class MPO(OffPolicyAlgorithm):
         self.log_temperature = th.full((1,), inverse_dual_value(self.init_temperature), device=self.device).requires_grad_(
             True
         )
-        self.log_alpha = th.full((1,), inverse_dual_value(self.init_alpha), device=self.device).requires_grad_(True)
+        self.log_alpha = th.full((1,), inverse_dual_value(self.init_kl_dual), device=self.device).requires_grad_(True)
         # The duals are the optimizer's third parameter group (saved and restored with it).
         self.policy.optimizer.add_param_group(
             {
@@ -515,9 +532,15 @@ class MPO(OffPolicyAlgorithm):
         return float(dual_value(self.log_temperature.detach()))
 
     @property
-    def alpha(self) -> float:
-        """Current alpha (M-step KL multiplier)."""
+    def kl_dual(self) -> float:
+        """Current M-step dual of KL(pi_target || pi) <= epsilon_kl (the papers' alpha)."""
         return float(dual_value(self.log_alpha.detach()))
+
+    @property
+    def alpha(self) -> float:
+        """Deprecated name of :attr:`kl_dual` (``alpha`` is MO2's predictability weight); warns."""
+        warnings.warn("MPO.alpha is deprecated, use MPO.kl_dual", FutureWarning, stacklevel=2)
+        return self.kl_dual
 
     # ------------------------------------------------------------------ training
 
@@ -536,8 +559,9 @@ class MPO(OffPolicyAlgorithm):
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """Run ``gradient_steps`` MPO updates (critic, policy and duals) on replay minibatches.
 
-        Logs ``train/``: critic_loss, q_mean, eta, alpha, kl (KL(pi_target || pi)), kl_q (KL(q || pi_target)),
-        averaged over the steps, and loss_policy, entropy_q, entropy_pi, loss_temperature, loss_alpha of the last step.
+        Logs ``train/``: critic_loss, q_mean, eta, kl_dual (the M-step dual), kl (KL(pi_target || pi)), kl_q
+        (KL(q || pi_target)), averaged over the steps, and actor_loss (SB3's name of the policy loss), entropy_q,
+        entropy_pi, loss_temperature, loss_kl_dual of the last step.
 
         :param gradient_steps: number of updates
         :param batch_size: minibatch size
@@ -587,7 +611,7 @@ class MPO(OffPolicyAlgorithm):
                 self.logger.record(f"train/{name}", value)
         if diagnostics is not None:
             for name, tensor in diagnostics.items():
-                self.logger.record(f"train/{name}", tensor.item())
+                self.logger.record(f"train/{_DIAGNOSTIC_NAMES.get(name, name)}", tensor.item())
 
     def _chunk_steps(self, remaining: int, batch_size: int) -> int:
         """Gradient steps whose minibatches are drawn together: up to the next target update, at most _MAX_CHUNK_ROWS rows."""

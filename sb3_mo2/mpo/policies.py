@@ -430,3 +430,45 @@ class MultiInputPolicy(MPOPolicy):
             optimizer_class,
             optimizer_kwargs,
         )
+
+
+class CnnPolicy(MPOPolicy):
+    """MPO policy for image observations (``NatureCNN``), as sb3-contrib's discrete algorithms name it.
+
+    :param observation_space: image observation space (channel-first after SB3's transpose wrapper)
+    :param action_space: Discrete action space
+    :param lr_schedule: learning-rate schedule
+    :param net_arch: hidden sizes (list, or ``dict(pi=..., qf=...)``)
+    :param activation_fn: activation
+    :param features_extractor_class: features extractor
+    :param features_extractor_kwargs: its keyword arguments
+    :param normalize_images: divide image observations by 255
+    :param optimizer_class: optimizer class
+    :param optimizer_kwargs: extra optimizer arguments
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ELU,
+        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch,
+            activation_fn,
+            features_extractor_class,
+            features_extractor_kwargs,
+            normalize_images,
+            optimizer_class,
+            optimizer_kwargs,
+        )

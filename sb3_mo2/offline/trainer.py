@@ -20,16 +20,19 @@ from typing import Any
 
 import numpy as np
 import torch
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
 from stable_baselines3.common.utils import get_latest_run_id
 from tqdm.auto import tqdm
 
 from sb3_mo2.common.checks import check_float as _check_float
 from sb3_mo2.common.checks import check_int as _check_int
+from sb3_mo2.common.configs import read_config
+from sb3_mo2.common.outputs import atomic_torch_save, check_output_dir
+from sb3_mo2.offline.callbacks import OfflineSteps, PeriodicCheckpointCallback, ValidationCallback, convert_callback
 from sb3_mo2.offline.heading import heading_labels
 from sb3_mo2.offline.metrics import posterior_metrics
 from sb3_mo2.offline.objectives import CENSORED_MODES, compute_losses
-from sb3_mo2.offline.outputs import atomic_torch_save, check_output_dir, prune_checkpoints
 from sb3_mo2.options.networks import (
     DEFAULT_FIXED_STD,
     DEFAULT_MEAN_RANGE,
@@ -561,9 +564,10 @@ class OfflineOptionTrainer:
         """Gradient steps done so far (named like SB3's counter, for callbacks)."""
         return self.num_steps
 
-    def get_env(self) -> None:
-        """Offline training has no environment (for SB3 callbacks)."""
-        return None
+    def get_env(self) -> OfflineSteps:
+        """Offline training has no environment; SB3 callbacks get :class:`~sb3_mo2.offline.callbacks.OfflineSteps`
+        (one step per call), so that e.g. ``ProgressBarCallback`` counts gradient steps."""
+        return OfflineSteps()
 
     def config(self) -> dict[str, Any]:
         """The constructor arguments of this trainer (without the dataset)."""
@@ -666,8 +670,10 @@ class OfflineOptionTrainer:
 
         :param total_steps: the target step count (paper: 1e6)
         :param progress_bar: show a tqdm progress bar
-        :param callback: called after every step, either a callable ``callback(locals, globals)`` or an SB3
-            ``BaseCallback``; returning ``False`` stops training
+        :param callback: called after every step: an SB3 ``BaseCallback`` (e.g. ``CheckpointCallback``,
+            ``ProgressBarCallback``), a list of them, or a callable ``callback(locals, globals)``, converted as SB3
+            converts it (:func:`~sb3_mo2.offline.callbacks.convert_callback`); returning ``False`` stops training.
+            It runs after the trainer's own periodic validation and checkpoint (:mod:`sb3_mo2.offline.callbacks`)
         :param reset_logger: start a new logger / tensorboard run even if one is configured
         :return: self
         :raises TrainingInterrupted: on Ctrl-C (SIGINT, main thread only), after the step under way has finished;
@@ -682,10 +688,10 @@ class OfflineOptionTrainer:
         self.check_outputs()
         self._setup_logger(reset_logger)
         assert self.logger is not None
-        sb3_callback = _is_sb3_callback(callback)
-        if sb3_callback:
-            callback.init_callback(self)
-            callback.on_training_start(locals(), globals())
+        total_timesteps = total_steps  # SB3's name, for callbacks that read it (ProgressBarCallback)
+        callbacks = self._callbacks(callback)
+        callbacks.init_callback(self)  # type: ignore[arg-type]
+        callbacks.on_training_start(locals(), globals())
         accumulated: dict[str, list[float]] = defaultdict(list)
         start_time, start_steps = time.time(), self.num_steps
         bar = tqdm(total=total_steps, initial=self.num_steps, disable=not progress_bar, desc=f"{self.method} offline")
@@ -710,24 +716,12 @@ class OfflineOptionTrainer:
                 if self.num_steps % self.log_interval == 0 or self.num_steps == total_steps:
                     self._dump_logs(accumulated, start_time, start_steps)
                     accumulated = defaultdict(list)
-                if self.eval_interval and self.num_steps % self.eval_interval == 0:
-                    self.validate(log=True)
-                if self.checkpoint_interval and self.num_steps % self.checkpoint_interval == 0:
-                    self.save(self.checkpoint_path(self.num_steps))
-                    if self.keep_checkpoints:
-                        prune_checkpoints(
-                            self.checkpoint_dir or "checkpoints", self.tb_log_name, self.keep_checkpoints, self.num_steps
-                        )
                 bar.update(1)
                 bar.set_postfix(bc=f"{stats['bc']:.3f}", switch=f"{stats['switch_rate']:.3f}", refresh=False)
-                if callback is not None:
-                    if sb3_callback:
-                        callback.update_locals(locals())
-                        keep_going = callback.on_step()
-                    else:
-                        keep_going = callback(locals(), globals())
-                    if keep_going is False:
-                        break
+                # validation, the periodic checkpoint, then the user's callback (a None return keeps going)
+                callbacks.update_locals(locals())
+                if callbacks.on_step() is False:
+                    break
                 if interrupted:
                     self._update_metadata()
                     raise TrainingInterrupted(self.num_steps, total_steps)
@@ -735,10 +729,21 @@ class OfflineOptionTrainer:
             if previous_handler is not None:
                 signal.signal(signal.SIGINT, previous_handler)
             bar.close()
-            if sb3_callback:
-                callback.on_training_end()
+            callbacks.on_training_end()
         self._update_metadata()
         return self
+
+    def _callbacks(self, callback: Any) -> CallbackList:
+        """The trainer's periodic validation and checkpoint, then ``callback`` (converted as SB3 converts it)."""
+        callbacks: list[BaseCallback] = []
+        if self.eval_interval:
+            callbacks.append(ValidationCallback(self.eval_interval))
+        if self.checkpoint_interval:
+            callbacks.append(PeriodicCheckpointCallback(self.checkpoint_interval, self.keep_checkpoints))
+        user = convert_callback(callback)
+        if user is not None:
+            callbacks.append(user)
+        return CallbackList(callbacks)
 
     def _warn_if_slow(self, elapsed: float, total_steps: int) -> None:
         """Warn once, early, when the rest of the run will take more than an hour (e.g. the paper's setting on a CPU)."""
@@ -746,10 +751,11 @@ class OfflineOptionTrainer:
         remaining = per_step * (total_steps - self.num_steps)
         if remaining > 3600:
             # the hint only where it would help: a CPU run that is not already at the CPU setting's batch and width
-            cpu_sized = self.batch_size <= 32 and max(self.net_arch, default=0) <= 128
+            cpu = read_config("options_pointmaze_cpu")
+            cpu_sized = self.batch_size <= cpu["batch_size"] and max(self.net_arch, default=0) <= max(cpu["net_arch"])
             hint = (
-                "; on a CPU use the CPU setting (--config options_pointmaze_cpu / options_antmaze_cpu: batch_size=32, "
-                "net_arch=(128, 128))"
+                f"; on a CPU use the CPU setting (--config options_pointmaze_cpu / options_antmaze_cpu: "
+                f"batch_size={cpu['batch_size']}, net_arch={tuple(cpu['net_arch'])})"
                 if self.device.type == "cpu" and not cpu_sized
                 else ""
             )
@@ -977,16 +983,6 @@ class OfflineOptionTrainer:
             f"options={self.num_options}, batch={self.batch_size}x{self.seq_len}, steps={self.num_steps}, "
             f"dataset={self.dataset!r})"
         )
-
-
-def _is_sb3_callback(callback: Any) -> bool:
-    if callback is None:
-        return False
-    try:
-        from stable_baselines3.common.callbacks import BaseCallback
-    except ImportError:  # pragma: no cover
-        return False
-    return isinstance(callback, BaseCallback)
 
 
 class MO2(OfflineOptionTrainer):

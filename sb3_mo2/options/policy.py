@@ -536,9 +536,9 @@ class OptionPolicy(nn.Module):
         read-only directory) leaves any earlier file at ``path`` intact and no temporary file behind.
 
         :param path: destination, conventionally ``*.pt``
-        :raises sb3_mo2.offline.outputs.OutputError: one line naming the file and the reason
+        :raises sb3_mo2.common.outputs.OutputError: one line naming the file and the reason
         """
-        from sb3_mo2.offline.outputs import atomic_torch_save  # lazy: sb3_mo2.offline imports this module
+        from sb3_mo2.common.outputs import atomic_torch_save
 
         atomic_torch_save(self.to_payload(), path, what="options file")
 
