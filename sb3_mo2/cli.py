@@ -159,18 +159,6 @@ def _run_collect(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------------------------ quickstart
 #: The config whose setting the quickstart trains with (read by name: ``zoo_configs/`` ships inside the package).
 QUICKSTART_CONFIG = "options_pointmaze_cpu"
-#: Keys of that config that say where and how a run logs, not what it learns; the quickstart sets its own.
-_RUN_ONLY_KEYS = (
-    "dataset",
-    "eval_interval",
-    "n_eval_batches",
-    "log_interval",
-    "checkpoint_interval",
-    "checkpoint_dir",
-    "tensorboard_log",
-    "device",
-    "seed",
-)
 
 
 def quickstart_trainer_settings() -> dict[str, Any]:
@@ -178,9 +166,10 @@ def quickstart_trainer_settings() -> dict[str, Any]:
 
     :return: ``method``, ``total_steps`` and the trainer's keyword arguments
     """
-    from sb3_mo2.common.configs import read_config
+    from sb3_mo2.common.configs import LOGGING_KEYS, read_config
 
-    return {key: value for key, value in read_config(QUICKSTART_CONFIG).items() if key not in _RUN_ONLY_KEYS}
+    # the quickstart sets its own data, logging and seed
+    return {key: value for key, value in read_config(QUICKSTART_CONFIG).items() if key not in LOGGING_KEYS}
 
 
 #: :func:`quickstart_trainer_settings`, read once.

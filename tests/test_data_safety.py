@@ -315,7 +315,7 @@ def test_readme_posterior_snippet_runs_as_written():
 
 def test_readme_trainer_snippet_is_the_cpu_setting_and_runs(pointmaze_dataset_id, tmp_path, monkeypatch):
     (block,) = [b for b in readme_blocks("python") if "MO2(" in b and "learn(" in b]
-    assert "batch_size=32" in block and "total_steps=4000" in block
+    assert 'trainer_settings("options_pointmaze_cpu")' in block and "total_steps=4000" in block  # read by name
     monkeypatch.chdir(tmp_path)
     block = block.replace("sb3_mo2/pointmaze-large-v0", pointmaze_dataset_id).replace("total_steps=4000", "total_steps=2")
     exec(block.replace("progress_bar=True", "progress_bar=False"), {})

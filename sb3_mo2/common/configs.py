@@ -11,10 +11,22 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CONFIG_DIR", "available_configs", "config_file", "read_config"]
+__all__ = ["CONFIG_DIR", "LOGGING_KEYS", "available_configs", "config_file", "read_config"]
 
 #: The folder of the configs inside the package (in a clone: a link to ``zoo_configs/``).
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+#: Keys of an option-training config that say where and how a run logs, not what it learns.
+LOGGING_KEYS = (
+    "dataset",
+    "eval_interval",
+    "n_eval_batches",
+    "log_interval",
+    "checkpoint_interval",
+    "checkpoint_dir",
+    "tensorboard_log",
+    "device",
+    "seed",
+)
 
 
 def available_configs() -> list[str]:

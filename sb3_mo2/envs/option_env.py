@@ -28,6 +28,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
+from sb3_mo2.common.defaults import DEFAULT_GAMMA
+
 #: Default cap on the primitive steps of one option execution. The options are trained offline on snippets
 #: of 100 steps (paper appendix B.1), so 100 is the longest duration the offline objective has ever scored;
 #: the cap also guarantees the controller a decision at least every 100 steps when beta is close to 0.
@@ -144,7 +146,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self,
         env: gym.Env,
         options: Any,
-        gamma: float = 0.99,
+        gamma: float = DEFAULT_GAMMA,
         max_option_steps: int = DEFAULT_MAX_OPTION_STEPS,
         deterministic_actions: bool | None = None,
         record_transitions: bool = False,

@@ -78,6 +78,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_mo2.common.configs import CONFIG_DIR
+from sb3_mo2.common.defaults import DEFAULT_GAMMA
 from sb3_mo2.common.hyperparams import load_zoo_entry, parse_value, resolve_hyperparams
 from sb3_mo2.common.registration import TRANSFER_ENV_IDS
 
@@ -687,7 +688,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
     if args.learning_starts is not None:
         hyperparams["learning_starts"] = args.learning_starts
     hyperparams.update(parse_hyperparams(args.hyperparams))
-    gamma = float(hyperparams.get("gamma", 0.99))
+    gamma = float(hyperparams.get("gamma", DEFAULT_GAMMA))
     max_option_steps = int(args.max_option_steps or zoo_option_env.get("max_option_steps", 100))
     option_env_kwargs = {
         **zoo_option_env,

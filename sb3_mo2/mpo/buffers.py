@@ -38,6 +38,7 @@ from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_mo2.common.checks import check_int
+from sb3_mo2.common.defaults import DEFAULT_GAMMA
 
 VALUE_LEARNING_MODES = ("smdp", "mdp")
 
@@ -237,7 +238,7 @@ class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
         n_envs: int = 1,
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
-        gamma: float = 0.99,
+        gamma: float = DEFAULT_GAMMA,
         value_learning: str = "smdp",
         action_masks: bool = False,
         n_step: int = 1,
@@ -364,7 +365,7 @@ class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
         n_envs: int = 1,
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
-        gamma: float = 0.99,
+        gamma: float = DEFAULT_GAMMA,
         value_learning: str = "smdp",
         action_masks: bool = False,
         n_step: int = 1,

@@ -45,6 +45,7 @@ from stable_baselines3.common.utils import (
 )
 
 from sb3_mo2.common.checks import check_float, check_int
+from sb3_mo2.common.defaults import DEFAULT_GAMMA
 from sb3_mo2.mpo.buffers import VALUE_LEARNING_MODES, OptionDictReplayBuffer, OptionReplayBuffer
 from sb3_mo2.mpo.losses import MIN_LOG_DUAL, categorical_mpo_update, dual_value, intra_option_target, inverse_dual_value
 from sb3_mo2.mpo.policies import CategoricalActor, CnnPolicy, DiscreteCritic, MlpPolicy, MPOPolicy, MultiInputPolicy
@@ -165,7 +166,7 @@ class MPO(OffPolicyAlgorithm):
         learning_starts: int = 1000,
         batch_size: int = 256,
         tau: float = 1.0,
-        gamma: float = 0.99,
+        gamma: float = DEFAULT_GAMMA,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
         replay_buffer_class: type[ReplayBuffer] | None = None,

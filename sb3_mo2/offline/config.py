@@ -25,7 +25,7 @@ from typing import Any
 
 import yaml
 
-from sb3_mo2.common.configs import CONFIG_DIR, config_file
+from sb3_mo2.common.configs import CONFIG_DIR, LOGGING_KEYS, config_file
 
 __all__ = [
     "CONFIG_KEYS",
@@ -33,6 +33,7 @@ __all__ = [
     "build_trainer",
     "load_trainer_config",
     "resolve_config_path",
+    "trainer_settings",
     "validate_trainer_config",
 ]
 
@@ -156,3 +157,21 @@ def build_trainer(config: Mapping[str, Any], **overrides: Any) -> tuple[Any, int
     total_steps = settings.pop("total_steps", None)
     method = settings.pop("method", "mo2")
     return OfflineOptionTrainer(dataset, method, **settings), total_steps
+
+
+#: The keys of a config that belong to its method rather than to the networks and data (MO2's alpha and m, HO2-lim's N).
+METHOD_KEYS = ("method", "alpha", "m", "max_switches")
+
+
+def trainer_settings(path: str | os.PathLike) -> dict[str, Any]:
+    """What a config says about the networks and the data, as keyword arguments for ``MO2(...)`` or ``HO2(...)``:
+    the config without its run keys (``dataset``, ``total_steps``), where and how it logs, and its method's own
+    settings (``method``, ``alpha``, ``m``, ``max_switches``).
+
+    ``MO2(dataset, alpha=0.2, **trainer_settings("options_pointmaze_cpu"))`` is the CPU setting of the README.
+
+    :param path: a YAML file or the name of a packaged config (:func:`resolve_config_path`)
+    :return: trainer keyword arguments
+    """
+    dropped = {*LOGGING_KEYS, *METHOD_KEYS, "total_steps"}
+    return {key: value for key, value in load_trainer_config(path).items() if key not in dropped}

@@ -8,6 +8,7 @@ optimisers (see :mod:`sb3_mo2.offline.objectives`).
 
 from __future__ import annotations
 
+import inspect
 import os
 import signal
 import sys
@@ -57,58 +58,6 @@ CHECKPOINT_FORMAT_VERSION = 1
 #: ``low_level_inputs="no_xy"``: pi^L sees every state dimension but the position (dims 0, 1 of these layouts)
 NO_XY = "no_xy"
 XY_LAYOUTS = ("point", "ant")
-
-# the constructor arguments saved in checkpoints (everything but the dataset object)
-_CONFIG_KEYS = (
-    "method",
-    "alpha",
-    "m",
-    "max_switches",
-    "num_options",
-    "batch_size",
-    "seq_len",
-    "learning_rate",
-    "transition_learning_rate",
-    "net_arch",
-    "controller_component_size",
-    "transition_net_arch",
-    "n_components",
-    "transition_dims",
-    "sigma_min",
-    "std_min",
-    "std_max",
-    "likelihood",
-    "mean_range",
-    "low_level_net_arch",
-    "low_level_torso",
-    "low_level_inputs",
-    "low_level_std",
-    "low_level_fixed_std",
-    "execute_mean",
-    "heading_warm_start_steps",
-    "heading_weight",
-    "heading_decay_steps",
-    "heading_horizon",
-    "heading_controller_weight",
-    "heading_termination_weight",
-    "pred_fraction",
-    "normalize_states",
-    "censored_targets",
-    "max_grad_norm",
-    "val_fraction",
-    "eval_interval",
-    "n_eval_batches",
-    "eval_exploration_episodes",
-    "log_interval",
-    "checkpoint_interval",
-    "checkpoint_dir",
-    "keep_checkpoints",
-    "tensorboard_log",
-    "tb_log_name",
-    "device",
-    "seed",
-    "verbose",
-)
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -983,6 +932,13 @@ class OfflineOptionTrainer:
             f"options={self.num_options}, batch={self.batch_size}x{self.seq_len}, steps={self.num_steps}, "
             f"dataset={self.dataset!r})"
         )
+
+
+#: The constructor arguments a checkpoint stores (``config()``), in signature order: derived from the signature, so
+#: that a new argument cannot be forgotten here.
+_CONFIG_KEYS: tuple[str, ...] = tuple(
+    name for name in inspect.signature(OfflineOptionTrainer.__init__).parameters if name not in ("self", "dataset")
+)
 
 
 class MO2(OfflineOptionTrainer):
