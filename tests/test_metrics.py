@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -147,3 +148,30 @@ def test_format_metrics_table():
     assert "0.270" in lines[2] and "2.970" in lines[2] and "0.007" in lines[3] and "nan" in lines[3]
     rows = format_metrics_table([{"name": "a", "x": 1.0}], digits=1)
     assert "1.0" in rows and rows.splitlines()[2].startswith("a")
+
+
+def test_metrics_report_is_narrow_named_and_counts_are_whole():
+    from sb3_mo2.offline.metrics import METRIC_DESCRIPTIONS, format_metrics_report
+
+    metrics = {
+        "switch_rate": 0.0312,
+        "bc": 2.71,
+        "tran_nll": -3.2,
+        "junction_visit_share": 0.29,
+        "junction_termination_share": 0.31,
+        "junction_lift": 1.07,
+        "ce": 41.5,
+        "transitions_per_episode": 6.0,
+        "episode_length": 400.0,
+        "rollout_switch_rate": 0.0125,
+    }
+    lines = format_metrics_report({"MO2 (quickstart)": metrics}).splitlines()
+    assert lines[0].split(" | ")[:2] == ["metric                    ", "MO2 (quickstart)"]
+    assert len(lines) == 2 + len(metrics) and max(len(line) for line in lines) <= 127
+    rows = {line.split(" | ")[0].strip(): line.split(" | ") for line in lines[2:]}
+    assert rows["episode_length"][1].strip() == "400" and rows["transitions_per_episode"][1].strip() == "6"
+    assert rows["switch_rate"][1].strip() == "0.031"
+    assert "bottleneck" in rows["junction_lift"][2]
+    assert set(metrics) <= set(METRIC_DESCRIPTIONS)
+    docs = Path(__file__).resolve().parents[1] / "docs" / "metrics.md"
+    assert all(f"`{name}`" in docs.read_text() for name in METRIC_DESCRIPTIONS)

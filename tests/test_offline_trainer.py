@@ -279,3 +279,20 @@ def test_training_on_cuda_matches_the_cpu_math(pointmaze_dataset_id, tmp_path):
     cpu = options.posterior(batch.states, batch.actions)[0].log_likelihood
     gpu = trainer.options.posterior(batch.states.cuda(), batch.actions.cuda())[0].log_likelihood.cpu()
     torch.testing.assert_close(cpu, gpu, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("batch_size", [8, 64])
+def test_a_run_that_will_take_hours_warns_at_start_up(pointmaze_dataset_id, monkeypatch, batch_size):
+    import types
+
+    import sb3_mo2.offline.trainer as trainer_module
+
+    clock = iter(range(0, 10**6, 3))  # 3 s per call of time.time()
+    monkeypatch.setattr(trainer_module, "time", types.SimpleNamespace(time=lambda: float(next(clock))))
+    settings = dict(TINY)
+    trainer = OfflineOptionTrainer(pointmaze_dataset_id, "mo2", **{**settings, "batch_size": batch_size})
+    with pytest.warns(UserWarning, match=r"s per gradient step .*the remaining 9995 steps take about .* h") as record:
+        trainer.learn(10_000, progress_bar=False, callback=lambda *_: trainer.num_steps < 6)
+    message = next(str(w.message) for w in record if "per gradient step" in str(w.message))
+    # the CPU-setting hint only where it would help: not for a run already at the CPU setting's batch and width
+    assert ("on a CPU use the CPU setting" in message) == (batch_size > 32)

@@ -275,3 +275,14 @@ def test_sample_option_follows_the_controller():
     rng = np.random.default_rng(0)
     draws = np.bincount([policy.sample_option(state, rng) for _ in range(6000)], minlength=3) / 6000
     np.testing.assert_allclose(draws, policy.controller_probs(state), atol=0.02)
+
+
+def test_option_policy_is_split_by_concern_and_keeps_its_names():
+    from sb3_mo2.options import file_format, numpy_forward, policy
+
+    # the numpy protocol and the file format live in their own modules; the old import paths keep working
+    assert policy.OptionPolicy.act is numpy_forward.NumpyForward.act
+    assert policy.OptionPolicy.controller_probs is numpy_forward.NumpyForward.controller_probs
+    for name in ("OPTIONS_FORMAT", "OPTIONS_FORMAT_VERSION", "CHECKPOINT_FORMAT", "load_torch_file", "to_safe_metadata"):
+        assert getattr(policy, name) is getattr(file_format, name), name
+    assert not hasattr(numpy_forward.NumpyForward, "save") and not hasattr(file_format, "OptionPolicy")

@@ -95,3 +95,40 @@ def test_readme_transfer_snippet_runs_as_written_and_succeeds(monkeypatch, tmp_p
     assert match, printed.getvalue()[-2000:]
     assert int(match.group(1)) >= 8
     assert "rollout/" not in printed.getvalue()  # verbose=0: no log tables
+
+
+def test_readme_installs_the_cpu_torch_first():
+    first = blocks("bash")[0].splitlines()
+    assert first[0].startswith('pip install "torch==') and first[1].startswith("pip install -e . && sb3-mo2 quickstart")
+    assert "download.pytorch.org/whl/cpu" in (REPO / "README.md").read_text()
+
+
+def test_readme_points_only_at_files_a_user_has():
+    import re
+
+    text = (REPO / "README.md").read_text()
+    assert "shared/" not in text and "DESIGN.md" not in text
+    for target in re.findall(r"\]\(((?:docs|zoo_configs|sb3_mo2)/[^)#]+)\)", text):
+        assert (REPO / target).is_file(), target
+    for doc in (REPO / "docs").glob("*.md"):
+        assert "shared/" not in doc.read_text() and "DESIGN.md" not in doc.read_text(), doc
+
+
+def test_readme_posterior_snippet_runs_as_written():
+    (block,) = [b for b in blocks("python") if "hindsight_option_posterior(" in b]
+    namespace: dict = {}
+    exec(block, namespace)
+    out = namespace["out"]
+    assert out.log_prior.shape == (8, 100, 4) and out.log_likelihood.shape == (8, 100) and out.init_prob.shape == (8, 100)
+
+
+def test_readme_trainer_snippet_is_the_cpu_setting_and_runs(pointmaze_dataset_id, tmp_path, monkeypatch):
+    (block,) = [b for b in blocks("python") if "MO2(" in b and "learn(" in b]
+    assert 'trainer_settings("options_pointmaze_cpu")' in block and "total_steps=4000" in block  # read by name
+    monkeypatch.chdir(tmp_path)
+    block = block.replace("sb3_mo2/pointmaze-large-v0", pointmaze_dataset_id).replace("total_steps=4000", "total_steps=2")
+    exec(block.replace("progress_bar=True", "progress_bar=False"), {})
+    from sb3_mo2 import OfflineOptionTrainer, OptionPolicy
+
+    assert OptionPolicy.load(tmp_path / "pointmaze_options.pt").metadata["num_steps"] == 2
+    assert OfflineOptionTrainer.resume(tmp_path / "pointmaze_options_trainer.pt").num_steps == 2

@@ -1,8 +1,11 @@
-"""OptionPolicy: the learnt options (pi^C, pi^L, beta) with save / load and the numpy options protocol of OptionEnv."""
+"""OptionPolicy: the learnt options (pi^C, pi^L, beta), their torch side, env checks and save / load.
+
+Split by concern: the numpy options protocol of OptionEnv is :mod:`sb3_mo2.options.numpy_forward` (mixed in), the
+file format and safe loading :mod:`sb3_mo2.options.file_format` (re-exported here under the earlier names).
+"""
 
 from __future__ import annotations
 
-import math
 import os
 import warnings
 from collections.abc import Mapping, Sequence
@@ -13,6 +16,13 @@ import numpy as np
 import torch
 from torch import nn
 
+from sb3_mo2.options.file_format import (
+    CHECKPOINT_FORMAT,
+    OPTIONS_FORMAT,
+    OPTIONS_FORMAT_VERSION,
+    load_torch_file,
+    to_safe_metadata,
+)
 from sb3_mo2.options.inference import PosteriorOutput, hindsight_option_posterior
 from sb3_mo2.options.networks import (
     DEFAULT_FIXED_STD,
@@ -21,19 +31,20 @@ from sb3_mo2.options.networks import (
     StateNormalizer,
     TerminationNetwork,
 )
+from sb3_mo2.options.numpy_forward import NumpyForward
 from sb3_mo2.options.pretrained import resolve_options_path
 from sb3_mo2.options.support import PositionSupport
 from sb3_mo2.version import __version__
 
-__all__ = ["OPTIONS_FORMAT", "OptionOutputs", "OptionPolicy", "load_torch_file", "to_safe_metadata"]
-
-OPTIONS_FORMAT = "sb3_mo2.options"
-OPTIONS_FORMAT_VERSION = 3
-# version 2 added pi^L's ``likelihood`` and ``mean_range``; version 3 pi^L's torso, inputs and std mode and
-# ``execute_mean``. A file is written with the lowest version that holds its settings (the paper's Gaussian model is
-# version 1, without those keys), so that older sb3-mo2 releases keep loading what they can represent
-# trainer checkpoints hold an options payload under "options"; OptionPolicy.load accepts them too
-CHECKPOINT_FORMAT = "sb3_mo2.offline_checkpoint"
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "OPTIONS_FORMAT",
+    "OPTIONS_FORMAT_VERSION",
+    "OptionOutputs",
+    "OptionPolicy",
+    "load_torch_file",
+    "to_safe_metadata",
+]
 
 
 class OptionOutputs(NamedTuple):
@@ -53,74 +64,7 @@ class OptionOutputs(NamedTuple):
     action_log_std: torch.Tensor
 
 
-def to_safe_metadata(value: Any) -> Any:
-    """Turn a value into plain Python types that ``torch.load(weights_only=True)`` accepts (numpy -> lists/floats)."""
-    if isinstance(value, Mapping):
-        return {str(k): to_safe_metadata(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_safe_metadata(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, torch.Tensor):
-        return value.detach().cpu().tolist()
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    return str(value)
-
-
-def load_torch_file(path: str | os.PathLike, device: str | torch.device = "cpu") -> dict[str, Any]:
-    """``torch.load`` with ``weights_only=True`` (nothing in the file is executed); a file that cannot be an sb3-mo2
-    file gets one line that names it and says what is wrong with it (empty, text, truncated, not a torch file, ...).
-
-    :param path: the file
-    :param device: where to map the tensors
-    :return: the loaded dict
-    :raises FileNotFoundError: when there is no such file
-    :raises ValueError: ``'<path>' is not an sb3-mo2 file: <what is wrong>``
-    """
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"no such file: {path!r}")
-    try:
-        payload = torch.load(path, map_location=device, weights_only=True)
-    except OSError:  # unreadable (permissions, I/O): the OS's one-line message names the file
-        raise
-    except Exception as exc:  # pickle, zip and unsupported-global errors, whose torch messages span many lines
-        import re
-
-        size = os.path.getsize(path)
-        with open(path, "rb") as handle:
-            head = handle.read(64)
-        text = None
-        for cut in range(4):  # the 64 bytes may end inside a multi-byte character
-            try:
-                text = head[: len(head) - cut].decode("utf-8")
-                break
-            except UnicodeDecodeError:
-                continue
-        unsafe = re.search(r"GLOBAL ([\w.]+)", str(exc))
-        if size == 0:
-            problem = "the file is empty (0 bytes)"
-        elif unsafe:
-            problem = (
-                f"it holds a Python object of type {unsafe.group(1)}, which sb3-mo2 files never do "
-                "(not loaded: unpickling it could run arbitrary code)"
-            )
-        elif head.startswith(b"PK\x03\x04"):
-            problem = f"it is a torch file (zip archive) that is truncated or corrupted ({size} bytes): copy or write it again"
-        elif text is not None and all(c.isprintable() or c in "\t\r\n" for c in text):
-            problem = f"it is a text file, not a torch file (it starts with {text.strip()[:30]!r})"
-        else:
-            problem = f"it is not a torch file ({size} bytes that are neither a torch zip archive nor text)"
-        raise ValueError(f"{path!r} is not an sb3-mo2 file: {problem}") from None
-    if not isinstance(payload, dict):
-        raise ValueError(f"{path!r} is not an sb3-mo2 file: it holds a {type(payload).__name__}, not a dict")
-    return payload
-
-
-class OptionPolicy(nn.Module):
+class OptionPolicy(nn.Module, NumpyForward):
     """Options for call-and-return control: controller pi^C, low-level policies pi^L and terminations beta.
 
     The networks follow the paper's appendix A (see :mod:`sb3_mo2.options.networks`). Torch methods
@@ -266,129 +210,6 @@ class OptionPolicy(nn.Module):
         if state.shape[-1] != self.state_dim:
             raise ValueError(f"expected an observation dict or a state with {self.state_dim} dims, got shape {state.shape}")
         return state
-
-    def act(
-        self, state: np.ndarray, option: int, deterministic: bool = False, rng: np.random.Generator | None = None
-    ) -> np.ndarray:
-        """A primitive action of option ``option`` at ``state`` (a ~ pi^L(. | s, o), clipped to the action bounds).
-
-        :param state: option state ``[D]``
-        :param option: option index in ``[0, M)``
-        :param deterministic: return the Gaussian's mean instead of a sample
-        :param rng: generator for the noise (default: the policy's own, see :meth:`seed`)
-        """
-        option = self._check_option(option)
-        cache = self._numpy_weights()
-        weight, bias = cache["low"][option][0]
-        inputs = self._check_state_np(state)
-        if cache["frame"] is not None:
-            inputs = self._frame_inputs(inputs, option, cache)
-        hidden = _elu_(np.dot(weight, inputs) + bias)
-        return self._action_from_hidden(hidden, option, deterministic, rng, cache)
-
-    @staticmethod
-    def _frame_inputs(state: np.ndarray, option: int, cache: dict[str, Any]) -> np.ndarray:
-        from sb3_mo2.ant.frames import heading_frame_observation
-
-        mean, std, directions = cache["frame"]
-        features = heading_frame_observation(state[2:], directions[option])
-        features[:-2] = (features[:-2] - mean) / std
-        return features
-
-    def termination_prob(self, state: np.ndarray, option: int) -> float:
-        """beta(state, option): the probability that ``option`` terminates on reaching ``state``."""
-        option = self._check_option(option)
-        cache = self._numpy_weights()
-        weight, bias = cache["termination"][0]
-        hidden = _elu_(np.dot(weight, self._check_state_np(state)) + bias)
-        return self._termination_from_hidden(hidden, option, cache)
-
-    def termination_prob_and_act(
-        self,
-        state: np.ndarray,
-        option: int,
-        deterministic: bool = False,
-        draw: float | None = None,
-        rng: np.random.Generator | None = None,
-    ) -> tuple[float, np.ndarray | None]:
-        """``beta = termination_prob(state, option)`` and, unless the termination fires, ``act(state, option, ...)``.
-
-        The optional one-call method of ``OptionEnv``'s protocol, for the state an option reaches at every step: one
-        check of the arguments and of the weight cache instead of two, and beta's and pi^L's first layers as one
-        matrix product. The termination fires when ``draw < beta``;
-        then no action is computed (and no noise drawn, so the generator's stream is that of the two separate calls).
-
-        :param state: option state ``[D]``
-        :param option: option index in ``[0, M)``
-        :param deterministic: return the Gaussian's mean instead of a sample
-        :param draw: a uniform number in ``[0, 1)`` for the termination draw (``None``: always return an action)
-        :param rng: generator for the action noise (default: the policy's own, see :meth:`seed`)
-        :return: ``(beta, action)``, with ``action = None`` if the termination fired
-        """
-        option = self._check_option(option)
-        cache = self._numpy_weights()
-        if cache["frame"] is not None:  # pi^L's first layer reads other inputs than beta's: two calls
-            beta = self.termination_prob(state, option)
-            if draw is not None and draw < beta:
-                return beta, None
-            return beta, self.act(state, option, deterministic, rng)
-        weight, bias, split = cache["first_layers"][option]  # beta's and pi^L(., o)'s first layers, stacked
-        hidden = _elu_(np.dot(weight, self._check_state_np(state)) + bias)
-        beta = self._termination_from_hidden(hidden[:split], option, cache)
-        if draw is not None and draw < beta:
-            return beta, None
-        return beta, self._action_from_hidden(hidden[split:], option, deterministic, rng, cache)
-
-    def _action_from_hidden(
-        self, h: np.ndarray, option: int, deterministic: bool, rng: np.random.Generator | None, cache: dict[str, Any]
-    ) -> np.ndarray:
-        layers = cache["low"][option]
-        for weight, bias in layers[1:-1]:
-            h = _elu_(np.dot(weight, h) + bias)
-        out_w, out_b = layers[-1]
-        out = np.dot(out_w, h) + out_b
-        a_dim = self.action_dim
-        mean = np.tanh(out[:a_dim]) * cache["mean_scale"] + cache["action_bias"]
-        if deterministic:
-            action = mean
-        else:
-            constant = cache["constant_log_std"]
-            if constant is None:
-                log_std = cache["log_std_min"] + cache["log_std_range"] / (1.0 + np.exp(-out[a_dim:]))
-            else:
-                log_std = constant[option]
-            noise = (rng if rng is not None else self._rng).standard_normal(a_dim, dtype=np.float32)
-            action = mean + np.exp(log_std) * noise
-        return np.minimum(np.maximum(action, self.action_low), self.action_high)
-
-    @staticmethod
-    def _termination_from_hidden(h: np.ndarray, option: int, cache: dict[str, Any]) -> float:
-        for weight, bias in cache["termination"][1:]:
-            h = _elu_(np.dot(weight, h) + bias)
-        out_w, out_b = cache["termination_out"]
-        logit = float(np.dot(out_w[option], h)) + out_b[option]  # only the row of this option
-        if logit >= 0.0:
-            return 1.0 / (1.0 + math.exp(-logit))
-        odds = math.exp(logit)
-        return odds / (1.0 + odds)
-
-    def controller_probs(self, state: np.ndarray) -> np.ndarray:
-        """pi^C(. | state) as a probability vector ``[M]``."""
-        cache = self._numpy_weights()
-        h = self._check_state_np(state)
-        for weight, bias in cache["controller_torso"]:
-            h = _elu_(np.dot(weight, h) + bias)
-        comp_w, comp_b = cache["controller_components"]
-        h = _elu_(np.dot(comp_w, h) + comp_b).reshape(self.num_options, self.controller_component_size)
-        logits = ((h * cache["controller_head_w"]).sum(-1) + cache["controller_head_b"]).astype(np.float64)
-        probs = np.exp(logits - logits.max())
-        return probs / probs.sum()
-
-    def sample_option(self, state: np.ndarray, rng: np.random.Generator | None = None) -> int:
-        """An option drawn from pi^C(. | state)."""
-        cumulative = np.cumsum(self.controller_probs(state))
-        draw = (rng if rng is not None else self._rng).random() * cumulative[-1]
-        return min(int(np.searchsorted(cumulative, draw, side="right")), self.num_options - 1)
 
     def check_env(self, env: gym.Env, strict_env_id: bool = False) -> None:
         """Raise a clear error if these options cannot drive ``env`` (state dim, action dim / bounds, maze family).
@@ -587,140 +408,9 @@ class OptionPolicy(nn.Module):
         policy.eval()
         return policy
 
-    # --------------------------------------------------------------------------------------- numpy internals
+    # ----------------------------------------------------------------------- the numpy side's cache (NumpyForward)
     def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> OptionPolicy:
         # .to() / .cpu() / .double() may swap tensors without bumping their versions: drop the numpy cache.
         self._np_cache = None
         self._cached_tensors = None
         return super()._apply(fn, *args, **kwargs)
-
-    def _check_option(self, option: Any) -> int:
-        index = int(option)
-        if index != option or not 0 <= index < self.num_options:
-            raise ValueError(f"option must be an integer in [0, {self.num_options}), got {option!r}")
-        return index
-
-    def _check_state_np(self, state: np.ndarray) -> np.ndarray:
-        x = np.asarray(state, dtype=np.float32)
-        if x.shape != (self.state_dim,):
-            raise ValueError(f"expected a single option state of shape ({self.state_dim},), got {x.shape}")
-        return x
-
-    def _numpy_weights(self) -> dict[str, Any]:
-        # Cached float32 numpy copies of the weights, laid out for one state at a time: per layer a C-contiguous
-        # [out, in] matrix (for matrix-vector products) and a bias; the input normalisation is folded into every
-        # first layer, W ((x - mu) / sigma) + b = (W / sigma) x + (b - (W / sigma) mu), so no call normalises.
-        # Rebuilt whenever a parameter or buffer changes in place (optimiser steps and load_state_dict bump the
-        # tensors' version counters).
-        tensors = self._cached_tensors
-        if tensors is None:
-            tensors = self._cached_tensors = [*self.parameters(), *self.buffers()]
-        key = [t._version for t in tensors]
-        if self._np_cache is not None and key == self._np_cache_key:
-            return self._np_cache
-
-        def arr(t: torch.Tensor) -> np.ndarray:
-            return t.detach().cpu().double().numpy()
-
-        if self.normalizer.enabled:
-            mean, inv_std = arr(self.normalizer.mean), 1.0 / arr(self.normalizer.std)
-        else:
-            mean, inv_std = np.zeros(self.state_dim), np.ones(self.state_dim)
-
-        def layer(weight: np.ndarray, bias: np.ndarray, first: bool = False) -> tuple[np.ndarray, np.ndarray]:
-            if first:
-                weight = weight * inv_std
-                bias = bias - weight @ mean
-            return np.ascontiguousarray(weight, dtype=np.float32), np.ascontiguousarray(bias, dtype=np.float32)
-
-        def linears(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
-            modules = [m for m in seq if isinstance(m, nn.Linear)]
-            return [layer(arr(m.weight), arr(m.bias), first=i == 0) for i, m in enumerate(modules)]
-
-        low = self.low_level
-
-        def full_width(weight: np.ndarray) -> np.ndarray:
-            # a first layer over pi^L's input dims [out, len(dims)] as one over the whole state [out, D] (zero columns)
-            if low.input_dims is None:
-                return weight
-            full = np.zeros((weight.shape[0], self.state_dim))
-            full[:, low.input_dims] = weight
-            return full
-
-        low_layers = []
-        frame = None
-        if low.torso == "heading_frame":
-            trunk = [m for m in low.trunk if isinstance(m, nn.Linear)]
-            chain = [layer(arr(m.weight), arr(m.bias)) for m in trunk] + [layer(arr(low.heads.weight), arr(low.heads.bias))]
-            low_layers = [chain] * self.num_options
-            angles = arr(low.option_angles)
-            frame = (
-                arr(low.frame_mean).astype(np.float32),
-                arr(low.frame_std).astype(np.float32),
-                np.stack([np.cos(angles), np.sin(angles)], axis=-1),
-            )
-        elif low.torso == "separate":
-            width = low._first_width
-            first_w = arr(low.first.weight).reshape(self.num_options, width, low.input_dim)
-            first_b = arr(low.first.bias).reshape(self.num_options, width)
-            for o in range(self.num_options):
-                # _BatchedLinear stores [M, in, out]: transpose to [out, in]
-                chain = [layer(full_width(first_w[o]), first_b[o], first=True)]
-                chain += [layer(arr(m.weight)[o].T, arr(m.bias)[o, 0]) for m in [*low.hidden, low.out]]
-                low_layers.append(chain)
-        else:
-            trunk = [m for m in low.trunk if isinstance(m, nn.Linear)]
-            trunk_layers = [layer(full_width(arr(trunk[0].weight)), arr(trunk[0].bias), first=True)]
-            trunk_layers += [layer(arr(m.weight), arr(m.bias)) for m in trunk[1:]]
-            head_w = arr(low.heads.weight).reshape(self.num_options, low._head_dim, -1)
-            head_b = arr(low.heads.bias).reshape(self.num_options, low._head_dim)
-            low_layers = [[*trunk_layers, layer(head_w[o], head_b[o])] for o in range(self.num_options)]
-        if low.std_mode == "learned":
-            constant_log_std = None
-        else:
-            with torch.no_grad():  # [M, A]: the same at every state
-                probe = torch.zeros(1, self.state_dim, device=low.action_scale.device)
-                constant_log_std = low(probe)[1][0].cpu().numpy().astype(np.float32)
-        termination = linears(self.termination.net)
-        controller_torso = linears(self.controller.torso)
-        components = layer(arr(self.controller.components.weight), arr(self.controller.components.bias))
-        termination_out, termination = termination[-1], termination[:-1]
-        first_layers = (
-            [
-                (
-                    np.concatenate([termination[0][0], chain[0][0]]),
-                    np.concatenate([termination[0][1], chain[0][1]]),
-                    termination[0][0].shape[0],
-                )
-                for chain in low_layers
-            ]
-            if frame is None
-            else []
-        )
-        cache = {
-            "low": low_layers,
-            "mean_scale": (low.mean_range * arr(low.action_scale)).astype(np.float32),
-            "action_bias": arr(low.action_bias).astype(np.float32),
-            "log_std_min": np.float32(low.log_std_min),
-            "log_std_range": np.float32(low.log_std_max - low.log_std_min),
-            "constant_log_std": constant_log_std,
-            "frame": frame,
-            "termination": termination,
-            "first_layers": first_layers,
-            "termination_out": (termination_out[0], [float(b) for b in termination_out[1]]),
-            "controller_torso": controller_torso,
-            "controller_components": components,
-            "controller_head_w": arr(self.controller.head_weight).astype(np.float32),
-            "controller_head_b": arr(self.controller.head_bias).astype(np.float32),
-        }
-        self._np_cache, self._np_cache_key = cache, key
-        return cache
-
-
-def _elu_(x: np.ndarray) -> np.ndarray:
-    """ELU computed in place on a fresh array (one state at a time, so allocation dominates the arithmetic)."""
-    negative = np.minimum(x, 0.0)
-    np.expm1(negative, out=negative)
-    np.maximum(x, 0.0, out=x)
-    x += negative
-    return x
