@@ -66,3 +66,15 @@ def test_configs_by_name():
     assert read_config("options_pointmaze_cpu") == yaml.safe_load(config_file("options_pointmaze_cpu").read_text())
     with pytest.raises(FileNotFoundError, match=r"packaged configs: .*mpo"):
         config_file("nowhere")
+
+
+def test_every_config_reader_takes_a_name():
+    from sb3_mo2.ant.train_walker import load_config
+    from sb3_mo2.offline.config import load_trainer_config, trainer_settings
+
+    assert load_config("ant_walker") == read_config("ant_walker")
+    assert load_trainer_config("options_antmaze_cpu")["dataset"] == read_config("options_antmaze_cpu")["dataset"]
+    cpu = trainer_settings("options_pointmaze_cpu")
+    assert cpu["batch_size"] == 32 and cpu["net_arch"] == [128, 128]
+    assert not {"dataset", "method", "total_steps", "alpha", "m", "seed", "checkpoint_dir", "tensorboard_log"} & set(cpu)
+    assert load_zoo_entry("CartPole-v1", config_file("mpo")).n_timesteps == 50_000

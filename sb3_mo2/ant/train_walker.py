@@ -54,9 +54,13 @@ _LATEST_NAME = "latest.json"
 def load_config(path: str | os.PathLike) -> dict[str, Any]:
     """Read a walker training config (see ``zoo_configs/ant_walker.yml``).
 
-    :param path: YAML file
+    :param path: YAML file, or the name of a packaged config (``ant_walker``; :mod:`sb3_mo2.common.configs`)
     :return: the config dict, with its required keys checked
     """
+    if not os.path.isfile(path):
+        from sb3_mo2.common.configs import config_file
+
+        path = config_file(path)
     with open(path) as f:
         config = yaml.safe_load(f)
     if not isinstance(config, dict):
