@@ -237,14 +237,13 @@ _TRANSFER_FILES = ("transfer.png", "transfer_mpo.zip")
 
 def _remove_stale_quickstart_files(out: Path, transfer: bool) -> list[str]:
     """Remove files of an earlier quickstart run that this run will not write again; return their names."""
-    import re
+    from sb3_mo2.common.outputs import periodic_checkpoints
 
     stale = [out / name for name in _EARLIER_QUICKSTART_FILES]
     if not transfer:
         stale += [out / name for name in _TRANSFER_FILES]
-    checkpoints = out / "checkpoints"  # earlier releases wrote periodic checkpoints; this one writes none
-    if checkpoints.is_dir():
-        stale += [p for p in checkpoints.iterdir() if re.fullmatch(r"mo2_checkpoint_\d+_steps\.pt", p.name)]
+    checkpoints = out / "checkpoints"  # earlier releases wrote periodic checkpoints (run name mo2); this one writes none
+    stale += [path for _, path in periodic_checkpoints(checkpoints, "mo2")]
     removed = []
     for path in stale:
         if path.is_file():
