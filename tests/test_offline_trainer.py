@@ -296,3 +296,27 @@ def test_a_run_that_will_take_hours_warns_at_start_up(pointmaze_dataset_id, monk
     message = next(str(w.message) for w in record if "per gradient step" in str(w.message))
     # the CPU-setting hint only where it would help: not for a run already at the CPU setting's batch and width
     assert ("on a CPU use the CPU setting" in message) == (batch_size > 32)
+
+
+def test_the_checkpoint_file_has_its_own_module(pointmaze_dataset_id, tmp_path):
+    from sb3_mo2.offline import checkpoints
+
+    trainer = HO2(pointmaze_dataset_id, seed=4, **TINY)
+    trainer.learn(2, progress_bar=False)
+    path = trainer.save(tmp_path / "run.pt")
+    payload = checkpoints.read_checkpoint(path)
+    assert payload["num_steps"] == 2 and payload["format_version"] == checkpoints.CHECKPOINT_FORMAT_VERSION
+    assert set(payload) == set(checkpoints.checkpoint_payload(trainer))
+    fingerprint = payload["dataset_fingerprint"]
+    checkpoints.check_dataset_fingerprint(fingerprint, trainer.dataset_fingerprint(), path)  # the same data: fine
+    checkpoints.check_dataset_fingerprint(None, fingerprint, path)  # an older checkpoint without one: nothing to check
+    with pytest.raises(checkpoints.DatasetMismatchError, match=r"steps .* -> .*allow_dataset_change"):
+        checkpoints.check_dataset_fingerprint(fingerprint, {**fingerprint, "steps": -1}, path)
+    trainer.save_options(tmp_path / "options.pt")
+    with pytest.raises(ValueError, match="is not an sb3-mo2 trainer checkpoint"):
+        checkpoints.read_checkpoint(tmp_path / "options.pt")
+    fresh = HO2(pointmaze_dataset_id, seed=4, **TINY)
+    checkpoints.restore(fresh, payload)
+    assert fresh.num_steps == 2
+    state, reference = fresh.options.state_dict(), trainer.options.state_dict()
+    assert all(torch.equal(state[k], reference[k]) for k in reference)

@@ -31,6 +31,13 @@ from sb3_mo2.common.checks import check_int as _check_int
 from sb3_mo2.common.configs import read_config
 from sb3_mo2.common.outputs import atomic_torch_save, check_output_dir
 from sb3_mo2.offline.callbacks import OfflineSteps, PeriodicCheckpointCallback, ValidationCallback, convert_callback
+from sb3_mo2.offline.checkpoints import (
+    DatasetMismatchError,
+    check_dataset_fingerprint,
+    checkpoint_payload,
+    read_checkpoint,
+    restore,
+)
 from sb3_mo2.offline.heading import heading_labels
 from sb3_mo2.offline.metrics import posterior_metrics
 from sb3_mo2.offline.objectives import CENSORED_MODES, compute_losses
@@ -42,10 +49,9 @@ from sb3_mo2.options.networks import (
     LOW_LEVEL_TORSOS,
     check_input_dims,
 )
-from sb3_mo2.options.policy import CHECKPOINT_FORMAT, OptionPolicy, load_torch_file, to_safe_metadata
+from sb3_mo2.options.policy import OptionPolicy, to_safe_metadata
 from sb3_mo2.options.support import PositionSupport
 from sb3_mo2.options.transition_model import TransitionModel
-from sb3_mo2.version import __version__
 
 __all__ = ["HO2", "METHODS", "MO2", "DatasetMismatchError", "OfflineOptionTrainer", "TrainingInterrupted"]
 
@@ -54,7 +60,6 @@ METHODS = ("mo2", "ho2", "ho2-lim")
 #: exactly at a bound (D4RL-style Maze2D data: 82%; unclipped data: 0)
 CLIPPED_ACTION_THRESHOLD = 0.01
 _TIMING_STEPS = 5  # learn() times this many steps and warns when the whole run would take more than an hour
-CHECKPOINT_FORMAT_VERSION = 1
 #: ``low_level_inputs="no_xy"``: pi^L sees every state dimension but the position (dims 0, 1 of these layouts)
 NO_XY = "no_xy"
 XY_LAYOUTS = ("point", "ant")
@@ -74,10 +79,6 @@ class TrainingInterrupted(KeyboardInterrupt):
         super().__init__(f"interrupted after {num_steps} of {total_steps} gradient steps")
         self.num_steps = num_steps
         self.total_steps = total_steps
-
-
-class DatasetMismatchError(ValueError):
-    """A resume on data that differ from the checkpoint's (a dataset re-collected under the same id)."""
 
 
 def _check_layers(name: str, value: Any, minimum: int = 1) -> list[int]:
@@ -837,28 +838,8 @@ class OfflineOptionTrainer:
         :raises OutputError: one line naming the file and the reason (disk full, not writable, ...)
         """
         self._update_metadata()
-        path = os.fspath(path)
-        payload = {
-            "format": CHECKPOINT_FORMAT,
-            "format_version": CHECKPOINT_FORMAT_VERSION,
-            "sb3_mo2_version": __version__,
-            "trainer_config": self.config(),
-            "dataset_id": self.dataset_id,
-            "dataset_fingerprint": self.dataset_fingerprint(),
-            "num_steps": self.num_steps,
-            "options": self.options.to_payload(),
-            "transition_model": {
-                "config": self.transition_model.config(),
-                "state_dict": {k: v.detach().cpu().clone() for k, v in self.transition_model.state_dict().items()},
-            },
-            "options_optimizer": self.options_optimizer.state_dict(),
-            "transition_optimizer": self.transition_optimizer.state_dict(),
-            "rng": {
-                "data": to_safe_metadata(self._data_rng.bit_generator.state),
-                "torch": self._torch_gen.get_state().cpu(),
-            },
-        }
-        return atomic_torch_save(payload, path, what="trainer checkpoint")
+        payload = checkpoint_payload(self)
+        return atomic_torch_save(payload, os.fspath(path), what="trainer checkpoint")
 
     @classmethod
     def resume(
@@ -877,11 +858,7 @@ class OfflineOptionTrainer:
         :param overrides: constructor arguments to change (e.g. ``device``, ``tensorboard_log``, ``verbose``;
             changing the math, e.g. ``alpha``, gives a different run)
         """
-        payload = load_torch_file(checkpoint_path)
-        if payload.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(
-                f"{os.fspath(checkpoint_path)!r} is not an sb3-mo2 trainer checkpoint (format tag {payload.get('format')!r})"
-            )
+        payload = read_checkpoint(checkpoint_path)
         config = dict(payload["trainer_config"])
         config.setdefault("likelihood", "gaussian")  # checkpoints of releases before the censored likelihood
         unknown = set(overrides) - set(_CONFIG_KEYS)
@@ -895,34 +872,15 @@ class OfflineOptionTrainer:
         method = config.pop("method")
         trainer = cls.__new__(cls)
         OfflineOptionTrainer.__init__(trainer, dataset, method, **config)  # presets (MO2, HO2) share this constructor
-        saved = payload.get("dataset_fingerprint")
-        if saved is not None and not allow_dataset_change:
-            current = trainer.dataset_fingerprint()
-            if current is not None:
-                differences = [
-                    f"{key} {str(saved.get(key))[:12]} -> {str(current.get(key))[:12]}"
-                    for key in ("episodes", "steps", "sample_sha256")
-                    if saved.get(key) != current.get(key)
-                ]
-                if differences:
-                    raise DatasetMismatchError(
-                        f"dataset {current.get('dataset_id')!r} is not the data checkpoint {os.fspath(checkpoint_path)!r} "
-                        f"was trained on ({'; '.join(differences)}), e.g. re-collected under the same id; "
-                        "pass allow_dataset_change=True (CLI: --allow-dataset-change) to resume on it anyway"
-                    )
+        if not allow_dataset_change:
+            check_dataset_fingerprint(payload.get("dataset_fingerprint"), trainer.dataset_fingerprint(), checkpoint_path)
         trainer._load_payload(payload)
         return trainer
 
     load = resume
 
     def _load_payload(self, payload: Mapping[str, Any]) -> None:
-        self.options.load_state_dict(payload["options"]["state_dict"])
-        self.transition_model.load_state_dict(payload["transition_model"]["state_dict"])
-        self.options_optimizer.load_state_dict(payload["options_optimizer"])
-        self.transition_optimizer.load_state_dict(payload["transition_optimizer"])
-        self._data_rng.bit_generator.state = payload["rng"]["data"]
-        self._torch_gen.set_state(payload["rng"]["torch"])
-        self.num_steps = int(payload["num_steps"])
+        restore(self, payload)
         self._update_metadata()
 
     def __repr__(self) -> str:
