@@ -387,14 +387,15 @@ def test_zoo_config_entries_build_models(tmp_path):
             entry["learning_rate"] = lambda progress, initial=initial: progress * initial
         env_kwargs = entry.pop("env_kwargs", {})
         if "env_wrapper" in entry:
-            (wrapper_spec,) = entry["env_wrapper"]
+            # the OptionEnv spec is the last wrapper (e.g. after FlipTermination, which it then wraps)
+            wrapper_spec = entry["env_wrapper"][-1]
             (wrapper_kwargs,) = wrapper_spec.values()
             named = str(wrapper_kwargs["options"])
-            if named.startswith("pretrained:"):  # the packaged options an entry names must exist
+            if named.startswith("pretrained:"):  # the packaged options an entry names must exist, and run as shipped
                 from sb3_mo2.options.pretrained import resolve_options_path
 
                 assert resolve_options_path(named).is_file()
-            if not named.startswith("scripted:"):  # scripted options are cheap; trained ones are replaced by tiny ones
+            elif not named.startswith("scripted:"):  # scripted options are cheap; other files are replaced by tiny ones
                 wrapper_kwargs["options"] = _tiny_options_file(tmp_path, "ant" if "Ant" in env_id else "point")
             wrapper = get_wrapper_class(entry)
             del entry["env_wrapper"]

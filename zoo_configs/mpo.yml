@@ -27,7 +27,8 @@ CartPole-v1:
 # Transfer (paper appendix B.2, table "Online Transfer Learning Setup"): a new categorical controller over frozen
 # options. `options` is an options file saved by `OptionPolicy.save` / the offline trainer (a path relative to the
 # working directory), "pretrained:<name>" for the options shipped with the package (pointmaze_mo2, pointmaze_ho2,
-# pointmaze_ho2-lim, antmaze_mo2, antmaze_ho2, antmaze_ho2-lim; sb3_mo2/options/pretrained/README.md) or
+# pointmaze_ho2-lim, antmaze_mo2, antmaze_mo2_heading, antmaze_ho2, antmaze_ho2-lim;
+# sb3_mo2/options/pretrained/README.md) or
 # "scripted:corridor" for the hand-made corridor options (sb3_mo2/options/corridor.py: the reference upper bound of
 # ideal bottleneck options). For learnt options add to the OptionEnv kwargs `availability: continuation` (options whose
 # termination would fire at once, beta(s, o) >= 0.5, are masked; sb3_mo2/options/availability.py),
@@ -50,7 +51,8 @@ CartPole-v1:
 #   `max_episode_steps:1000` (ant) to evaluate at the task's registered limit.
 # Measured with these entries' settings (benchmarks/transfer_experiment.py, benchmarks/RESULTS.md "Transfer that learns"):
 # PointMazeTransfer, 30k decisions: greedy and sampled success 1.00 at every evaluation from 7.5k decisions on, seeds 0-2,
-# ~5 min a run; AntMazeTransfer, 20k decisions: greedy 0.75-1.00 over the last 5 evaluations, seeds 0-1, 30-40 min a run.
+# ~5 min a run; AntMazeTransfer over scripted:corridor (max_option_steps 300, epsilon 1 / epsilon_kl 1), 20k decisions:
+# greedy 0.75-1.00 over the last 5 evaluations, seeds 0-1, 30-40 min a run (the entry's own settings: session 15 below).
 # With the packaged learnt options (pretrained:*) and the additions above, greedy success at 800 steps stays at 0-0.5
 # (PointMazeTransfer); their greedy routes take a median of 800-2900 steps (the option-quality issue).
 # The paper's "data-grad ratio" (5000 Maze2D, 50 AntMaze, swept over [50, 500, 5000]) is MPO's `data_grad_ratio`
@@ -73,7 +75,17 @@ CartPole-v1:
 # pretrained:antmaze_mo2_heading) walks and holds a heading; with availability controller:0.1, terminate_unavailable,
 # max_option_steps 100, epsilon 0.1 / epsilon_kl 0.01 and flip termination in training, 20k decisions: 29-31% of the
 # training episodes reach G, greedy success 0.22 / 0.16 over the last 5 evaluations (seeds 0 / 1); ~70% of training
-# episodes still end in a flip at a wall. The corridor options stay the default.
+# episodes still end in a flip at a wall.
+# Session 15 (the AntMaze entry below): the same options with availability "support+controller:0.1" (an option may run
+# only while the point 1.5 m ahead along its heading lies where the offline data went, sb3_mo2/options/support.py, and
+# pi^C gives it >= 0.1) and terminate_unavailable: the random controller flips the ant in 0.03-0.07 of 1000-step
+# episodes (0.40 before); MPO, 20k decisions: greedy success 0.48 / 0.46 over the last 5 evaluations (seeds 0 / 1),
+# 67-70% of training episodes reach G, ~50 min a run on one core (benchmarks/RESULTS.md, session 15). FlipTermination
+# (listed first, so it wraps the maze inside OptionEnv) ends an episode whose ant lies on its back; it also wraps
+# rl-zoo3's evaluation env, where a flipped ant scores 0 either way.
+# The scripted corridor options (options: scripted:corridor, max_option_steps: 300, epsilon 1 / epsilon_kl 1, no
+# availability or FlipTermination) reach 0.75-1.00 greedy over the last 5 evaluations (seeds 0-1, 30-40 min a run): the
+# upper bound of ideal corridor options.
 sb3_mo2/PointMazeTransfer-v0:
   n_timesteps: !!float 3e4
   policy: 'MlpPolicy'
@@ -104,18 +116,21 @@ sb3_mo2/AntMazeTransfer-v0:
   env_kwargs:
     max_episode_steps: 5000         # training time limit (the task's own is 1000)
   env_wrapper:
+    - sb3_mo2.ant.FlipTermination   # an episode ends when the ant flips (no kwargs)
     - sb3_mo2.envs.option_env.OptionEnv:
-        options: scripted:corridor  # the packaged ant walker driven along the corridors; or pretrained:antmaze_mo2
+        options: pretrained:antmaze_mo2_heading  # learnt MO2 options; scripted:corridor for the corridor walker
         gamma: 0.999
-        max_option_steps: 300       # a 4-cell corridor takes the walker ~190 steps (learnt options: 100)
+        max_option_steps: 100
+        availability: support+controller:0.1
+        terminate_unavailable: true
   learning_rate: !!float 1e-4
   critic_learning_rate: !!float 1e-4
   buffer_size: 1000000
   learning_starts: 5000
   batch_size: 256
   gamma: 0.999
-  epsilon: 1.0
-  epsilon_kl: 1.0
+  epsilon: 0.1                      # paper: 1 (see the trust-region note above)
+  epsilon_kl: 0.01                  # paper: 1
   target_update_interval: 100
   train_freq: 1
   gradient_steps: 1
