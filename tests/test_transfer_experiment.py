@@ -215,14 +215,15 @@ def test_the_cli_runs_the_same_commands_and_records_its_own_command_line(runs, t
 def test_zoo_hyperparams_and_overrides():
     from torch import nn
 
-    # the point entry uses MPO's trust region (0.1 / 0.01), the ant entry the paper's (1 / 1): benchmarks/RESULTS.md
-    for env_id, max_option_steps, trust_region in (
-        ("sb3_mo2/PointMazeTransfer-v0", 100, (0.1, 0.01)),
-        ("sb3_mo2/AntMazeTransfer-v0", 300, (1.0, 1.0)),
+    # the point entry drives the scripted corridor options, the ant entry the packaged heading options (with the
+    # support rule); both with MPO's trust region 0.1 / 0.01 (benchmarks/RESULTS.md)
+    for env_id, options, trust_region in (
+        ("sb3_mo2/PointMazeTransfer-v0", "scripted:corridor", (0.1, 0.01)),
+        ("sb3_mo2/AntMazeTransfer-v0", "pretrained:antmaze_mo2_heading", (0.1, 0.01)),
     ):
         hyperparams, option_env = te.load_zoo_hyperparams(env_id)
         assert not set(ZOO_ONLY_KEYS) & set(hyperparams)  # env_kwargs (the training time limit) included
-        assert option_env["options"] == "scripted:corridor" and option_env["max_option_steps"] == max_option_steps
+        assert option_env["options"] == options and option_env["max_option_steps"] == 100
         assert option_env["gamma"] == hyperparams["gamma"] == 0.999
         resolved = te.resolve_hyperparams(hyperparams)
         assert resolved["policy_kwargs"] == {"net_arch": [256, 256], "activation_fn": nn.ELU}
