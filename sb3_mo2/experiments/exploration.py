@@ -25,6 +25,7 @@ import time
 
 from sb3_mo2.common.registration import TRANSFER_ENV_IDS
 from sb3_mo2.common.result_files import write_result_rows
+from sb3_mo2.envs.option_env import DEFAULT_MAX_OPTION_STEPS
 
 #: ``--env`` -> the transfer maze's id.
 ENV_IDS = dict(TRANSFER_ENV_IDS)
@@ -41,7 +42,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--options", nargs="+", required=True, help="options specs (file, pretrained:<name>, scripted:<name>)")
     parser.add_argument("--availability", nargs="+", default=["none"], help="'none' or rules such as controller:0.05")
     parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--max-option-steps", type=int, default=100)
+    parser.add_argument(
+        "--max-option-steps",
+        type=int,
+        default=DEFAULT_MAX_OPTION_STEPS,
+        help=f"OptionEnv's cap per execution (default: {DEFAULT_MAX_OPTION_STEPS})",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--episode-steps", type=int, help="primitive steps per episode (default: the registered limit, 800 point / 1000 ant)"

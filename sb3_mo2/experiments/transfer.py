@@ -689,7 +689,9 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
         hyperparams["learning_starts"] = args.learning_starts
     hyperparams.update(parse_hyperparams(args.hyperparams))
     gamma = float(hyperparams.get("gamma", DEFAULT_GAMMA))
-    max_option_steps = int(args.max_option_steps or zoo_option_env.get("max_option_steps", 100))
+    from sb3_mo2.envs.option_env import DEFAULT_MAX_OPTION_STEPS
+
+    max_option_steps = int(args.max_option_steps or zoo_option_env.get("max_option_steps", DEFAULT_MAX_OPTION_STEPS))
     option_env_kwargs = {
         **zoo_option_env,
         "options": options,
