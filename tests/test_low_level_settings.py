@@ -463,7 +463,8 @@ def test_terminate_unavailable_ends_an_execution_that_leaves_its_initiation_set(
     plain.close()
 
 
-def test_packaged_heading_options_pass_the_checkers_and_walk_their_heading():
+@pytest.mark.parametrize("name", ["antmaze_mo2_heading", "antmaze_ho2_heading"])
+def test_packaged_heading_options_pass_the_checkers_and_walk_their_heading(name):
     from gymnasium.utils.env_checker import check_env
 
     from sb3_mo2.ant.walker_env import AntDirectionEnv
@@ -472,13 +473,14 @@ def test_packaged_heading_options_pass_the_checkers_and_walk_their_heading():
 
     env = OptionEnv(
         make_maze_env("sb3_mo2/AntMazeTransfer-v0"),
-        "pretrained:antmaze_mo2_heading",
+        f"pretrained:{name}",
         max_option_steps=20,
-        availability="controller:0.1",
+        availability="support+controller:0.1",
         terminate_unavailable=True,
     )
-    options = OptionPolicy.load("pretrained:antmaze_mo2_heading")
+    options = OptionPolicy.load(f"pretrained:{name}")
     assert options.low_level.torso == "heading_frame" and options.execute_mean and env.deterministic_actions
+    assert options.position_support is not None and options.position_support.counts.sum() > 900_000
     check_env(env, skip_render_check=True)
     # on the open floor, option k walks towards compass heading 2 pi k / 4 (E, N, W, S) from the maze's spawn
     maze = make_maze_env("sb3_mo2/AntMazeTransfer-v0")
