@@ -80,7 +80,9 @@ CartPole-v1:
 # only while the point 1.5 m ahead along its heading lies where the offline data went, sb3_mo2/options/support.py, and
 # pi^C gives it >= 0.1) and terminate_unavailable: the random controller flips the ant in 0.03-0.07 of 1000-step
 # episodes (0.40 before); MPO, 20k decisions: greedy success 0.48 / 0.46 over the last 5 evaluations (seeds 0 / 1),
-# 67-70% of training episodes reach G, ~50 min a run on one core (benchmarks/RESULTS.md, session 15). FlipTermination
+# 67-70% of training episodes reach G, ~50 min a run on one core (benchmarks/RESULTS.md, session 15); HO2's options
+# with the same settings (pretrained:antmaze_ho2_heading): 0.64 / 0.50, so these settings, not O_pred, make the
+# difference on AntMaze at CPU scale (the paper's pi^L sets earn nothing either way). FlipTermination
 # (listed first, so it wraps the maze inside OptionEnv) ends an episode whose ant lies on its back; it also wraps
 # rl-zoo3's evaluation env, where a flipped ant scores 0 either way.
 # The scripted corridor options (options: scripted:corridor, max_option_steps: 300, epsilon 1 / epsilon_kl 1, no
