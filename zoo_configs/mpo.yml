@@ -27,8 +27,8 @@ CartPole-v1:
 # Transfer (paper appendix B.2, table "Online Transfer Learning Setup"): a new categorical controller over frozen
 # options. `options` is an options file saved by `OptionPolicy.save` / the offline trainer (a path relative to the
 # working directory), "pretrained:<name>" for the options shipped with the package (pointmaze_mo2, pointmaze_ho2,
-# pointmaze_ho2-lim, antmaze_mo2, antmaze_mo2_heading, antmaze_ho2, antmaze_ho2-lim;
-# sb3_mo2/options/pretrained/README.md) or
+# pointmaze_ho2-lim, antmaze_mo2, antmaze_ho2, antmaze_ho2-lim, and the heading sets antmaze_mo2_heading,
+# antmaze_ho2_heading, antmaze_ho2-lim_heading; sb3_mo2/options/pretrained/README.md) or
 # "scripted:corridor" for the hand-made corridor options (sb3_mo2/options/corridor.py: the reference upper bound of
 # ideal bottleneck options). For learnt options add to the OptionEnv kwargs `availability: continuation` (options whose
 # termination would fire at once, beta(s, o) >= 0.5, are masked; sb3_mo2/options/availability.py),
@@ -81,7 +81,8 @@ CartPole-v1:
 # pi^C gives it >= 0.1) and terminate_unavailable: the random controller flips the ant in 0.03-0.07 of 1000-step
 # episodes (0.40 before); MPO, 20k decisions: greedy success 0.48 / 0.46 over the last 5 evaluations (seeds 0 / 1),
 # 67-70% of training episodes reach G, ~50 min a run on one core (benchmarks/RESULTS.md, session 15); HO2's options
-# with the same settings (pretrained:antmaze_ho2_heading): 0.64 / 0.50, so these settings, not O_pred, make the
+# with the same settings (pretrained:antmaze_ho2_heading): 0.64 / 0.50, HO2-lim's (antmaze_ho2-lim_heading): 0.58 /
+# 0.74; the second MO2 offline seed's options: 0.22 / 0.02. So these settings, not O_pred, make the
 # difference on AntMaze at CPU scale (the paper's pi^L sets earn nothing either way). FlipTermination
 # (listed first, so it wraps the maze inside OptionEnv) ends an episode whose ant lies on its back; it also wraps
 # rl-zoo3's evaluation env, where a flipped ant scores 0 either way.
