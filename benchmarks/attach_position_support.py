@@ -33,14 +33,13 @@ def main(argv: list[str] | None = None) -> None:
         val_fraction=float(meta.get("val_fraction", 0.05)),
         seed=int(meta.get("seed", 0)),
     )
-    xy = dataset.train_state_sample(dataset.total_steps, seed=int(meta.get("seed", 0)))[:, :2]
-    policy.position_support = PositionSupport.from_positions(xy.double().numpy())
+    policy.position_support = PositionSupport.from_training_split(dataset)
     out = args.out or args.options
     policy.save(out)
     support = policy.position_support
     print(
         f"{out}: position support {support.counts.shape} cells of {support.resolution:.3f}, "
-        f"{int((support.counts > 0).sum())} visited, from {len(xy)} training steps of {dataset_id}"
+        f"{int((support.counts > 0).sum())} visited, from {int(support.counts.sum())} training steps of {dataset_id}"
     )
 
 

@@ -422,8 +422,7 @@ class OfflineOptionTrainer:
             # pi^L normalises the ant's yaw-free proprioception itself: statistics of (up to 100k) training states
             self.options.low_level.set_frame_statistics(self.dataset.train_state_sample(100_000, seed=self.seed))
             # where the training data's x, y went: the "support" availability rule of these heading options
-            train_xy = self.dataset.train_state_sample(self.dataset.total_steps, seed=self.seed)[:, :2]
-            self.options.position_support = PositionSupport.from_positions(train_xy.double().numpy())
+            self.options.position_support = PositionSupport.from_training_split(self.dataset)
         self.m = self.transition_model.max_log_prob if m == "auto" else float(m)
         self._m_arg = m
         self.options_optimizer = torch.optim.Adam(self.options.parameters(), lr=self.learning_rate)

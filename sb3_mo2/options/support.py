@@ -100,6 +100,16 @@ class PositionSupport:
         np.add.at(counts, (index[:, 0], index[:, 1]), 1)
         return cls((float(origin[0]), float(origin[1])), float(resolution), counts)
 
+    @classmethod
+    def from_training_split(cls, dataset: Any) -> PositionSupport:
+        """The grid of the x, y (state dims 0, 1) of every step of a dataset's training split, as the offline trainer
+        saves it (one definition for the trainer and for adding a grid to an older options file).
+
+        :param dataset: a :class:`~sb3_mo2.data.sequences.SequenceDataset` (``train_state_sample``, ``total_steps``)
+        """
+        xy = dataset.train_state_sample(dataset.total_steps)[:, :2]  # every training row: no sampling
+        return cls.from_positions(xy.double().numpy())
+
     @property
     def mean_visited_count(self) -> float:
         """The mean count over the cells the data visited at least once."""
