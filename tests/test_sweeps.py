@@ -222,6 +222,77 @@ def test_summaries_are_mean_and_std_over_seeds_per_grid_point(tmp_path, capsys):
     assert len((tmp_path / "results" / "trials.csv").read_text().splitlines()) == 4
 
 
+def _fake_results(out: Path, spec, values: dict, command: str = "sb3-mo2 sweep x") -> None:
+    from sb3_mo2.sweeps.runner import _record
+
+    out.mkdir(parents=True)
+    (out / "sweep.json").write_text(json.dumps(_record(spec, command), default=str))
+    for trial in spec.trials():
+        if trial.key in values:
+            folder = out / "trials" / trial.key
+            folder.mkdir(parents=True)
+            result = {"key": trial.key, "label": trial.label, "point": trial.point, "seed": trial.seed, "node_id": "n1"}
+            result.update(hostname="h", starts=1, metrics={"switch_rate": values[trial.key], "bc": -1.0 - trial.seed})
+            (folder / "result.json").write_text(json.dumps(result))
+
+
+def test_only_runs_the_named_trials_and_unknown_keys_are_refused(tmp_path, capsys):
+    from sb3_mo2.cli import main
+
+    path = write_sweep(tmp_path, grid={"alpha": [0.2, 1.0]}, seeds=[0, 1])
+    spec = load_sweep(path, only=["alpha=1.0_seed1", "alpha=0.2_seed1"])
+    assert [t.key for t in spec.trials()] == ["alpha=0.2_seed1", "alpha=1.0_seed1"]  # the file's order
+    assert len(spec.all_trials()) == 4 and spec.fingerprint() != load_sweep(path).fingerprint()
+    assert spec.trial_from_config({"key": "alpha=1.0_seed1"}).settings["alpha"] == 1.0  # Tune's config with --only
+    again = type(spec).from_dict(spec.to_dict())
+    assert [t.key for t in again.trials()] == [t.key for t in spec.trials()]
+    out = str(tmp_path / "out")
+    assert main(["sweep", str(path), "--dry-run", "--out", out, "--only", "alpha=0.2_seed1,alpha=1.0_seed1"]) == 0
+    printed = capsys.readouterr().out
+    assert "2 (--only) of the 4 trials" in printed and "alpha=0.2_seed0" not in printed
+    assert main(["sweep", str(path), "--dry-run", "--only", "alpha=0.3_seed0"]) == 1
+    error = capsys.readouterr().err
+    assert "--only names no trial of this sweep: alpha=0.3_seed0" in error and error.count("\n") == 1
+
+
+def test_a_sweep_run_in_two_parts_merges_into_one_table(tmp_path, capsys):
+    from sb3_mo2.cli import main
+    from sb3_mo2.sweeps.summary import summarise_sweep
+
+    path = write_sweep(tmp_path, grid={"alpha": [0.2, 1.0]}, seeds=[0, 1])
+    first = load_sweep(path, only=["alpha=0.2_seed0", "alpha=1.0_seed0"])
+    _fake_results(tmp_path / "part1", first, {"alpha=0.2_seed0": 0.03, "alpha=1.0_seed0": 0.01}, "sb3-mo2 sweep part1")
+    results = tmp_path / "results"
+    summarise_sweep(tmp_path / "part1", results_dir=results, quiet=True)
+    second = load_sweep(path, only=["alpha=0.2_seed1", "alpha=1.0_seed1"])
+    _fake_results(tmp_path / "part2", second, {"alpha=0.2_seed1": 0.05, "alpha=1.0_seed1": 0.02})
+    assert main(["sweep", "summarise", str(tmp_path / "part2"), "--results", str(results), "--merge"]) == 0
+    assert "4 of 4 trials finished, on 1 Ray node id(s) (2 kept from" in capsys.readouterr().out
+    summary = json.loads((results / "summary.json").read_text())
+    low, high = summary["points"]
+    assert low["seeds"] == [0, 1] and low["metrics"]["switch_rate"]["mean"] == pytest.approx(0.04)
+    assert low["metrics"]["switch_rate"]["std"] == pytest.approx(0.01) and low["metrics"]["bc"]["values"] == [-1.0, -2.0]
+    assert high["n_seeds"] == high["planned_seeds"] == 2 and summary["trials_planned"] == 4
+    assert summary["merged"]["trials"] == ["alpha=0.2_seed0", "alpha=1.0_seed0"]
+    assert summary["merged"]["command"] == "sb3-mo2 sweep part1"
+    keys = [line.split(",")[0] for line in (results / "trials.csv").read_text().splitlines()[1:]]
+    assert keys == ["alpha=0.2_seed0", "alpha=0.2_seed1", "alpha=1.0_seed0", "alpha=1.0_seed1"]  # the sweep's order
+    # merging again (the same part) is idempotent: OUT's trials replace their earlier rows
+    summarise_sweep(tmp_path / "part2", results_dir=results, quiet=True, merge=True)
+    assert json.loads((results / "summary.json").read_text())["points"] == summary["points"]
+    # another sweep's results, or nothing to merge with: one-line errors, the results folder untouched
+    (tmp_path / "other").mkdir()
+    other = load_sweep(write_sweep(tmp_path / "other", seeds=[0, 1]))  # alpha 0.2 only: another grid
+    _fake_results(tmp_path / "part3", other, {"alpha=0.2_seed1": 0.05})
+    before = (results / "summary.json").read_text()
+    assert main(["sweep", "summarise", str(tmp_path / "part3"), "--results", str(results), "--merge"]) == 1
+    assert "is of another sweep than the output folder (grid differ)" in capsys.readouterr().err
+    assert (results / "summary.json").read_text() == before
+    assert main(["sweep", "summarise", str(tmp_path / "part2"), "--merge"]) == 1
+    assert main(["sweep", "summarise", str(tmp_path / "part2"), "--results", str(tmp_path / "empty"), "--merge"]) == 1
+    assert "holds no summary.json and trials.csv to merge with" in capsys.readouterr().err
+
+
 def _bash_commands(text: str) -> list[str]:
     blocks = [b.split("\n", 1)[1] for b in text.split("```")[1::2] if b.startswith("bash\n")]
     lines = [line.split("  #")[0].strip() for block in blocks for line in block.splitlines()]

@@ -36,6 +36,18 @@ def _tune_iterations(out: Path, key: str) -> int:
     return _lines(out / "tune" / key / "result.json")[-1]["training_iteration"]
 
 
+def test_only_gives_tune_a_grid_over_the_named_trials():
+    from ray import tune
+
+    from sb3_mo2.sweeps.spec import load_sweep
+
+    spec = load_sweep("pointmaze_alpha_cpu", only=["alpha=1.0_seed2", "alpha=0.4_seed1"])
+    assert spec.param_space() == {"key": tune.grid_search(["alpha=0.4_seed1", "alpha=1.0_seed2"])}
+    assert [spec.trial_from_config({"key": k}).key for k in spec.only] == spec.only
+    full = load_sweep("pointmaze_alpha_cpu").param_space()  # without --only: the grid x seeds, as before
+    assert full == {"alpha": tune.grid_search([0.1, 0.2, 0.4, 0.6, 0.8, 1.0]), "seed": tune.grid_search([0, 1, 2])}
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_the_smoke_sweep_killed_after_a_finished_trial_resumes_without_recomputing_it(

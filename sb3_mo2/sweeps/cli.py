@@ -3,7 +3,8 @@
 ::
 
     sb3-mo2 sweep SWEEP.yml [--out OUT] [--address auto|ray://host:port] [--max-concurrent N] [--resume] [--dry-run]
-    sb3-mo2 sweep summarise OUT [--results DIR]
+                            [--only KEY[,KEY...]]
+    sb3-mo2 sweep summarise OUT [--results DIR [--merge]]
 
 Building the parser imports neither Ray nor torch; only running a sweep imports Ray.
 """
@@ -25,6 +26,9 @@ machine by default (one trial per core with resources: {cpu: 1}); --address runs
   sb3-mo2 sweep my_sweep.yml --dry-run                       # list its trials, run nothing
   sb3-mo2 sweep my_sweep.yml --resume                        # finish an interrupted sweep (same --out)
   sb3-mo2 sweep summarise runs/sweeps/pointmaze_alpha_cpu    # tables: mean +- std over seeds per grid point
+
+A sweep split over machines or sessions: run each part with --only (trial keys, as --dry-run lists them) and its own
+--out, then `sb3-mo2 sweep summarise PART_OUT --results DIR --merge` adds that part's trials to the tables in DIR.
 """
 
 
@@ -67,6 +71,13 @@ def build_parser(prog: str = "sb3-mo2 sweep") -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a setting of every trial (YAML value, e.g. total_steps=1000); recorded with the results",
     )
+    parser.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="KEY[,KEY...]",
+        help="run only these trials (keys as --dry-run lists them, e.g. alpha=0.4_seed1; repeat or separate by commas)",
+    )
     parser.add_argument("--verbose", type=int, choices=[0, 1, 2], default=1, help="Tune's verbosity (default: 1)")
     return parser
 
@@ -83,6 +94,12 @@ def build_summarise_parser(prog: str = "sb3-mo2 sweep summarise") -> argparse.Ar
     )
     parser.add_argument("out", help="the sweep's output folder (its --out)")
     parser.add_argument("--results", help="also copy the three files here (e.g. benchmarks/results/sweeps/<name>)")
+    parser.add_argument(
+        "--merge",
+        action="store_true",
+        help="keep the trials already in --results (its trials.csv, the same sweep) that OUT does not hold, and "
+        "write the tables of both: a sweep run in parts (--only) or resumed on another machine",
+    )
     return parser
 
 
@@ -100,12 +117,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             args = build_summarise_parser().parse_args(argv[1:])
             from sb3_mo2.sweeps.summary import summarise_sweep
 
-            summarise_sweep(args.out, args.results)
+            if args.merge and not args.results:
+                raise ValueError("--merge adds OUT's trials to those in --results DIR: pass --results")
+            summarise_sweep(args.out, args.results, merge=args.merge)
             return 0
         args = build_parser().parse_args(argv)
         from sb3_mo2.sweeps.spec import load_sweep
 
-        spec = load_sweep(args.sweep, args.overrides)
+        only = [key.strip() for item in args.only for key in item.split(",") if key.strip()]
+        spec = load_sweep(args.sweep, args.overrides, only=only or None)
         out = args.out or f"runs/sweeps/{spec.name}"
         if args.dry_run:
             from sb3_mo2.sweeps.runner import describe_sweep

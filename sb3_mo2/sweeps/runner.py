@@ -104,9 +104,10 @@ def describe_sweep(spec: SweepSpec, out: str | os.PathLike[str]) -> str:
     """
     trials = spec.trials()
     points = len(spec.grid_points()) * (spec.num_samples if spec.search else 1)
+    count = f"{len(trials)} trials =" if not spec.only else f"{len(trials)} (--only) of the {len(spec.all_trials())} trials ="
     lines = [
         f"sweep {spec.name} ({spec.kind}) from {spec.source}: base {spec.base} ({spec.base_path})",
-        f"{len(trials)} trials = {points} point(s) x {len(spec.seeds)} seed(s) {spec.seeds}; resources per trial "
+        f"{count} {points} point(s) x {len(spec.seeds)} seed(s) {spec.seeds}; resources per trial "
         f"{spec.resources}; metric {spec.metric} ({spec.mode})",
     ]
     if spec.settings:

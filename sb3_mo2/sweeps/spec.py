@@ -253,6 +253,8 @@ class SweepSpec:
     :param description: free text
     :param source: the file it was read from
     :param overrides: ``--set`` values applied over ``settings`` (recorded with the results)
+    :param only: run only these trials (their keys, ``--only``; empty: every trial), e.g. to split a sweep over
+        machines or sessions; ``sb3-mo2 sweep summarise OUT --results DIR --merge`` joins the parts' tables
     """
 
     name: str
@@ -274,6 +276,7 @@ class SweepSpec:
     description: str = ""
     source: str = ""
     overrides: dict[str, Any] = field(default_factory=dict)
+    only: list[str] = field(default_factory=list)
 
     # -------------------------------------------------------------------------------------------------- trials
     def samples(self) -> list[dict[str, Any]]:
@@ -327,8 +330,8 @@ class SweepSpec:
         settings = self.trial_settings(point)
         return TrialSpec(f"{label}_seed{seed}", label, dict(point), int(seed), sample, settings)
 
-    def trials(self) -> list[TrialSpec]:
-        """Every trial: grid points x samples x seeds."""
+    def all_trials(self) -> list[TrialSpec]:
+        """Every trial of the sweep file: grid points x samples x seeds (``only`` not applied)."""
         samples = self.samples()
         trials = []
         for point in self.grid_points():
@@ -337,8 +340,20 @@ class SweepSpec:
                     trials.append(self.make_trial({**point, **sample}, seed, index if self.search else None))
         return trials
 
+    def trials(self) -> list[TrialSpec]:
+        """The trials this sweep runs: :meth:`all_trials`, or those named by ``only`` (in the file's order)."""
+        trials = self.all_trials()
+        if self.only:
+            wanted = set(self.only)
+            trials = [t for t in trials if t.key in wanted]
+        return trials
+
     def trial_from_config(self, config: Mapping[str, Any]) -> TrialSpec:
-        """The trial of a Tune trial config (:meth:`param_space`'s values: the grid keys, ``seed``, ``sample``)."""
+        """The trial of a Tune trial config (:meth:`param_space`'s values: the grid keys, ``seed``, ``sample``; or
+        ``key`` where ``only`` names the trials)."""
+        if "key" in config:
+            (trial,) = [t for t in self.all_trials() if t.key == config["key"]]
+            return trial
         sample_index = config.get("sample")
         point = {key: config[key] for key in self.grid}
         if sample_index is not None:
@@ -346,9 +361,12 @@ class SweepSpec:
         return self.make_trial(point, int(config["seed"]), None if sample_index is None else int(sample_index))
 
     def param_space(self) -> dict[str, Any]:
-        """Tune's param space: a grid search over each grid key, the sample index and the seeds (imports Ray)."""
+        """Tune's param space: a grid search over each grid key, the sample index and the seeds; with ``only``, a grid
+        search over the named trials' keys (imports Ray)."""
         from ray import tune
 
+        if self.only:
+            return {"key": tune.grid_search([t.key for t in self.trials()])}
         space: dict[str, Any] = {key: tune.grid_search(list(values)) for key, values in self.grid.items()}
         if self.search:
             space["sample"] = tune.grid_search(list(range(self.num_samples)))
@@ -379,6 +397,7 @@ class SweepSpec:
                 "description": self.description,
                 "source": self.source,
                 "overrides": self.overrides,
+                "only": self.only,
             }
         )
 
@@ -676,11 +695,16 @@ def _coerce_override(text: str) -> tuple[str, Any]:
     return key.strip(), yaml.safe_load(value)
 
 
-def load_sweep(path: str | os.PathLike[str], overrides: Sequence[str] | Mapping[str, Any] | None = None) -> SweepSpec:
+def load_sweep(
+    path: str | os.PathLike[str],
+    overrides: Sequence[str] | Mapping[str, Any] | None = None,
+    only: Sequence[str] | None = None,
+) -> SweepSpec:
     """Read and check a sweep file.
 
     :param path: the YAML file, or a packaged sweep's name (``pointmaze_alpha_cpu``)
     :param overrides: ``KEY=VALUE`` strings (``--set``, values parsed as YAML) or a mapping, applied over ``settings``
+    :param only: run only the trials of these keys (``alpha=0.4_seed1``; ``--dry-run`` lists them); None: all
     :return: the spec
     :raises FileNotFoundError: no such file
     :raises ValueError: one line naming the file and the problem (unknown keys, unknown base config, bad values)
@@ -801,10 +825,16 @@ def load_sweep(path: str | os.PathLike[str], overrides: Sequence[str] | Mapping[
         source=os.fspath(resolved),
         overrides=override_values,
     )
-    trials = spec.trials()
+    trials = spec.all_trials()
     keys = [t.key for t in trials]
     if len(set(keys)) != len(keys):
         check.fail("two trials have the same name; grid values must differ after formatting")
+    if only:
+        unknown_keys = [k for k in only if k not in keys]
+        if unknown_keys:
+            check.fail(f"--only names no trial of this sweep: {', '.join(unknown_keys)}; its trials: {', '.join(keys)}")
+        spec.only = [k for k in keys if k in set(only)]
+        trials = spec.trials()
     for trial in trials:
         if kind == "offline":
             _check_offline_trial(check, trial)

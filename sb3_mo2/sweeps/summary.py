@@ -8,7 +8,9 @@
 - ``OUT/trials.csv``: one row per trial: its point, seed, the node it ran on, how often it started, every metric;
 
 and prints the table in markdown. ``--results DIR`` also copies the three files into ``DIR`` (e.g.
-``benchmarks/results/sweeps/<name>/``, the small files that notebooks and benchmarks/RESULTS.md read).
+``benchmarks/results/sweeps/<name>/``, the small files that notebooks and benchmarks/RESULTS.md read). With
+``--merge``, the trials already in ``DIR/trials.csv`` that ``OUT`` does not hold are kept: a sweep run in parts
+(``sb3-mo2 sweep ... --only``, on several machines or sessions) ends as one set of tables.
 """
 
 from __future__ import annotations
@@ -22,9 +24,16 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from sb3_mo2.sweeps.spec import OFFLINE_METRICS, TRANSFER_METRICS
+from sb3_mo2.sweeps.spec import OFFLINE_METRICS, TRANSFER_METRICS, SweepSpec
 
-__all__ = ["TABLE_METRICS", "load_sweep_results", "markdown_table", "summarise_sweep", "summary_rows"]
+__all__ = [
+    "TABLE_METRICS",
+    "load_sweep_results",
+    "markdown_table",
+    "merge_earlier_results",
+    "summarise_sweep",
+    "summary_rows",
+]
 
 #: The metric columns of the printed table, per kind (the files hold every metric).
 TABLE_METRICS = {
@@ -49,6 +58,102 @@ def load_sweep_results(out: str | os.PathLike[str]) -> tuple[dict[str, Any], lis
     order = {t["key"]: i for i, t in enumerate(record.get("trials", []))}
     results.sort(key=lambda r: (order.get(r["key"], len(order)), r["key"]))
     return record, results
+
+
+#: What a results folder and a sweep output must share to be merged (the summary.json keys).
+_SAME_SWEEP_KEYS = ("sweep", "kind", "base", "settings", "overrides", "grid", "search", "seeds")
+#: The trials.csv columns that are not metrics (besides the grid keys).
+_TRIAL_COLUMNS = ("key", "point", "seed", "node_id", "hostname", "starts")
+
+
+def _number(text: str) -> float | int | None:
+    if text == "":
+        return None
+    value = float(text)
+    return int(value) if value.is_integer() and "." not in text and "e" not in text.lower() else value
+
+
+def merge_earlier_results(
+    record: Mapping[str, Any], results: Sequence[Mapping[str, Any]], results_dir: str | os.PathLike[str]
+) -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, Any]]:
+    """Add the trials of an earlier summary (``results_dir/trials.csv``) that ``results`` does not hold.
+
+    Hand-written: Tune's own ``ResultGrid`` only reads a Tune experiment folder, and an earlier part of a sweep may
+    survive only as its small result files (its ``runs/`` folder gone with a machine).
+
+    :param record: the sweep record of the output folder (``OUT/sweep.json``)
+    :param results: its finished trials (:func:`load_sweep_results`)
+    :param results_dir: a folder ``sb3-mo2 sweep summarise ... --results`` wrote for the same sweep
+    :return: (the record with every trial of the sweep file planned, the merged results in sweep order, what was
+        merged: the folder, the kept trials' keys and the earlier command)
+    :raises FileNotFoundError: ``results_dir`` holds no summary
+    :raises ValueError: the earlier summary is of another sweep (name, base, settings, grid or seeds differ), or names a
+        trial the sweep does not have
+    """
+    folder = Path(results_dir)
+    summary_path, trials_path = folder / "summary.json", folder / "trials.csv"
+    if not summary_path.is_file() or not trials_path.is_file():
+        raise FileNotFoundError(
+            f"--merge: {os.fspath(folder)!r} holds no summary.json and trials.csv to merge with (an earlier --results DIR)"
+        )
+    earlier = json.loads(summary_path.read_text())
+    spec_data = dict(record["spec"])
+    ours = {
+        "sweep": spec_data["name"],
+        "kind": spec_data["kind"],
+        "base": spec_data["base"],
+        "settings": spec_data["settings"],
+        "overrides": spec_data.get("overrides", {}),
+        "grid": spec_data["grid"],
+        "search": spec_data["search"],
+        "seeds": spec_data["seeds"],
+    }
+    differ = [
+        k
+        for k in _SAME_SWEEP_KEYS
+        if json.dumps(earlier.get(k), sort_keys=True, default=str) != json.dumps(ours[k], sort_keys=True, default=str)
+    ]
+    if differ:
+        raise ValueError(
+            f"--merge: {os.fspath(summary_path)} is of another sweep than the output folder ({', '.join(differ)} differ); "
+            "merge parts of one sweep file run with the same --set values"
+        )
+    full = SweepSpec.from_dict({**spec_data, "only": []}).all_trials()
+    by_key = {t.key: t for t in full}
+    have = {r["key"] for r in results}
+    grid_keys = set(spec_data["grid"]) | set(spec_data["search"])
+    kept: list[dict[str, Any]] = []
+    with trials_path.open(newline="") as handle:
+        for row in csv.DictReader(handle):
+            key = row["key"]
+            if key in have:
+                continue
+            if key not in by_key:
+                raise ValueError(f"--merge: {os.fspath(trials_path)} names trial {key!r}, which the sweep does not have")
+            trial = by_key[key]
+            metrics = {
+                name: _number(value)
+                for name, value in row.items()
+                if name not in _TRIAL_COLUMNS and name not in grid_keys and _number(value) is not None
+            }
+            starts = _number(row.get("starts", ""))
+            kept.append(
+                {
+                    "key": key,
+                    "label": trial.label,
+                    "point": dict(trial.point),
+                    "seed": trial.seed,
+                    "node_id": row.get("node_id", ""),
+                    "hostname": row.get("hostname", ""),
+                    "starts": starts,
+                    "metrics": metrics,
+                }
+            )
+    order = {t.key: i for i, t in enumerate(full)}
+    merged = sorted([*results, *kept], key=lambda r: (order.get(r["key"], len(order)), r["key"]))
+    full_record = {**record, "trials": [{k: v for k, v in t.to_dict().items() if k != "settings"} for t in full]}
+    info = {"from": os.fspath(folder), "trials": [r["key"] for r in kept], "command": earlier.get("command")}
+    return full_record, merged, info
 
 
 def _metric_names(kind: str, results: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -146,17 +251,28 @@ def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
 
 
 def summarise_sweep(
-    out: str | os.PathLike[str], results_dir: str | os.PathLike[str] | None = None, quiet: bool = False
+    out: str | os.PathLike[str],
+    results_dir: str | os.PathLike[str] | None = None,
+    quiet: bool = False,
+    merge: bool = False,
 ) -> dict[str, Any]:
     """Write ``summary.csv``, ``summary.json`` and ``trials.csv`` into ``out`` (and ``results_dir``), print the table.
 
     :param out: the sweep's output folder
     :param results_dir: also copy the three files here (None: only ``out``)
     :param quiet: do not print
+    :param merge: keep the trials of ``results_dir``'s earlier summary that ``out`` does not hold
+        (:func:`merge_earlier_results`); the files in ``out`` then hold the merged tables too
     :return: the summary (as in ``summary.json``)
+    :raises ValueError: ``merge`` without ``results_dir``, or an earlier summary of another sweep
     """
     out = Path(out)
     record, results = load_sweep_results(out)
+    merged = None
+    if merge:
+        if results_dir is None:
+            raise ValueError("merge=True adds the output folder's trials to those in results_dir: pass results_dir")
+        record, results, merged = merge_earlier_results(record, results, results_dir)
     spec = record["spec"]
     rows = summary_rows(record, results)
     metric, mode = spec["metric"], spec["mode"]
@@ -180,6 +296,8 @@ def summarise_sweep(
         "best": _best(rows, metric, mode),
         "points": rows,
     }
+    if merged is not None:
+        summary["merged"] = merged
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     names = _metric_names(spec["kind"], results)
     grid_keys = list(spec["grid"]) + list(spec["search"])
@@ -224,6 +342,7 @@ def summarise_sweep(
         print(
             f"sweep {spec['name']} ({spec['kind']}): {len(results)} of {summary['trials_planned']} trials finished"
             f", on {len(summary['nodes'])} Ray node id(s)"
+            + (f" ({len(merged['trials'])} kept from {merged['from']})" if merged is not None else "")
         )
         print(markdown_table(rows, spec["kind"], metric))
         if summary["best"] is not None:
