@@ -18,7 +18,9 @@ the concatenated input, ``MixtureSameFamily`` as in :meth:`TransitionModel.refer
 torch loops): with the paper's pi^L and ``pred_fraction`` 1 that is the earlier code's step. All steps of one run are
 timed interleaved, so the machine's load falls on them alike, and ``x base`` is each step's speed-up over the first row.
 ``--compile`` adds each setting once more with its option networks compiled as the trainer's ``torch_compile=True``
-compiles them (:mod:`sb3_mo2.offline.compiled`: pi^L, pi^C and beta) and prints the compile time::
+compiles them (:mod:`sb3_mo2.offline.compiled`: pi^L, pi^C and beta) and prints the compile time; ``--numpy-loops`` adds
+each setting (compiled, with ``--compile``) with the posterior's sequential loops in numpy instead of the numba kernels
+of :mod:`sb3_mo2.options.recursion_loops` (the step of session 17)::
 
     python benchmarks/bench_offline.py                 # both settings, MO2 and HO2, 1 thread
     python benchmarks/bench_offline.py --settings cpu --methods mo2 --repeats 20
@@ -39,7 +41,7 @@ import torch
 
 from sb3_mo2.offline.compiled import compile_option_networks
 from sb3_mo2.offline.objectives import compute_losses
-from sb3_mo2.options import inference
+from sb3_mo2.options import inference, recursion_loops
 from sb3_mo2.options.inference import hindsight_option_posterior
 from sb3_mo2.options.policy import OptionPolicy
 from sb3_mo2.options.transition_model import TransitionModel
@@ -123,11 +125,27 @@ def reference_step() -> Any:
     TransitionModel._params = TransitionModel.reference_params  # type: ignore[method-assign]
     TransitionModel.expected_log_prob = TransitionModel.reference_expected_log_prob  # type: ignore[method-assign]
     inference.NUMPY_LOOPS = False
+    use_numba, recursion_loops.USE_NUMBA = recursion_loops.USE_NUMBA, False
     try:
         yield
     finally:
         TransitionModel._params, TransitionModel.expected_log_prob = fast  # type: ignore[method-assign]
         inference.NUMPY_LOOPS = True
+        recursion_loops.USE_NUMBA = use_numba
+
+
+def without_compiled_loops(fn: Callable[[], None]) -> Callable[[], None]:
+    """``fn`` with the posterior's sequential loops in numpy (:data:`sb3_mo2.options.recursion_loops.USE_NUMBA` off), as
+    before the numba kernels."""
+
+    def wrapped() -> None:
+        use_numba, recursion_loops.USE_NUMBA = recursion_loops.USE_NUMBA, False
+        try:
+            fn()
+        finally:
+            recursion_loops.USE_NUMBA = use_numba
+
+    return wrapped
 
 
 def make_step_functions(
@@ -275,6 +293,11 @@ def main() -> None:
         help="also time each --configs setting with pi^L's hidden layers at (W, W) for each W",
     )
     parser.add_argument("--compile", action="store_true", help="also time each setting with its option networks compiled")
+    parser.add_argument(
+        "--numpy-loops",
+        action="store_true",
+        help="also time each setting (compiled with --compile) with the posterior's loops in numpy, not numba (session 17)",
+    )
     parser.add_argument("--repeats", type=int, default=None, help="timed repeats (default: 5 paper, 20 otherwise)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--skip-policy", action="store_true", help="skip the OptionPolicy calls/s measurement")
@@ -313,6 +336,10 @@ def main() -> None:
                 compiled["step"]()  # the first call compiles
                 print(f"{name}: the first compiled step took {time.perf_counter() - start:.1f} s", flush=True)
                 functions[f"{name} (compiled)"] = compiled
+            if args.numpy_loops:
+                label = f"{name} (compiled, numpy loops)" if args.compile else f"{name} (numpy loops)"
+                source = functions[f"{name} (compiled)"] if args.compile else functions[name]
+                functions[label] = {part: without_compiled_loops(fn) for part, fn in source.items()}
         flat = {f"{row}|{part}": fn for row, parts in functions.items() for part, fn in parts.items()}
         medians = timed(flat, repeats)
         base = None

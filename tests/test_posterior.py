@@ -8,7 +8,21 @@ import numpy as np
 import pytest
 import torch
 
+from sb3_mo2.options import inference, recursion_loops
 from sb3_mo2.options.inference import PosteriorOutput, hindsight_option_posterior
+
+#: the recursions' sequential loops on the CPU: compiled kernels (numba, the default), numpy, torch (as on a GPU)
+LOOPS = ("compiled", "numpy", "torch")
+
+
+@pytest.fixture(params=LOOPS)
+def loops(request, monkeypatch):
+    """Run the test with each implementation of the sequential loops."""
+    if request.param == "compiled" and not recursion_loops.HAVE_NUMBA:
+        pytest.skip("numba is not installed")
+    monkeypatch.setattr(recursion_loops, "USE_NUMBA", request.param == "compiled")
+    monkeypatch.setattr(inference, "NUMPY_LOOPS", request.param == "numpy")
+    return request.param
 
 
 def _brute_force(log_pi_low, controller_logits, termination_logits, max_switches=None):
@@ -63,7 +77,7 @@ def _random_inputs(rng: np.random.Generator, batch: int, seq_len: int, num_optio
 
 @pytest.mark.parametrize("max_switches", [None, 0, 1, 2])
 @pytest.mark.parametrize(("seq_len", "num_options"), [(1, 3), (4, 2), (5, 3)])
-def test_matches_brute_force_enumeration(max_switches, seq_len, num_options):
+def test_matches_brute_force_enumeration(loops, max_switches, seq_len, num_options):
     rng = np.random.default_rng(seq_len * 10 + num_options + (max_switches or 7))
     lp, cl, tl = _random_inputs(rng, 2, seq_len, num_options)
     out = hindsight_option_posterior(torch.tensor(lp), torch.tensor(cl), torch.tensor(tl), max_switches=max_switches)
@@ -88,7 +102,7 @@ def test_switch_counts_reselection_of_same_option():
     np.testing.assert_allclose(out.log_prior.numpy(), 0.0, atol=1e-12)
 
 
-def test_limit_larger_than_snippet_equals_unlimited():
+def test_limit_larger_than_snippet_equals_unlimited(loops):
     rng = np.random.default_rng(3)
     args = [torch.tensor(x) for x in _random_inputs(rng, 3, 6, 4)]
     free = hindsight_option_posterior(*args)
@@ -98,7 +112,7 @@ def test_limit_larger_than_snippet_equals_unlimited():
 
 
 @pytest.mark.parametrize("max_switches", [None, 1])
-def test_stable_long_snippets_with_extreme_logits(max_switches):
+def test_stable_long_snippets_with_extreme_logits(loops, max_switches):
     gen = torch.Generator().manual_seed(0)
     shape = (2, 1000, 4)
     inputs = [
@@ -122,7 +136,7 @@ def test_stable_long_snippets_with_extreme_logits(max_switches):
 
 
 @pytest.mark.parametrize(("max_switches", "seq_len"), [(None, 5), (None, 12), (0, 5), (1, 5), (2, 5), (3, 12)])
-def test_gradcheck(max_switches, seq_len):
+def test_gradcheck(loops, max_switches, seq_len):
     gen = torch.Generator().manual_seed(1)
     inputs = tuple(torch.randn(2, seq_len, 3, dtype=torch.float64, generator=gen, requires_grad=True) for _ in range(3))
 
@@ -133,7 +147,7 @@ def test_gradcheck(max_switches, seq_len):
     assert torch.autograd.gradcheck(fn, inputs, eps=1e-6, atol=1e-7)
 
 
-def test_gradient_of_likelihood_is_posterior_expectation():
+def test_gradient_of_likelihood_is_posterior_expectation(loops):
     # d/d log_pi_low[t, o] of sum_t log pi(a_t | h_t) = p(o_t = o | a_{0:T-1}), the smoothing posterior:
     # non-negative and summing to 1 over o.
     gen = torch.Generator().manual_seed(2)
@@ -143,6 +157,55 @@ def test_gradient_of_likelihood_is_posterior_expectation():
     out.log_likelihood.sum().backward()
     torch.testing.assert_close(lp.grad.sum(-1), torch.ones(3, 7, dtype=torch.float64))
     assert (lp.grad >= -1e-12).all()
+
+
+def _values_and_gradients(base, weights, max_switches, dtype):
+    inputs = [x.detach().to(dtype).clone().requires_grad_(True) for x in base]
+    out = hindsight_option_posterior(*inputs, max_switches=max_switches)
+    loss = (out.log_prior * weights[0].to(dtype)).sum() + (out.log_likelihood * weights[1].to(dtype)).sum()
+    (loss + out.init_prob.sum()).backward()
+    return [out.log_prior, out.log_likelihood, out.init_prob, *(x.grad for x in inputs)]
+
+
+@pytest.mark.parametrize("max_switches", [None, 0, 2])
+def test_the_loop_implementations_agree_on_values_and_gradients(monkeypatch, max_switches):
+    gen = torch.Generator().manual_seed(4)
+    base = [torch.randn(8, 100, 4, generator=gen, dtype=torch.float64) * 3 for _ in range(3)]
+    weights = [torch.randn(8, 100, 4, generator=gen, dtype=torch.float64), torch.randn(8, 100, generator=gen)]
+    results = {}
+    for name in LOOPS:
+        if name == "compiled" and not recursion_loops.HAVE_NUMBA:
+            continue
+        monkeypatch.setattr(recursion_loops, "USE_NUMBA", name == "compiled")
+        monkeypatch.setattr(inference, "NUMPY_LOOPS", name == "numpy")
+        results[name] = {
+            dtype: _values_and_gradients(base, weights, max_switches, dtype) for dtype in (torch.float32, torch.float64)
+        }
+    truth = results["torch"][torch.float64]
+    for name, by_dtype in results.items():
+        for got, want in zip(by_dtype[torch.float64], truth):  # float64: the same to rounding
+            torch.testing.assert_close(got, want, atol=1e-11, rtol=1e-11, msg=lambda m, n=name: f"{n}: {m}")
+        for index, (got, want) in enumerate(zip(by_dtype[torch.float32], truth)):
+            # float32: as accurate as the torch loops, to rounding (100 steps of float32 rounding on values of ~1e2)
+            assert got.dtype == torch.float32
+            error = (got.double() - want).abs().max().item()
+            torch_error = (results["torch"][torch.float32][index].double() - want).abs().max().item()
+            assert error <= max(4 * torch_error, 1e-5), (name, index, error, torch_error)
+
+
+def test_the_compiled_loops_are_deterministic():
+    if not recursion_loops.HAVE_NUMBA:
+        pytest.skip("numba is not installed")
+    gen = torch.Generator().manual_seed(5)
+    inputs = [torch.randn(4, 50, 3, generator=gen) for _ in range(3)]
+    runs = []
+    for _ in range(2):
+        leaves = [x.clone().requires_grad_(True) for x in inputs]
+        out = hindsight_option_posterior(*leaves, max_switches=None)
+        out.log_likelihood.sum().backward()
+        runs.append([out.log_prior, *(x.grad for x in leaves)])
+    for a, b in zip(*runs):
+        assert torch.equal(a, b)
 
 
 def test_input_validation():

@@ -5,7 +5,8 @@ floor), and on the CPU most of the rest of their time is elementwise work betwee
 backward, the heading-frame torso's broadcast add of the direction part, tanh / sigmoid heads and the Gaussian
 log-likelihood over ``[B, T, M, A]``. Inductor fuses those into a few loops. What is compiled is pi^L, pi^C and beta
 (``nn.Module.compile``, which leaves their parameters, ``state_dict`` and saved files untouched); the posterior's
-recursion (a custom autograd function with numpy loops), p~T and the losses stay eager. Measured on the ant CPU
+recursion (a custom autograd function whose loops are numba kernels, :mod:`sb3_mo2.options.recursion_loops`), p~T and
+the losses stay eager. Measured on the ant CPU
 settings (benchmarks/RESULTS.md, "AntMaze: a cheaper step, what is left"): the heading setting's step 1.12-1.15x
 faster, 2-50 s to compile on a 2-core machine.
 

@@ -17,7 +17,9 @@ Speed: the sequential core runs as a custom autograd Function. Its forward pass 
 fused ops per step) and its backward pass is the hand-derived adjoint recursion, which is linear in the incoming
 gradient (one batched matrix-vector product per step); everything that is not sequential (normalisers, switch
 masses, likelihoods) is vectorised over time with ordinary autograd. The adjoints are checked against brute force
-and ``torch.autograd.gradcheck`` in the tests. Double backward is not supported.
+and ``torch.autograd.gradcheck`` in the tests. Double backward is not supported. On CPU tensors the two sequential
+loops run as compiled kernels (:mod:`sb3_mo2.options.recursion_loops`, numba) where numba is installed; otherwise, and
+on other devices, as numpy (CPU) or torch loops.
 """
 
 from __future__ import annotations
@@ -28,14 +30,27 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from sb3_mo2.options import recursion_loops
+
 __all__ = ["PosteriorOutput", "hindsight_option_posterior"]
 
 # Log-weight of (option, count) states that cannot be reached yet. Finite on purpose: logaddexp/logsumexp of
 # all -inf entries have NaN gradients, whereas exp(_UNREACHABLE - finite) is exactly 0 in float32 and float64.
 _UNREACHABLE = -1e30
-#: run :class:`_HO2Recursion`'s sequential loops in numpy for CPU tensors (False: the torch loops, as on a GPU; a switch
-#: for benchmarks and tests, which compare the two)
+#: run :class:`_HO2Recursion`'s sequential loops in numpy for CPU tensors when the compiled kernels are off (False: the
+#: torch loops, as on a GPU; a switch for benchmarks and tests, which compare them). The compiled kernels
+#: (:mod:`sb3_mo2.options.recursion_loops`) come first where numba is installed; ``recursion_loops.USE_NUMBA = False``
+#: turns them off.
 NUMPY_LOOPS = True
+
+
+def _compiled_loops(tensor: torch.Tensor) -> bool:
+    return tensor.device.type == "cpu" and recursion_loops.enabled()
+
+
+def _as_array(tensor: torch.Tensor) -> np.ndarray:
+    """A C-contiguous numpy view (or copy) of a CPU tensor, for the compiled kernels."""
+    return np.ascontiguousarray(tensor.detach().numpy())
 
 
 class PosteriorOutput(NamedTuple):
@@ -142,6 +157,11 @@ class _HO2Recursion(torch.autograd.Function):
     @staticmethod
     def forward(ctx, lp_prev, stay, leave, log_pi_c):  # type: ignore[override]
         batch, steps, num_options = stay.shape
+        if _compiled_loops(stay):
+            arrays = [_as_array(x) for x in (lp_prev, stay, leave, log_pi_c)]
+            log_prior = torch.from_numpy(recursion_loops.unlimited_forward(*arrays))
+            ctx.save_for_backward(lp_prev, stay, leave, log_pi_c, log_prior)
+            return log_prior
         # time-major, contiguous: each step reads one [B, 3, M] block
         terms = torch.stack([lp_prev, leave, stay], dim=2).transpose(0, 1).contiguous()  # [T-1, B, 3, M]
         pi_c = log_pi_c.detach().transpose(0, 1).contiguous()  # [T, B, M]
@@ -175,6 +195,10 @@ class _HO2Recursion(torch.autograd.Function):
         both = torch.logaddexp(stay_branch, switch_branch)
         r_stay = torch.exp(stay_branch - both)
         r_switch = torch.exp(switch_branch - both)
+        if _compiled_loops(grad_prior):
+            arrays = [_as_array(x) for x in (grad_prior, r_stay, r_switch, s_leave, s_joint)]
+            total = torch.from_numpy(recursion_loops.unlimited_adjoint(*arrays))  # [B, T, M]
+            return _HO2Recursion._input_grads(total, r_stay, r_switch, s_leave, s_joint)
         # K[b, t, i, j], time-major for the loop
         kernel = torch.diag_embed(r_stay) + s_leave.unsqueeze(-1) * r_switch.unsqueeze(-2) - s_joint.unsqueeze(-1)
         kernel = kernel.transpose(0, 1).contiguous()  # [T-1, B, M, M]
@@ -190,6 +214,13 @@ class _HO2Recursion(torch.autograd.Function):
                 g = torch.baddbmm(grad_out[t], kernel[t], g)
                 total[t] = g
         total = total.squeeze(-1).transpose(0, 1)  # [B, T, M]: d loss / d P_t, all paths
+        return _HO2Recursion._input_grads(total, r_stay, r_switch, s_leave, s_joint)
+
+    @staticmethod
+    def _input_grads(
+        total: torch.Tensor, r_stay: torch.Tensor, r_switch: torch.Tensor, s_leave: torch.Tensor, s_joint: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The gradients of (lp_prev, stay, leave, log_pi_c) from the total gradient of every ``P_t``."""
         g_next = total[:, 1:]
         grad_stay = g_next * r_stay
         grad_switch_branch = g_next * r_switch
@@ -268,6 +299,12 @@ class _CappedHO2Recursion(torch.autograd.Function):
         batch, steps, num_options = stay.shape
         cap = int(max_switches)
         counts = cap + 1
+        ctx.cap = cap
+        if _compiled_loops(stay):
+            arrays = [_as_array(x) for x in (lp_prev, stay, leave, log_pi_c)]
+            alphas = torch.from_numpy(recursion_loops.capped_forward(*arrays, cap, _UNREACHABLE))
+            ctx.save_for_backward(lp_prev, stay, leave, log_pi_c, alphas)
+            return alphas
         lp_t = lp_prev.transpose(0, 1).contiguous()  # [T-1, B, M]
         leave_t = leave.transpose(0, 1).contiguous()
         pi_c = log_pi_c.transpose(0, 1).contiguous()  # [T, B, M]
@@ -286,7 +323,6 @@ class _CappedHO2Recursion(torch.autograd.Function):
             alpha = new - norm
             out[t + 1] = alpha
         alphas = out.transpose(0, 1)
-        ctx.cap = cap
         ctx.save_for_backward(lp_prev, stay, leave, log_pi_c, alphas)
         return alphas
 
@@ -302,6 +338,7 @@ class _CappedHO2Recursion(torch.autograd.Function):
         stay_k = torch.cat([stay.unsqueeze(-1).expand(-1, -1, -1, cap), lp_prev.unsqueeze(-1)], dim=-1)
         stay_branch = prev + stay_k
         r_stay = torch.ones_like(prev)
+        r_arrive = s_leave = None
         if cap > 0:
             switch_terms = prev[..., :cap] + leave.unsqueeze(-1)  # [B, T-1, M, N]
             log_switch = torch.logsumexp(switch_terms, dim=-2, keepdim=True)
@@ -310,6 +347,39 @@ class _CappedHO2Recursion(torch.autograd.Function):
             both = torch.logaddexp(stay_branch[..., 1:], arrive)
             r_stay[..., 1:] = torch.exp(stay_branch[..., 1:] - both)
             r_arrive = torch.exp(arrive - both)
+        if _compiled_loops(grad_alpha):
+            if cap == 0:
+                r_arrive = s_leave = prev.new_empty((*prev.shape[:-1], 0))
+            arrays = [_as_array(x) for x in (grad_alpha, r_stay, r_arrive, s_leave, s_joint)]
+            total = torch.from_numpy(recursion_loops.capped_adjoint(*arrays))  # [B, T, M, C]
+        else:
+            total = _CappedHO2Recursion._torch_adjoint(grad_alpha, r_stay, r_arrive, s_leave, s_joint, cap, steps)
+        g_next = total[:, 1:]
+        grad_stay_k = g_next * r_stay
+        grad_stay = grad_stay_k[..., :cap].sum(-1)
+        grad_lp_prev = grad_stay_k[..., cap] - g_next.sum((-1, -2)).unsqueeze(-1) * s_joint.sum(-1)
+        grad_pi_c = torch.zeros_like(log_pi_c)
+        grad_pi_c[:, 0] = total[:, 0, :, 0]
+        if cap > 0:
+            grad_arrive = g_next[..., 1:] * r_arrive
+            grad_pi_c[:, 1:] = grad_arrive.sum(-1)
+            grad_leave = (grad_arrive.sum(-2, keepdim=True) * s_leave).sum(-1)
+        else:
+            grad_leave = torch.zeros_like(leave)
+        return grad_lp_prev, grad_stay, grad_leave, grad_pi_c, None
+
+    @staticmethod
+    def _torch_adjoint(
+        grad_alpha: torch.Tensor,
+        r_stay: torch.Tensor,
+        r_arrive: torch.Tensor | None,
+        s_leave: torch.Tensor | None,
+        s_joint: torch.Tensor,
+        cap: int,
+        steps: int,
+    ) -> torch.Tensor:
+        """The adjoint loop in torch (devices other than the CPU, or numba off): ``[B, T, M, C]`` total gradients."""
+        if cap > 0:
             s_leave_t = s_leave.transpose(0, 1).contiguous()
             r_arrive_t = r_arrive.transpose(0, 1).contiguous()
         r_stay_t = r_stay.transpose(0, 1).contiguous()
@@ -325,17 +395,4 @@ class _CappedHO2Recursion(torch.autograd.Function):
                 x[:, :, :cap] += s_leave_t[t] * gw
             g = grad_out[t] + x - s_joint_t[t] * g.sum((1, 2), keepdim=True)
             total[t] = g
-        total = total.transpose(0, 1)  # [B, T, M, C]
-        g_next = total[:, 1:]
-        grad_stay_k = g_next * r_stay
-        grad_stay = grad_stay_k[..., :cap].sum(-1)
-        grad_lp_prev = grad_stay_k[..., cap] - g_next.sum((-1, -2)).unsqueeze(-1) * s_joint.sum(-1)
-        grad_pi_c = torch.zeros_like(log_pi_c)
-        grad_pi_c[:, 0] = total[:, 0, :, 0]
-        if cap > 0:
-            grad_arrive = g_next[..., 1:] * r_arrive
-            grad_pi_c[:, 1:] = grad_arrive.sum(-1)
-            grad_leave = (grad_arrive.sum(-2, keepdim=True) * s_leave).sum(-1)
-        else:
-            grad_leave = torch.zeros_like(leave)
-        return grad_lp_prev, grad_stay, grad_leave, grad_pi_c, None
+        return total.transpose(0, 1)  # [B, T, M, C]
