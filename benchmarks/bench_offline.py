@@ -17,10 +17,10 @@ before each setting, the same setting run with the step of commit 40f6913 (befor
 the concatenated input, ``MixtureSameFamily`` as in :meth:`TransitionModel.reference_expected_log_prob`, the posterior's
 torch loops): with the paper's pi^L and ``pred_fraction`` 1 that is the earlier code's step. All steps of one run are
 timed interleaved, so the machine's load falls on them alike, and ``x base`` is each step's speed-up over the first row.
-``--compile`` adds each setting once more with its option networks compiled as the trainer's ``torch_compile=True``
-compiles them (:mod:`sb3_mo2.offline.compiled`: pi^L, pi^C and beta) and prints the compile time; ``--numpy-loops`` adds
-each setting (compiled, with ``--compile``) with the posterior's sequential loops in numpy instead of the numba kernels
-of :mod:`sb3_mo2.options.recursion_loops` (the step of session 17)::
+``--compile`` adds each setting once more with its networks compiled as the trainer's ``torch_compile=True`` compiles
+them (:mod:`sb3_mo2.offline.compiled`: pi^L, pi^C, beta and p~T's network pass) and prints the compile time;
+``--numpy-loops`` adds each setting (compiled, with ``--compile``) with the posterior's sequential loops in numpy instead
+of the numba kernels of :mod:`sb3_mo2.options.recursion_loops` (the step of session 17)::
 
     python benchmarks/bench_offline.py                 # both settings, MO2 and HO2, 1 thread
     python benchmarks/bench_offline.py --settings cpu --methods mo2 --repeats 20
@@ -161,8 +161,6 @@ def make_step_functions(
     cfg = SETTINGS[setting] if isinstance(setting, str) else setting
     state_dim, action_dim = DIMS[dims]
     options = make_options(setting, dims)
-    if compile_networks:
-        compile_option_networks(options)
     model = TransitionModel(
         state_dim,
         action_dim,
@@ -171,6 +169,8 @@ def make_step_functions(
         state_mean=[0.0] * state_dim,
         state_std=[1.0] * state_dim,
     )
+    if compile_networks:
+        compile_option_networks(options, model)
     opt_o = torch.optim.Adam(options.parameters(), lr=3e-4)
     opt_t = torch.optim.Adam(model.parameters(), lr=3e-4)
     batch, seq_len = cfg["batch"], cfg["seq_len"]

@@ -42,7 +42,7 @@ def ant_networks(torso: str) -> tuple[OptionPolicy, TransitionModel]:
     return policy, TransitionModel(D, A, M, net_arch=(16, 16))
 
 
-def losses_and_gradients(policy: OptionPolicy, model: TransitionModel, states, actions, starts, labels):
+def losses_and_gradients(policy: OptionPolicy, model: TransitionModel, states, actions, starts, labels, pred_fraction=1.0):
     policy.zero_grad(set_to_none=True)
     model.zero_grad(set_to_none=True)
     out = compute_losses(
@@ -58,6 +58,7 @@ def losses_and_gradients(policy: OptionPolicy, model: TransitionModel, states, a
         heading_weight=1.0,
         heading_controller_weight=1.0,
         heading_termination_weight=1.0,
+        pred_fraction=pred_fraction,
     )
     (out.options_loss + out.transition_loss).backward()
     grads = {name: p.grad.clone() for name, p in [*policy.named_parameters(), *model.named_parameters()] if p.grad is not None}
@@ -66,7 +67,9 @@ def losses_and_gradients(policy: OptionPolicy, model: TransitionModel, states, a
 
 def test_compiled_networks_give_the_eager_losses_and_gradients():
     # float64, so that the comparison sees the math and not float32's rounding (which, with the fixed std 0.1,
-    # reaches 1e-5 of the largest gradients); the heading setting, the one the compile is for
+    # reaches 1e-5 of the largest gradients); the heading setting, the one the compile is for. p~T's pass is compiled
+    # with dynamic shapes: O_pred on all (b, t) and on a share of them (pred_fraction, a different row count) run
+    # through the same compiled pass
     rng = np.random.default_rng(1)
     states = torch.as_tensor(rng.normal(size=(3, 12, D)), dtype=torch.float64)
     states[..., 3:7] /= states[..., 3:7].norm(dim=-1, keepdim=True)  # unit torso quaternions
@@ -75,23 +78,28 @@ def test_compiled_networks_give_the_eager_losses_and_gradients():
     labels = heading_labels(states[..., :2], 4, M)
     policy, model = ant_networks("heading_frame")
     policy, model = policy.double(), model.double()
-    eager, eager_grads = losses_and_gradients(policy, model, states, actions, starts, labels)
-    modules = compile_option_networks(policy)
+    fractions = (1.0, 0.25)
+    eager = [losses_and_gradients(policy, model, states, actions, starts, labels, f) for f in fractions]
+    modules = compile_option_networks(policy, model)
+    assert compiled.COMPILED_TRANSITION_METHOD in vars(model)
     try:
-        fast, fast_grads = losses_and_gradients(policy, model, states, actions, starts, labels)
+        fast = [losses_and_gradients(policy, model, states, actions, starts, labels, f) for f in fractions]
     finally:
         uncompile(modules)
-    for name in ("options_loss", "transition_loss"):
-        torch.testing.assert_close(getattr(fast, name), getattr(eager, name), rtol=1e-5, atol=1e-5)
-    assert fast.stats.keys() == eager.stats.keys()
-    for key, value in eager.stats.items():
-        assert fast.stats[key] == pytest.approx(value, rel=1e-5, abs=1e-5), key
-    assert fast_grads.keys() == eager_grads.keys() and len(eager_grads) > 10
-    for name, grad in eager_grads.items():
-        torch.testing.assert_close(fast_grads[name], grad, rtol=1e-5, atol=1e-5, msg=name)
+    assert compiled.COMPILED_TRANSITION_METHOD not in vars(model)
+    for (fast_out, fast_grads), (eager_out, eager_grads) in zip(fast, eager):
+        for name in ("options_loss", "transition_loss"):
+            torch.testing.assert_close(getattr(fast_out, name), getattr(eager_out, name), rtol=1e-5, atol=1e-5)
+        assert fast_out.stats.keys() == eager_out.stats.keys()
+        for key, value in eager_out.stats.items():
+            assert fast_out.stats[key] == pytest.approx(value, rel=1e-5, abs=1e-5), key
+        assert fast_grads.keys() == eager_grads.keys() and len(eager_grads) > 10
+        assert any(name.startswith("net.") for name in eager_grads)  # p~T's parameters are compared too
+        for name, grad in eager_grads.items():
+            torch.testing.assert_close(fast_grads[name], grad, rtol=1e-5, atol=1e-5, msg=name)
     # undone: the networks run eagerly again, bit for bit
     again, _ = losses_and_gradients(policy, model, states, actions, starts, labels)
-    assert again.options_loss.item() == eager.options_loss.item()
+    assert again.options_loss.item() == eager[0][0].options_loss.item()
 
 
 def test_compiled_trainer_resumes_exactly_and_stores_the_setting(pointmaze_dataset_id, tmp_path):
@@ -114,7 +122,7 @@ def test_a_compiler_failure_falls_back_to_the_eager_step(pointmaze_dataset_id, m
     eager = MO2(pointmaze_dataset_id, alpha=0.5, **TINY, seed=4)
     eager.learn(3, progress_bar=False)
 
-    def broken_compile(options):
+    def broken_compile(options, transition_model=None):
         modules = [getattr(options, name) for name in compiled.COMPILED_NETWORKS]
 
         def fail(*args, **kwargs):

@@ -205,7 +205,7 @@ class OfflineOptionTrainer:
         self._data_rng = np.random.default_rng(np.random.SeedSequence([self.seed, 11]))
         self._torch_gen = torch.Generator(device=self.device).manual_seed(self.seed + 12345)
         # torch_compile: the networks compile on the first step, which falls back to eager if that fails
-        self._compiled = compile_option_networks(self.options) if self.torch_compile else []
+        self._compiled = compile_option_networks(self.options, self.transition_model) if self.torch_compile else []
         self._compile_pending = bool(self._compiled)
         #: seconds of the first compiled step (compiling included); None when not compiled
         self.compile_seconds: float | None = None
