@@ -87,8 +87,8 @@ CartPole-v1:
 # (listed first, so it wraps the maze inside OptionEnv) ends an episode whose ant lies on its back; it also wraps
 # rl-zoo3's evaluation env, where a flipped ant scores 0 either way.
 # Session 17: pretrained:antmaze_mo2_heading_fast (options_antmaze_cpu_heading_fast: pi^L (64, 64), pi^C / beta / p~T
-# (32, 32), compiled; an offline step 3.7-3.8x cheaper) with these settings: greedy 0.36 / 0.34 (seeds 0 / 1), and 0.48 /
-# 0.42 over its other offline seed's options; 21-25 min a run here.
+# (32, 32), compiled; an offline step 3.7-3.8x cheaper then, 4.1x now) with these settings: greedy 0.36 / 0.34
+# (seeds 0 / 1), and 0.48 / 0.42 over its other offline seed's options; 21-25 min a run here.
 # The scripted corridor options (options: scripted:corridor, max_option_steps: 300, epsilon 1 / epsilon_kl 1, no
 # availability or FlipTermination) reach 0.75-1.00 greedy over the last 5 evaluations (seeds 0-1, 30-40 min a run): the
 # upper bound of ideal corridor options.

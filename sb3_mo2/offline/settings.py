@@ -142,7 +142,7 @@ class TrainerSettings:
     :param tb_log_name: run name inside ``tensorboard_log`` and of the periodic checkpoints (default: the method)
     :param device: ``"auto"``, ``"cpu"``, ``"cuda"``, ... (or a ``torch.device``; kept as its name). The trainer
         checks that it exists (:func:`~sb3_mo2.offline.trainer.resolve_device`)
-    :param torch_compile: compile pi^L, pi^C and beta with ``torch.compile`` for the training step
+    :param torch_compile: compile pi^L, pi^C, beta and p~T's network pass with ``torch.compile`` for the training step
         (:mod:`sb3_mo2.offline.compiled`: the ant heading setting's CPU step 1.12-1.15x faster, seconds to a minute to
         compile; an eager fallback where compiling fails). Off by default. Stored in files only when on
     :param seed: seeds the networks' initialisation, the data split, the batches and all sampling
