@@ -117,8 +117,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             args = build_summarise_parser().parse_args(argv[1:])
             from sb3_mo2.sweeps.summary import summarise_sweep
 
-            if args.merge and not args.results:
-                raise ValueError("--merge adds OUT's trials to those in --results DIR: pass --results")
             summarise_sweep(args.out, args.results, merge=args.merge)
             return 0
         args = build_parser().parse_args(argv)

@@ -266,12 +266,12 @@ def summarise_sweep(
     :return: the summary (as in ``summary.json``)
     :raises ValueError: ``merge`` without ``results_dir``, or an earlier summary of another sweep
     """
+    if merge and results_dir is None:
+        raise ValueError("--merge adds OUT's trials to those in --results DIR (results_dir): pass it")
     out = Path(out)
     record, results = load_sweep_results(out)
     merged = None
     if merge:
-        if results_dir is None:
-            raise ValueError("merge=True adds the output folder's trials to those in results_dir: pass results_dir")
         record, results, merged = merge_earlier_results(record, results, results_dir)
     spec = record["spec"]
     rows = summary_rows(record, results)
