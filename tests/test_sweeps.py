@@ -1,4 +1,4 @@
-"""Sweep files, trials and summaries without Ray (issue #26); tests/test_sweeps_ray.py runs sweeps on Ray Tune."""
+"""Sweep files, trials and summaries without Ray; tests/test_sweeps_ray.py runs sweeps on Ray Tune."""
 
 from __future__ import annotations
 
@@ -372,3 +372,65 @@ def test_an_offline_trial_measures_what_the_offline_experiment_run_measures(poin
     )
     keys = ("switch_rate", "bc", "junction_lift", "turn_lift", "ce", "tran_nll", "exploration_depth", "stalled_options")
     assert {k: swept[k] for k in keys} == {k: by_hand[k] for k in keys}
+
+
+def test_linked_settings_follow_their_grid_value_and_bad_links_are_refused(tmp_path):
+    path = write_sweep(
+        tmp_path,
+        grid={"method": ["mo2", "ho2", "ho2-lim"]},
+        settings={"alpha": 0.2},
+        linked={"method": {"ho2": {"alpha": 0}, "ho2-lim": {"alpha": 0}}},
+    )
+    spec = load_sweep(path)
+    alphas = {t.key: t.settings["alpha"] for t in spec.trials()}
+    assert alphas == {"method=mo2_seed0": 0.2, "method=ho2_seed0": 0, "method=ho2-lim_seed0": 0}
+    assert type(spec).from_dict(spec.to_dict()).trials()[1].settings["alpha"] == 0  # what a Tune trial receives
+    for linked, message in [
+        ({"alpha": {"0.2": {"seq_len": 50}}}, "'alpha' is not a grid key"),
+        ({"method": {"sac": {"alpha": 0}}}, "'sac' is not one of its grid values"),
+        ({"method": {"ho2": {"method": "mo2"}}}, "sets a grid key"),
+        ({"method": {"ho2": {"no_such_setting": 1}}}, "unknown key 'no_such_setting'"),
+    ]:
+        bad = write_sweep(tmp_path, grid={"method": ["mo2", "ho2"]}, settings={"alpha": 0.2}, linked=linked)
+        with pytest.raises(ValueError, match=message):
+            load_sweep(bad)
+    # without the link, HO2 with MO2's alpha is refused as before
+    with pytest.raises(ValueError, match="alpha must be 0"):
+        load_sweep(write_sweep(tmp_path, grid={"method": ["mo2", "ho2"]}, settings={"alpha": 0.2}))
+
+
+def test_a_results_folder_keeps_finished_trials_and_a_fresh_output_folder_continues_from_it(
+    pointmaze_dataset_id, tmp_path, capsys
+):
+    """What a sweep run with --results DIR does without Ray: each finished trial keeps its small files in DIR; on a
+    fresh machine (a new --out) those trials are restored and reported again, only the others train."""
+    from sb3_mo2.sweeps.trials import keep_trial, read_result, restore_kept_trials, trial_dir
+
+    spec = load_sweep("smoke")
+    first, second = spec.trials()[:2]
+    results = tmp_path / "committed"
+    done = run_offline_trial(first, spec, tmp_path / "machine_a", LocalReporter(tmp_path / "a"), str(results))
+    kept = results / "trials" / first.key
+    assert {p.name for p in kept.iterdir()} == {
+        "result.json",
+        "starts.jsonl",
+        "reports.jsonl",
+        "options.pt",
+        "transition_model.pt",
+    }
+    assert not (kept / "final_checkpoint.pt").exists()  # the resumable checkpoint stays out of the committed folder
+    fresh = tmp_path / "machine_b"
+    assert restore_kept_trials(results, fresh, spec.trials(), "offline") == [first.key]
+    assert restore_kept_trials(results, fresh, spec.trials(), "offline") == []  # already there: left as it is
+    capsys.readouterr()
+    again = LocalReporter(tmp_path / "b")
+    assert run_offline_trial(first, spec, fresh, again, str(results))["metrics"] == done["metrics"]
+    assert again.reports[-1]["recomputed"] is False and "not recomputed" in capsys.readouterr().out
+    assert len((kept / "starts.jsonl").read_text().splitlines()) == 1  # trained once, on the first machine
+    assert read_result(trial_dir(fresh, second.key)) is None  # the unfinished trial has nothing to restore
+    # a results folder of other settings is refused in one line, before anything is copied
+    other = load_sweep("smoke", overrides=["total_steps=31"])
+    with pytest.raises(ValueError, match=r"other settings than this sweep's trial .*total_steps"):
+        restore_kept_trials(results, tmp_path / "machine_c", other.trials(), "offline")
+    assert not (tmp_path / "machine_c").exists()
+    assert keep_trial(trial_dir(fresh, first.key), tmp_path / "copy", "offline").joinpath("options.pt").is_file()

@@ -202,4 +202,4 @@ def test_a_transfer_sweep_on_a_two_node_cluster_runs_trials_on_both_nodes(minari
         assert result["metrics"]["decisions"] == 60 and result["metrics"]["n_evaluations"] == 2
         reports = _lines(out / "trials" / trial["key"] / "reports.jsonl")
         assert [r["decisions"] for r in reports] == [30, 60] and reports[-1]["final"]  # each evaluation as it came
-        assert (Path(result["run_dir"]) / "curve.csv").is_file()
+        assert (out / "trials" / trial["key"] / result["run_dir"] / "curve.csv").is_file()  # relative to the trial folder

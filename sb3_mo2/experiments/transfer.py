@@ -728,7 +728,12 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> None:
     }
     if stall is not None:
         option_env_kwargs["stall_termination"] = stall
-    if args.terminate_unavailable or zoo_option_env.get("terminate_unavailable"):
+    # the zoo entry's terminate_unavailable goes with its availability rule: --availability none turns both off
+    zoo_terminate = zoo_option_env.get("terminate_unavailable") and args.availability != "none"
+    option_env_kwargs.pop("terminate_unavailable", None)
+    if args.terminate_unavailable or zoo_terminate:
+        if availability is None:
+            raise SystemExit("--terminate-unavailable needs an availability rule (--availability), which is off")
         option_env_kwargs["terminate_unavailable"] = True
     if decision_cost:
         option_env_kwargs["decision_cost"] = decision_cost
@@ -1163,8 +1168,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--availability",
-        help="OptionEnv availability rule for options without their own: controller[:MIN_PROB] or continuation[:MAX_BETA] "
-        "('none': off; "
+        help="OptionEnv availability rule for options without their own: controller[:MIN_PROB], continuation[:MAX_BETA], "
+        "support[:LOOKAHEAD], joined by + ('none': off, and the zoo entry's terminate_unavailable with it; "
         "default: the zoo entry's)",
     )
     r.add_argument(

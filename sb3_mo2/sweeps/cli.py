@@ -62,6 +62,11 @@ def build_parser(prog: str = "sb3-mo2 sweep") -> argparse.ArgumentParser:
         "--num-cpus", dest="num_cpus", type=_positive_int, metavar="N", help="CPUs of the local Ray (default: all)"
     )
     parser.add_argument("--resume", action="store_true", help="finish the sweep in --out; finished trials are kept")
+    parser.add_argument(
+        "--results",
+        help="a results folder to commit (e.g. benchmarks/results/sweeps/<name>): trials finished there are not rerun, "
+        "each trial that finishes keeps its small files there, and the summary tables go there",
+    )
     parser.add_argument("--dry-run", dest="dry_run", action="store_true", help="list the trials and exit (no Ray)")
     parser.add_argument(
         "--set",
@@ -142,6 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             num_cpus=args.num_cpus,
             verbose=args.verbose,
             command=command,
+            results=args.results,
         )
     except (MissingRayError, OSError, ValueError, TypeError) as exc:  # one line: the install hint, a bad sweep file, ...
         print(f"error: {exc}", file=sys.stderr)

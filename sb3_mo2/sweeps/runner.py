@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_mo2.sweeps.spec import SweepSpec
-from sb3_mo2.sweeps.trials import Reporter, read_result, run_trial, trial_dir
+from sb3_mo2.sweeps.trials import Reporter, read_result, restore_kept_trials, run_trial, trial_dir
 
 __all__ = ["RAY_MISSING", "MissingRayError", "TuneReporter", "describe_sweep", "require_ray", "run_sweep"]
 
@@ -85,15 +85,16 @@ class TuneReporter(Reporter):
         tune.report(dict(metrics), checkpoint=checkpoint)
 
 
-def sweep_trainable(config: dict[str, Any], spec: dict[str, Any], out: str) -> None:
+def sweep_trainable(config: dict[str, Any], spec: dict[str, Any], out: str, results: str | None = None) -> None:
     """The Tune function trainable of every sweep trial: the trial of ``config`` (grid values, ``seed``, ``sample``).
 
     :param config: the Tune trial's config
     :param spec: the sweep (:meth:`SweepSpec.to_dict`)
     :param out: the sweep's output folder (absolute)
+    :param results: a results folder that keeps each finished trial's small files (absolute; None: none)
     """
     sweep = SweepSpec.from_dict(spec)
-    run_trial(sweep.trial_from_config(config), sweep, out, TuneReporter())
+    run_trial(sweep.trial_from_config(config), sweep, out, TuneReporter(), results)
 
 
 def describe_sweep(spec: SweepSpec, out: str | os.PathLike[str]) -> str:
@@ -191,6 +192,7 @@ def run_sweep(
     num_cpus: int | None = None,
     verbose: int = 1,
     command: str | None = None,
+    results: str | os.PathLike[str] | None = None,
 ) -> int:
     """Run (or finish) a sweep on Ray Tune and write its summary tables.
 
@@ -202,6 +204,10 @@ def run_sweep(
     :param num_cpus: CPUs of the local Ray (default: all of this machine's); not with ``address``
     :param verbose: Tune's verbosity (0 silent, 1 status tables, 2 every result)
     :param command: the command line, recorded in ``sweep.json``
+    :param results: a results folder (e.g. ``benchmarks/results/sweeps/<name>``, committed): its finished trials are
+        reported again instead of run (:func:`~sb3_mo2.sweeps.trials.restore_kept_trials`), each trial that finishes
+        keeps its small files there as it finishes (:func:`~sb3_mo2.sweeps.trials.keep_trial`), and the summary tables
+        are written there too. So a sweep can be continued on a fresh clone from committed results alone
     :return: the exit status: 0 every trial finished, 130 interrupted, 1 trials failed (``--resume`` finishes it)
     :raises MissingRayError: Ray Tune is not installed
     :raises FileExistsError: ``out`` holds a sweep and ``resume`` is False
@@ -221,6 +227,12 @@ def run_sweep(
     if not address:
         _check_local_datasets(spec)
     trials = spec.trials()
+    results_dir = None if results is None else Path(results).resolve()
+    if results_dir is not None:
+        # every trial of the file, not only the --only part: the summary written into the folder then covers them all
+        restored = restore_kept_trials(results_dir, out, spec.all_trials(), spec.kind)
+        if restored:
+            print(f"sweep {spec.name}: {len(restored)} finished trial(s) taken from {results_dir}: {', '.join(restored)}")
     finished_before = sum(read_result(trial_dir(out, t.key)) is not None for t in trials)
     resume_command = f"{command} --resume" if command else None  # ``command`` is the one typed, without --resume
     print(f"sweep {spec.name}: {len(trials)} trials ({finished_before} finished before) -> {out}", flush=True)
@@ -243,7 +255,15 @@ def run_sweep(
         out.mkdir(parents=True, exist_ok=True)
         if not (out / "sweep.json").is_file():
             (out / "sweep.json").write_text(json.dumps(_record(spec, command), indent=2, default=str) + "\n")
-        trainable = tune.with_resources(tune.with_parameters(sweep_trainable, spec=spec.to_dict(), out=str(out)), resources)
+        trainable = tune.with_resources(
+            tune.with_parameters(
+                sweep_trainable,
+                spec=spec.to_dict(),
+                out=str(out),
+                results=None if results_dir is None else str(results_dir),
+            ),
+            resources,
+        )
         tune_dir = out / TUNE_DIR
         if resume and tune.Tuner.can_restore(str(tune_dir)):
             print(
@@ -293,7 +313,7 @@ def run_sweep(
         ray.shutdown()
     finished = sum(read_result(trial_dir(out, t.key)) is not None for t in trials)
     if finished:
-        summarise_sweep(out)
+        summarise_sweep(out, None if results_dir is None else results_dir)
     if finished < len(trials):
         stopped = interrupted or len(trials) - finished > errors  # trials neither finished nor failed: interrupted
         state = ", ".join(["interrupted"] * stopped + [f"{errors} trial(s) failed"] * bool(errors))

@@ -8,6 +8,8 @@ A sweep file is one YAML mapping::
     settings: {method: mo2}            # fixed values over the base config (offline: its keys; transfer: run flags)
     grid:                              # the cross product of these lists
       alpha: [0.1, 0.2, 0.4, 0.6, 0.8, 1.0]
+    linked:                            # optional: settings that go with a grid value (here: HO2 trains with alpha 0)
+      method: {ho2: {alpha: 0}, ho2-lim: {alpha: 0}}
     search:                            # optional: sampled values (uniform, loguniform, randint, choice)
       learning_rate: {loguniform: [1.0e-4, 1.0e-3]}
     num_samples: 1                     # samples of the search space (each one crossed with the grid and the seeds)
@@ -64,6 +66,7 @@ SPEC_KEYS = (
     "base",
     "settings",
     "grid",
+    "linked",
     "search",
     "num_samples",
     "search_seed",
@@ -241,6 +244,8 @@ class SweepSpec:
     :param base_config: offline: the base option-training config (a mapping); transfer: empty
     :param settings: fixed values over the base config
     :param grid: key -> the list of its values
+    :param linked: grid key -> grid value (as formatted in trial keys) -> settings applied with that value, e.g.
+        ``{"method": {"ho2": {"alpha": 0}}}``: the settings that change together with a grid value
     :param search: key -> its distribution (``{"uniform": [low, high]}``, ...)
     :param num_samples: samples of the search space
     :param search_seed: seeds the samples
@@ -277,6 +282,7 @@ class SweepSpec:
     source: str = ""
     overrides: dict[str, Any] = field(default_factory=dict)
     only: list[str] = field(default_factory=list)
+    linked: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
 
     # -------------------------------------------------------------------------------------------------- trials
     def samples(self) -> list[dict[str, Any]]:
@@ -319,6 +325,9 @@ class SweepSpec:
                 settings["hyperparams"][key.split(".", 1)[1]] = copy.deepcopy(value)
             else:
                 settings[key] = copy.deepcopy(value)
+        for key, table in self.linked.items():
+            if key in point:
+                settings.update(copy.deepcopy(table.get(_format_value(point[key]), {})))
         return settings
 
     def make_trial(self, point: Mapping[str, Any], seed: int, sample: int | None) -> TrialSpec:
@@ -398,6 +407,7 @@ class SweepSpec:
                 "source": self.source,
                 "overrides": self.overrides,
                 "only": self.only,
+                "linked": self.linked,
             }
         )
 
@@ -486,6 +496,31 @@ def _check_grid(check: _Checker, grid: Any) -> dict[str, list[Any]]:
         if duplicates:
             check.fail(f"grid: {key} lists the same value more than once: {', '.join(duplicates)}")
         result[str(key)] = copy.deepcopy(values)
+    return result
+
+
+def _check_linked(check: _Checker, linked: Any, grid: Mapping[str, list[Any]]) -> dict[str, dict[str, dict[str, Any]]]:
+    if linked is None:
+        return {}
+    if not isinstance(linked, Mapping):
+        check.fail(f"linked must be a mapping of grid key -> grid value -> settings, got {linked!r}")
+    result: dict[str, dict[str, dict[str, Any]]] = {}
+    for key, table in linked.items():
+        if key not in grid:
+            check.fail(f"linked: {key!r} is not a grid key (grid keys: {', '.join(grid) or 'none'})")
+        if not isinstance(table, Mapping):
+            check.fail(f"linked: {key} must map its grid values to settings, got {table!r}")
+        labels = [_format_value(v) for v in grid[key]]
+        result[str(key)] = {}
+        for value, values in table.items():
+            label = _format_value(value)
+            if label not in labels:
+                check.fail(f"linked: {key}: {value!r} is not one of its grid values ({', '.join(labels)})")
+            if not isinstance(values, Mapping) or not values:
+                check.fail(f"linked: {key}: {value} must map to a non-empty mapping of settings, got {values!r}")
+            if key in values or any(k in grid for k in values):
+                check.fail(f"linked: {key}: {value} sets a grid key ({', '.join(k for k in values if k in grid)})")
+            result[str(key)][label] = copy.deepcopy(dict(values))
     return result
 
 
@@ -749,6 +784,7 @@ def load_sweep(
                 settings[key] = value
             override_values[key] = value
     grid = _check_grid(check, data.get("grid"))
+    linked = _check_linked(check, data.get("linked"), grid)
     search = _check_search(check, data.get("search"))
     both = sorted(set(grid) & set(search))
     if both:
@@ -788,6 +824,9 @@ def load_sweep(
         for key, values in grid.items():
             for value in values:
                 _check_offline_values(check, "grid", {key: value})
+        for key, table in linked.items():
+            for label, values in table.items():
+                _check_offline_values(check, f"linked: {key}: {label}", values)
         _check_offline_values(check, "search", dict.fromkeys(search), keys_only=True)
     else:
         if evaluation:
@@ -803,6 +842,9 @@ def load_sweep(
         actions = transfer_run_arguments()
         _check_transfer_values(check, "settings", settings, actions)
         _check_transfer_values(check, "grid", dict.fromkeys(grid), actions)
+        for key, table in linked.items():
+            for label, values in table.items():
+                _check_transfer_values(check, f"linked: {key}: {label}", values, actions)
         _check_transfer_values(check, "search", dict.fromkeys(search), actions)
     spec = SweepSpec(
         name=name,
@@ -824,6 +866,7 @@ def load_sweep(
         description=str(data.get("description") or ""),
         source=os.fspath(resolved),
         overrides=override_values,
+        linked=linked,
     )
     trials = spec.all_trials()
     keys = [t.key for t in trials]

@@ -61,7 +61,7 @@ def load_sweep_results(out: str | os.PathLike[str]) -> tuple[dict[str, Any], lis
 
 
 #: What a results folder and a sweep output must share to be merged (the summary.json keys).
-_SAME_SWEEP_KEYS = ("sweep", "kind", "base", "settings", "overrides", "grid", "search", "seeds")
+_SAME_SWEEP_KEYS = ("sweep", "kind", "base", "settings", "overrides", "grid", "linked", "search", "seeds")
 #: The trials.csv columns that are not metrics (besides the grid keys).
 _TRIAL_COLUMNS = ("key", "point", "seed", "node_id", "hostname", "starts")
 
@@ -105,13 +105,15 @@ def merge_earlier_results(
         "settings": spec_data["settings"],
         "overrides": spec_data.get("overrides", {}),
         "grid": spec_data["grid"],
+        "linked": spec_data.get("linked") or {},
         "search": spec_data["search"],
         "seeds": spec_data["seeds"],
     }
     differ = [
         k
         for k in _SAME_SWEEP_KEYS
-        if json.dumps(earlier.get(k), sort_keys=True, default=str) != json.dumps(ours[k], sort_keys=True, default=str)
+        if json.dumps(earlier.get(k, {} if k == "linked" else None), sort_keys=True, default=str)
+        != json.dumps(ours[k], sort_keys=True, default=str)
     ]
     if differ:
         raise ValueError(
@@ -285,6 +287,7 @@ def summarise_sweep(
         "settings": spec["settings"],
         "overrides": spec.get("overrides", {}),
         "grid": spec["grid"],
+        **({"linked": spec["linked"]} if spec.get("linked") else {}),
         "search": spec["search"],
         "seeds": spec["seeds"],
         "metric": metric,

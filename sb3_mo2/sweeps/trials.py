@@ -40,9 +40,12 @@ from typing import Any
 from sb3_mo2.sweeps.spec import SweepSpec, TrialSpec, transfer_argv
 
 __all__ = [
+    "KEPT_FILES",
     "LocalReporter",
     "Reporter",
+    "keep_trial",
     "read_result",
+    "restore_kept_trials",
     "run_offline_trial",
     "run_transfer_trial",
     "run_trial",
@@ -72,6 +75,13 @@ PRELOAD = {
 }
 #: seconds between two reads of a transfer run's curve.csv
 POLL_S = 1.0
+#: what a results folder (``sb3-mo2 sweep --results DIR``) keeps of each finished trial: small files, meant to be
+#: committed; a transfer trial also keeps its run's ``curve.csv`` and ``summary.json`` (not ``model.zip``)
+KEPT_FILES = {
+    "offline": (RESULT_FILE, STARTS_FILE, REPORTS_FILE, "options.pt", "transition_model.pt"),
+    "transfer": (RESULT_FILE, STARTS_FILE, REPORTS_FILE),
+}
+KEPT_RUN_FILES = ("curve.csv", "summary.json")
 
 
 class Reporter:
@@ -128,6 +138,75 @@ class LocalReporter(Reporter):
 def trial_dir(out: str | os.PathLike[str], key: str) -> Path:
     """A trial's own folder, ``<out>/trials/<key>``."""
     return Path(out) / "trials" / key
+
+
+def keep_trial(directory: str | os.PathLike[str], results: str | os.PathLike[str], kind: str) -> Path:
+    """Copy a finished trial's small files (:data:`KEPT_FILES`) into ``results/trials/<key>/``, each atomically.
+
+    A sweep run with ``--results DIR`` does this as each trial finishes, so the folder holds every finished trial
+    even when the machine goes away mid-sweep; committed, it lets a fresh clone continue the sweep
+    (:func:`restore_kept_trials`) without rerunning them.
+
+    :param directory: the trial's folder (``<out>/trials/<key>``)
+    :param results: the results folder
+    :param kind: ``"offline"`` or ``"transfer"``
+    :return: the trial's folder in ``results``
+    """
+    source = Path(directory)
+    target = Path(results) / "trials" / source.name
+    target.mkdir(parents=True, exist_ok=True)
+    pairs = [(source / name, target / name) for name in KEPT_FILES[kind]]
+    if kind == "transfer":
+        for run in sorted((source / "run").glob("run_seed*")):
+            (target / "run" / run.name).mkdir(parents=True, exist_ok=True)
+            pairs += [(run / name, target / "run" / run.name / name) for name in KEPT_RUN_FILES]
+    # result.json last: a folder with a result.json holds the trial's other files too
+    pairs.sort(key=lambda pair: pair[0].name == RESULT_FILE)
+    for src, dst in pairs:
+        if src.is_file():
+            tmp = dst.with_name(f".{dst.name}.tmp{os.getpid()}")
+            shutil.copyfile(src, tmp)
+            os.replace(tmp, dst)
+    return target
+
+
+def restore_kept_trials(
+    results: str | os.PathLike[str], out: str | os.PathLike[str], trials: list[TrialSpec], kind: str
+) -> list[str]:
+    """Put the finished trials a results folder holds (:func:`keep_trial`) into ``out``, so the sweep reports them
+    again instead of running them; trials ``out`` has finished already are left as they are.
+
+    :param results: the results folder (e.g. ``benchmarks/results/sweeps/<name>``, committed)
+    :param out: the sweep's output folder
+    :param trials: the sweep's trials
+    :param kind: ``"offline"`` or ``"transfer"``
+    :return: the keys of the trials restored
+    :raises ValueError: a kept trial was run with other settings than the sweep's trial of that key
+    """
+    restored = []
+    for trial in trials:
+        kept = Path(results) / "trials" / trial.key
+        result = read_result(kept)
+        if result is None or read_result(trial_dir(out, trial.key)) is not None:
+            continue
+        ours = json.dumps(trial.settings, sort_keys=True, default=str)
+        if json.dumps(result.get("settings"), sort_keys=True, default=str) != ours:
+            theirs = result.get("settings") or {}
+            differ = sorted(k for k in set(theirs) | set(trial.settings) if theirs.get(k) != trial.settings.get(k))
+            raise ValueError(
+                f"{kept} was run with other settings than this sweep's trial {trial.key} ({', '.join(differ)} differ); "
+                "use the sweep file it was run with, or another --results folder"
+            )
+        target = trial_dir(out, trial.key)
+        target.mkdir(parents=True, exist_ok=True)
+        names = [p for p in kept.rglob("*") if p.is_file()]
+        names.sort(key=lambda p: p.name == RESULT_FILE)  # result.json last, as keep_trial writes it
+        for path in names:
+            dst = target / path.relative_to(kept)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, dst)
+        restored.append(trial.key)
+    return restored
 
 
 def _write_json(path: Path, data: Any) -> None:
@@ -225,7 +304,9 @@ def _offline_progress(trial: TrialSpec, step: int, total: int, metrics: Mapping[
     return f"{trial.key}: step {step}/{total} | {shown} | {per_second:.2f} steps/s | {remaining:.1f} min left"
 
 
-def run_offline_trial(trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[str], reporter: Reporter) -> dict[str, Any]:
+def run_offline_trial(
+    trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[str], reporter: Reporter, results: str | None = None
+) -> dict[str, Any]:
     """Train one method / grid point / seed, report as it trains, then evaluate and save the options.
 
     The final metrics are those of ``sb3-mo2``'s offline experiment (``sb3_mo2.experiments.offline.run_offline``):
@@ -236,6 +317,7 @@ def run_offline_trial(trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[
     :param spec: its sweep
     :param out: the sweep's output folder
     :param reporter: where reports and checkpoints go
+    :param results: a results folder that keeps the finished trial's small files (:func:`keep_trial`)
     :return: the trial's result (also ``<out>/trials/<key>/result.json``)
     """
     import torch
@@ -247,6 +329,8 @@ def run_offline_trial(trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[
 
     directory, finished_before = _start_trial("offline", trial, out, reporter)
     if finished_before is not None:
+        if results:
+            keep_trial(directory, results, "offline")
         return finished_before
 
     threads = max(1, int(spec.resources.get("cpu", 1)))
@@ -352,6 +436,8 @@ def run_offline_trial(trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[
     )
     result = _result(trial, spec, reporter, directory, metrics)
     _write_json(directory / RESULT_FILE, result)
+    if results:
+        keep_trial(directory, results, "offline")
     _checkpoint_and_report(metrics, final=True)
     print(
         _offline_progress(trial, trainer.num_steps, total_steps, metrics, 0.0).rsplit(" | ", 2)[0]
@@ -406,7 +492,9 @@ def _last_mean(rows: list[dict[str, Any]], column: str, n: int = 5) -> float | N
     return sum(values) / len(values) if values else None
 
 
-def run_transfer_trial(trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[str], reporter: Reporter) -> dict[str, Any]:
+def run_transfer_trial(
+    trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[str], reporter: Reporter, results: str | None = None
+) -> dict[str, Any]:
     """One ``sb3-mo2 transfer run`` (MPO over frozen options), each evaluation reported as it is written.
 
     Final metrics: the last evaluation's ``success_greedy`` / ``success_stochastic`` / returns, their means over the
@@ -416,12 +504,15 @@ def run_transfer_trial(trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike
     :param spec: its sweep
     :param out: the sweep's output folder
     :param reporter: where reports go
+    :param results: a results folder that keeps the finished trial's small files (:func:`keep_trial`)
     :return: the trial's result (also ``<out>/trials/<key>/result.json``)
     """
     from sb3_mo2.experiments.transfer import main as transfer_main
 
     directory, finished_before = _start_trial("transfer", trial, out, reporter)
     if finished_before is not None:
+        if results:
+            keep_trial(directory, results, "transfer")
         return finished_before
     runs = directory / "run"
     run_dir = runs / f"run_seed{trial.seed}"
@@ -483,8 +574,10 @@ def run_transfer_trial(trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike
         seed=trial.seed,
     )
     result = _result(trial, spec, reporter, directory, metrics)
-    result["run_dir"] = os.fspath(run_dir)
+    result["run_dir"] = os.fspath(run_dir.relative_to(directory))
     _write_json(directory / RESULT_FILE, result)
+    if results:
+        keep_trial(directory, results, "transfer")
     _report(directory, reporter, {**base, **metrics, "final": True})
     print(
         f"{trial.key}: done: greedy success {metrics.get('success_greedy')} (last 5: "
@@ -494,8 +587,10 @@ def run_transfer_trial(trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike
     return result
 
 
-def run_trial(trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[str], reporter: Reporter) -> dict[str, Any]:
+def run_trial(
+    trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[str], reporter: Reporter, results: str | None = None
+) -> dict[str, Any]:
     """Run a trial of either kind (see :func:`run_offline_trial`, :func:`run_transfer_trial`)."""
     if spec.kind == "offline":
-        return run_offline_trial(trial, spec, out, reporter)
-    return run_transfer_trial(trial, spec, out, reporter)
+        return run_offline_trial(trial, spec, out, reporter, results)
+    return run_transfer_trial(trial, spec, out, reporter, results)
