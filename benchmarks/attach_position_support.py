@@ -32,6 +32,7 @@ def main(argv: list[str] | None = None) -> None:
         seq_len=int(meta.get("seq_len", 100)),
         val_fraction=float(meta.get("val_fraction", 0.05)),
         seed=int(meta.get("seed", 0)),
+        observation=policy.observation_spec,
     )
     policy.position_support = PositionSupport.from_training_split(dataset)
     out = args.out or args.options

@@ -157,6 +157,59 @@ def _run_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------------------------------- record
+def _add_record(sub: argparse._SubParsersAction) -> None:
+    p = _add_parser(
+        sub,
+        "record",
+        "record a Minari dataset from a policy (an SB3 model file, or random actions) in any Gymnasium env",
+        epilog="Then: sb3-mo2 train-options --dataset DATASET_ID (docs/your_own_data.md).",
+    )
+    p.add_argument("env", help="the Gymnasium env id, e.g. LunarLander-v3 or Hopper-v5")
+    p.add_argument("--policy", default="random", help="'random' (default) or an SB3 / sb3-contrib model .zip")
+    p.add_argument("--algo", default=None, help="the model's algorithm (ppo, sac, dqn, tqc, ...; default: the file name's)")
+    p.add_argument("--steps", type=_positive_int, required=True, help="steps to record (whole episodes)")
+    p.add_argument("--dataset-id", required=True, help="the Minari id to write, namespace/name-v0")
+    p.add_argument("--seed", type=int, default=0, help="seeds the first reset and the exploration noise")
+    p.add_argument(
+        "--noise",
+        type=_finite_float,
+        default=0.0,
+        help="exploration added to the policy's actions: Box: Gaussian, std = noise x half the bounds' width; "
+        "Discrete: a random action with probability noise (default 0)",
+    )
+    p.add_argument("--deterministic", action="store_true", help="the model's deterministic actions (plus --noise)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _run_record(args: argparse.Namespace) -> int:
+    from sb3_mo2.common.registration import make_env
+    from sb3_mo2.data.collect import check_new_dataset_id, datasets_root
+    from sb3_mo2.data.record import load_policy, record_dataset
+
+    check_new_dataset_id(args.dataset_id, args.overwrite)  # before the env and the model are loaded
+    env = make_env(args.env)
+    try:
+        policy = load_policy(args.policy, env, algo=args.algo)
+        dataset = record_dataset(
+            env,
+            policy,
+            args.dataset_id,
+            args.steps,
+            seed=args.seed,
+            deterministic=args.deterministic,
+            noise=args.noise,
+            overwrite=args.overwrite,
+            progress_bar=not args.no_progress,
+        )
+    finally:
+        env.close()
+    print(f"wrote {dataset.id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps under {datasets_root()}")
+    print(f"next: sb3-mo2 train-options --dataset {dataset.id}")
+    return 0
+
+
 # ------------------------------------------------------------------------------------------------------ quickstart
 #: The config whose setting the quickstart trains with (read by name: ``zoo_configs/`` ships inside the package).
 QUICKSTART_CONFIG = "options_pointmaze_cpu"
@@ -401,7 +454,13 @@ def _add_train_options(sub: argparse._SubParsersAction) -> None:
         "--config",
         default=None,
         help="YAML config: a file, or the name of a packaged one, e.g. zoo_configs/options_pointmaze_cpu.yml or "
-        "options_pointmaze_cpu",
+        "options_pointmaze_cpu (default: the generic setting of the dataset, sizes from its spaces; --print-config "
+        "shows it)",
+    )
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the config the run would use (YAML, a starting point for --config) and exit",
     )
     p.add_argument(
         "--steps",
@@ -613,8 +672,25 @@ def _run_train_options(args: argparse.Namespace) -> int:
     else:
         if args.allow_dataset_change:
             raise ValueError("--allow-dataset-change only applies with --resume")
-        config = load_trainer_config(args.config) if args.config else {}
+        if args.config:
+            config = load_trainer_config(args.config)
+        elif args.dataset:
+            from sb3_mo2.offline.defaults import default_config
+
+            config = default_config(args.dataset)
+            if not args.print_config:
+                print(
+                    f"no --config: the generic setting for {args.dataset} (sizes from its spaces, docs/your_own_data.md; "
+                    "--print-config shows it)"
+                )
+        else:
+            config = {}
         settings = validate_trainer_config({**config, **overrides}, source="settings")
+        if args.print_config:
+            import yaml
+
+            print(yaml.safe_dump(settings, sort_keys=False).rstrip())
+            return 0
         if "dataset" not in settings:
             raise ValueError("name a dataset with --dataset or a config that has one")
         total_steps = args.steps or settings.get("total_steps")
@@ -750,7 +826,7 @@ def _load_options_and_model(path: str) -> tuple[Any, Any]:
 
 
 def _run_evaluate_options(args: argparse.Namespace) -> int:
-    from sb3_mo2.offline.metrics import evaluate_options, format_metrics_report
+    from sb3_mo2.offline.metrics import evaluate_options, format_metrics_report, held_out_dataset, metric_applicability
 
     for path in args.path:  # every file before the first (slow) evaluation
         if path.startswith("pretrained:"):
@@ -770,10 +846,17 @@ def _run_evaluate_options(args: argparse.Namespace) -> int:
         summary = getattr(options, "low_level_summary", None)
         if callable(summary):
             print(f"{path}: {summary()}")
+        spec = getattr(options, "observation_spec", None)
+        if spec is not None:
+            print(f"{path}: option state {spec.describe()}")
+        data = held_out_dataset(options, dataset)
+        print(f"{path}: which metrics apply, and why:")
+        for group, note in metric_applicability(options, data, exploration_env_id=args.exploration_env).items():
+            print(f"  {group}: {note}")
         rows[path] = evaluate_options(
             options,
             model,
-            dataset,
+            data,
             n_val_batches=args.val_batches,
             n_rollout_episodes=args.rollouts if model else 0,
             seed=args.seed,
@@ -843,6 +926,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"sb3-mo2 {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_collect(sub)
+    _add_record(sub)
     _add_quickstart(sub)
     _add_train_options(sub)
     _add_evaluate_options(sub)
@@ -853,6 +937,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 _COMMANDS = {
     "collect": _run_collect,
+    "record": _run_record,
     "quickstart": _run_quickstart,
     "train-options": _run_train_options,
     "evaluate-options": _run_evaluate_options,

@@ -10,8 +10,10 @@ import pytest
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 TINY_DATASET_ID = "sb3_mo2_test/pointmaze-tiny-v0"
-#: trainer settings small enough for a gradient step in milliseconds (lists, so they also serve as YAML config values)
+#: trainer settings small enough for a gradient step in milliseconds (lists, so they also serve as YAML config values),
+#: with the point maze's state (the tiny dataset's): x, y, vx, vy
 TINY_TRAINER = {
+    "observation": "point",
     "seq_len": 20,
     "batch_size": 8,
     "net_arch": [16, 16],

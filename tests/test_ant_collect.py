@@ -90,7 +90,7 @@ def test_actions_use_the_action_range_and_are_not_constant(episodes):
 def test_sequence_dataset_reads_the_29_dim_ant_state(ant_dataset_id, episodes):
     from sb3_mo2.data.sequences import SequenceDataset
 
-    data = SequenceDataset(ant_dataset_id, seq_len=50, val_fraction=0.0)
+    data = SequenceDataset(ant_dataset_id, seq_len=50, val_fraction=0.0, observation="ant")
     assert data.state_layout == "ant" and data.env_id == ANTMAZE_ENV_ID
     assert data.state_dim == 29 and data.action_dim == 8
     assert data.total_steps == N_STEPS

@@ -37,7 +37,7 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def ant_maze():
-    env = make_maze_env(ANT_MAZE_ID, continuing_task=False)
+    env = make_maze_env(ANT_MAZE_ID, continuing_task=False)  # the 27-dim proprioception (make_maze_env's default)
     yield env
     env.close()
 

@@ -134,7 +134,7 @@ def test_bad_trainer_arguments(kwargs, message):
 
 def test_transition_dims_beyond_the_state(pointmaze_dataset_id):
     with pytest.raises(ValueError, match=r"transition_dims \[0, 7\] name a dimension beyond the 4-dim state"):
-        OfflineOptionTrainer(pointmaze_dataset_id, "mo2", transition_dims=[0, 7], **TINY)
+        OfflineOptionTrainer(pointmaze_dataset_id, "mo2", transition_dims=[0, 7], observation="point", **TINY)
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
@@ -187,7 +187,7 @@ def _write_dataset(dataset_id: str, observation_space: gym.Space, action_space: 
         )
 
 
-def test_point_layout_on_a_discrete_dataset():
+def test_observation_specs_and_action_spaces_that_do_not_fit_a_dataset():
     maze_obs = gym.spaces.Dict(
         {
             "achieved_goal": gym.spaces.Box(-5, 5, (2,), np.float64),
@@ -196,17 +196,19 @@ def test_point_layout_on_a_discrete_dataset():
         }
     )
     _write_dataset("sb3_mo2_test/discrete-actions-v0", maze_obs, gym.spaces.Discrete(4))
-    with pytest.raises(ValueError, match="has a Discrete action space; option policies need continuous"):
-        SequenceDataset("sb3_mo2_test/discrete-actions-v0", seq_len=10, state_layout="point")
+    data = SequenceDataset("sb3_mo2_test/discrete-actions-v0", seq_len=10, observation="point")
+    assert data.discrete_actions and data.action_dim == 4 and data.state_dim == 4  # a categorical pi^L's data
     _write_dataset("sb3_mo2_test/discrete-obs-v0", gym.spaces.Discrete(16), gym.spaces.Box(-1, 1, (2,), np.float32))
-    with pytest.raises(ValueError, match="has a Discrete observation space; the 'point' state layout needs a Dict"):
-        SequenceDataset("sb3_mo2_test/discrete-obs-v0", seq_len=10, state_layout="point")
-    with pytest.raises(ValueError, match="not a maze observation dict"):
-        SequenceDataset("sb3_mo2_test/discrete-obs-v0", seq_len=10)
-    with pytest.raises(ValueError, match="the 'ant' state layout needs 29 state dims, its observation gives 6"):
-        SequenceDataset("sb3_mo2_test/discrete-actions-v0", seq_len=10, state_layout="ant")
-    with pytest.raises(ValueError, match="unknown state layout 'humanoid'"):
-        SequenceDataset("sb3_mo2_test/discrete-actions-v0", seq_len=10, state_layout="humanoid")
+    assert SequenceDataset("sb3_mo2_test/discrete-obs-v0", seq_len=10).state_dim == 16  # one-hot
+    with pytest.raises(ValueError, match=r"'sb3_mo2_test/discrete-obs-v0': the observation space is Discrete\(16\), but"):
+        SequenceDataset("sb3_mo2_test/discrete-obs-v0", seq_len=10, observation="point")
+    with pytest.raises(ValueError, match=r"key 'observation' has 4 dims, the observation spec takes observation\[0:27\]"):
+        SequenceDataset("sb3_mo2_test/discrete-actions-v0", seq_len=10, observation="ant")
+    with pytest.raises(ValueError, match="unknown observation preset 'humanoid'"):
+        SequenceDataset("sb3_mo2_test/discrete-actions-v0", seq_len=10, observation="humanoid")
+    _write_dataset("sb3_mo2_test/multi-actions-v0", maze_obs, gym.spaces.MultiDiscrete([2, 2]))
+    with pytest.raises(ValueError, match=r"has a MultiDiscrete\(2,\) action space; option policies model Box"):
+        SequenceDataset("sb3_mo2_test/multi-actions-v0", seq_len=10)
 
 
 # ----------------------------------------------------------------------------------------------- the CLI

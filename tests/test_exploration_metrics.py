@@ -161,8 +161,10 @@ def test_stall_termination_removes_every_stall_the_metric_counts(name):
 def test_transfer_env_of_the_options_family():
     assert transfer_env_id(SimpleNamespace(state_layout="ant")) == "sb3_mo2/AntMazeTransfer-v0"
     assert transfer_env_id(SimpleNamespace(layout="point")) == "sb3_mo2/PointMazeTransfer-v0"
-    assert transfer_env_id(SimpleNamespace(env_id="AntMaze_Large-v5")) == "sb3_mo2/AntMazeTransfer-v0"
-    with pytest.raises(ValueError, match="maze family"):
+    # by the options' observation preset, never by the text of an env id
+    with pytest.raises(ValueError, match="no transfer task is registered for the observation preset"):
+        transfer_env_id(SimpleNamespace(env_id="AntMaze_Large-v5"))
+    with pytest.raises(ValueError, match="no transfer task is registered"):
         transfer_env_id(_StuckOptions(0.0))
     # a stuck agent never leaves the spawn cell: depth 0; 0 counts skip a part
     stuck = exploration_metrics(_StuckOptions(0.0), POINT_TRANSFER, n_episodes=1, episode_steps=30, n_stall_resets=0)
@@ -179,7 +181,7 @@ def test_evaluate_options_reports_exploration_and_turn_metrics(pointmaze_dataset
     options = OptionPolicy(
         4, 2, [-1, -1], [1, 1], num_options=3, net_arch=(16, 16), controller_component_size=8, env_id="PointMaze_Large-v3"
     )
-    dataset = SequenceDataset(pointmaze_dataset_id, seq_len=20, val_fraction=0.1)
+    dataset = SequenceDataset(pointmaze_dataset_id, seq_len=20, val_fraction=0.1, observation="point")
     kwargs = {"n_val_batches": 1, "batch_size": 8, "n_rollout_episodes": 0, "seed": 0}
     result = evaluate_options(
         options, None, dataset, n_exploration_episodes=2, exploration_max_steps=100, n_stall_resets=1, **kwargs
@@ -200,7 +202,7 @@ def test_evaluate_options_reports_exploration_and_turn_metrics(pointmaze_dataset
 def test_trainer_validation_logs_exploration_metrics_when_asked(pointmaze_dataset_id):
     from sb3_mo2.offline.trainer import MO2
 
-    tiny = {"seq_len": 20, "batch_size": 8, "net_arch": (16, 16), "controller_component_size": 8}
+    tiny = {"seq_len": 20, "batch_size": 8, "net_arch": (16, 16), "controller_component_size": 8, "observation": "point"}
     trainer = MO2(pointmaze_dataset_id, eval_interval=None, verbose=0, transition_net_arch=(16, 16), **tiny)
     plain = trainer.validate()
     assert "turn_lift" in plain and "exploration_depth" not in plain
@@ -234,6 +236,8 @@ def test_evaluate_options_command_passes_the_exploration_flags(tmp_path, monkeyp
     calls = []
     monkeypatch.setattr(cli, "_load_options_and_model", lambda p: (SimpleNamespace(metadata={"dataset_id": "d"}), None))
     monkeypatch.setattr(metrics, "evaluate_options", lambda *args, **kwargs: calls.append(kwargs) or {"stall_fraction": 0.5})
+    monkeypatch.setattr(metrics, "held_out_dataset", lambda options, dataset: dataset)
+    monkeypatch.setattr(metrics, "metric_applicability", lambda *args, **kwargs: {"all": "applies: a stand-in"})
     argv = ["evaluate-options", str(path), "--exploration-episodes", "0", "--stall-resets", "3"]
     assert cli.main([*argv, "--exploration-env", "sb3_mo2/AntMazeTransfer-v0", "--exploration-steps", "200"]) == 0
     assert calls[-1]["n_exploration_episodes"] == 0 and calls[-1]["n_stall_resets"] == 3

@@ -153,7 +153,7 @@ def test_replay_buffer_survives_save_and_load(tmp_path):
 def test_transfer_harness_runs_ho2_from_scratch(tmp_path):
     from sb3_mo2.experiments import transfer as te
 
-    env = OptionStateObservation(gym.make("sb3_mo2/PointMazeTransfer-v0"))
+    env = OptionStateObservation(gym.make("sb3_mo2/PointMazeTransfer-v0"), observation="point")
     assert env.observation_space.shape == (4,) and env.reset(seed=0)[0].shape == (4,)
     hyperparams = ["batch_size=4", "trajectory_length=4", "action_samples=1"]
     hyperparams.append("policy_kwargs=dict(net_arch=[16, 16], controller_component_size=8)")

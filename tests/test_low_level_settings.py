@@ -403,7 +403,7 @@ def test_heading_frame_needs_ant_states():
 
 
 def test_heading_frame_trainer_is_refused_on_point_data(pointmaze_dataset_id):
-    with pytest.raises(ValueError, match="low_level_torso='heading_frame' needs an ant maze dataset") as info:
+    with pytest.raises(ValueError, match="low_level_torso='heading_frame' needs the ant maze state") as info:
         MO2(pointmaze_dataset_id, **TINY, low_level_torso="heading_frame")
     assert "\n" not in str(info.value)
 

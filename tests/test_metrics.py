@@ -127,7 +127,7 @@ def test_evaluate_options_end_to_end(pointmaze_dataset_id):
     from sb3_mo2.data.sequences import SequenceDataset
 
     options, model = make_models()
-    dataset = SequenceDataset(pointmaze_dataset_id, seq_len=20, val_fraction=0.1)
+    dataset = SequenceDataset(pointmaze_dataset_id, seq_len=20, val_fraction=0.1, observation="point")
     # (the exploration metrics are tested in tests/test_exploration_metrics.py)
     kwargs = {"n_val_batches": 2, "batch_size": 8, "seed": 0, "n_exploration_episodes": 0, "n_stall_resets": 0}
     result = evaluate_options(options, model, dataset, n_rollout_episodes=1, rollout_max_steps=30, **kwargs)

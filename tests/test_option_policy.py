@@ -234,13 +234,13 @@ def test_check_env():
     policy.check_env(_FakeMazeEnv(env_id="sb3_mo2/PointMazeTransfer-v0"))  # transfer env of the same family
     with pytest.raises(ValueError, match="trained on"):
         policy.check_env(_FakeMazeEnv(env_id="sb3_mo2/PointMazeTransfer-v0"), strict_env_id=True)
-    with pytest.raises(ValueError, match="'ant' maze"):
-        policy.check_env(_FakeMazeEnv(env_id="AntMaze_Large_Diverse_GR-v4"))
+    # the spaces decide, not the id's text: an env of another name whose spaces fit is accepted
+    policy.check_env(_FakeMazeEnv(env_id="MyRobotArm-v0"))
     with pytest.raises(ValueError, match="2-dim Box actions"):
         policy.check_env(_FakeMazeEnv(act_dim=8))
     with pytest.raises(ValueError, match="action bounds"):
         policy.check_env(_FakeMazeEnv(high=2.0))
-    with pytest.raises(ValueError, match="option state"):
+    with pytest.raises(ValueError, match="key 'observation' has 6 dims, the observation spec expects 4"):
         policy.check_env(_FakeMazeEnv(obs_dim=6))
 
 

@@ -164,7 +164,7 @@ def ant_dataset_id(minari_root: str) -> str:
 
 
 def test_trainer_saves_the_training_split_support_with_heading_frame_options(ant_dataset_id, tmp_path):
-    settings = dict(TINY_TRAINER, seq_len=20)
+    settings = dict(TINY_TRAINER, seq_len=20, observation="ant")
     trainer = MO2(ant_dataset_id, **settings, low_level_torso="heading_frame", low_level_std="fixed")
     support = trainer.options.position_support
     assert support is not None

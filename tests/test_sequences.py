@@ -24,7 +24,7 @@ def _episode(n, start=0.0, obs_dim=4, goal_dim=2):
 
 
 def test_snippets_are_exact_contiguous_slices(pointmaze_dataset_id):
-    ds = SequenceDataset(pointmaze_dataset_id, seq_len=50, val_fraction=0.1, seed=0)
+    ds = SequenceDataset(pointmaze_dataset_id, seq_len=50, val_fraction=0.1, seed=0, observation="point")
     raw = {int(e.id): e for e in minari.load_dataset(pointmaze_dataset_id).iterate_episodes()}
     for split in ("train", "val"):
         batch = ds.sample(64, split)
@@ -44,7 +44,7 @@ def test_uniform_over_valid_starts_and_short_episodes(minari_writer):
     # lengths 5 (shorter than T: never sampled), 12 and 30 -> 3 + 21 valid starts
     minari_writer("sb3_mo2_test/uniform-v0", [_episode(5, 0), _episode(12, 1000), _episode(30, 2000)])
     with pytest.warns(UserWarning, match="shorter than"):
-        pass_through = SequenceDataset("sb3_mo2_test/uniform-v0", seq_len=10, val_fraction=0.0, seed=0)
+        pass_through = SequenceDataset("sb3_mo2_test/uniform-v0", seq_len=10, val_fraction=0.0, seed=0, observation="point")
     ds = pass_through
     assert ds.num_snippets("train") == 24
     assert ds.dropped_fraction == pytest.approx(5 / 47)
@@ -60,15 +60,18 @@ def test_uniform_over_valid_starts_and_short_episodes(minari_writer):
 
 
 def test_split_is_by_episode_and_sampling_is_seeded(pointmaze_dataset_id):
-    ds = SequenceDataset(pointmaze_dataset_id, seq_len=50, val_fraction=0.2, seed=3)
+    ds = SequenceDataset(pointmaze_dataset_id, seq_len=50, val_fraction=0.2, seed=3, observation="point")
     assert set(ds.train_episodes).isdisjoint(ds.val_episodes) and ds.val_episodes.size >= 1
     val = ds.sample(256, "val")
     assert set(val.episode_index.tolist()) <= set(ds.val_episodes.tolist())
     train = ds.sample(256, "train")
     assert set(train.episode_index.tolist()) <= set(ds.train_episodes.tolist())
-    again = SequenceDataset(pointmaze_dataset_id, seq_len=50, val_fraction=0.2, seed=3)
+    again = SequenceDataset(pointmaze_dataset_id, seq_len=50, val_fraction=0.2, seed=3, observation="point")
     np.testing.assert_array_equal(again.val_episodes, ds.val_episodes)
-    a, b = SequenceDataset(pointmaze_dataset_id, seq_len=50, seed=5), SequenceDataset(pointmaze_dataset_id, seq_len=50, seed=5)
+    a, b = (
+        SequenceDataset(pointmaze_dataset_id, seq_len=50, seed=5, observation="point"),
+        SequenceDataset(pointmaze_dataset_id, seq_len=50, seed=5, observation="point"),
+    )
     for _ in range(3):
         torch.testing.assert_close(a.sample(8).states, b.sample(8).states)
     state = a.get_rng_state()
@@ -82,7 +85,7 @@ def test_split_is_by_episode_and_sampling_is_seeded(pointmaze_dataset_id):
 def test_ant_layout_is_xy_then_proprioception(minari_writer):
     episodes = [_episode(20, 0, obs_dim=27), _episode(20, 100, obs_dim=27)]
     minari_writer("sb3_mo2_test/ant-v0", episodes, obs_dims=(27, 2), act_dim=2)
-    ds = SequenceDataset("sb3_mo2_test/ant-v0", seq_len=10, val_fraction=0.0)
+    ds = SequenceDataset("sb3_mo2_test/ant-v0", seq_len=10, val_fraction=0.0, observation="ant")
     assert ds.state_layout == "ant" and ds.state_dim == 29
     batch = ds.sample(4)
     s = batch.states[0, 0].numpy()
@@ -96,11 +99,11 @@ def test_errors_name_the_problem(pointmaze_dataset_id, minari_writer):
     message = str(info.value)
     assert pointmaze_dataset_id in message and "sb3-mo2 collect pointmaze-large" in message
     with pytest.raises(ValueError, match=r"longer than every episode .*longest: \d+ steps"):
-        SequenceDataset(pointmaze_dataset_id, seq_len=100_000)
+        SequenceDataset(pointmaze_dataset_id, seq_len=100_000, observation="point")
     bad = _episode(10, 0)
     bad["observation"][4, 1] = np.nan
     minari_writer("sb3_mo2_test/nan-v0", [_episode(10, 0), _episode(10, 50), bad])
     with pytest.raises(ValueError, match="episode 2 has NaN or inf in states"):
         SequenceDataset("sb3_mo2_test/nan-v0", seq_len=5)
     with pytest.raises(ValueError, match="split"):
-        SequenceDataset(pointmaze_dataset_id, seq_len=10).sample(2, split="test")
+        SequenceDataset(pointmaze_dataset_id, seq_len=10, observation="point").sample(2, split="test")

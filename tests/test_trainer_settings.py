@@ -66,7 +66,7 @@ def test_the_paper_defaults_and_the_method_dependent_ones():
         ({"seq_len": 2.5}, r"seq_len must be an integer, got 2\.5"),
         ({"batch_size": 0}, "batch_size must be >= 1"),
         ({"censored_targets": "keep"}, "censored_targets must be one of"),
-        ({"likelihood": "tobit"}, "likelihood must be 'auto' or one of"),
+        ({"likelihood": "tobit"}, "likelihood must be 'auto', 'categorical' or one of"),
         ({"low_level_torso": "tree"}, "low_level_torso must be one of"),
         ({"low_level_inputs": "xy"}, "low_level_inputs must be a list of state dims, None or 'no_xy'"),
         ({"heading_controller_weight": 1.0}, "act through the heading labels"),
@@ -131,7 +131,7 @@ def test_data_dependent_settings_are_resolved_from_the_dataset(pointmaze_dataset
     assert trainer.settings.mean_range == 1.0 and trainer.config()["low_level_inputs"] == [2, 3]
     with pytest.raises(ValueError, match=r"transition_dims \[0, 7\] name a dimension beyond the 4-dim state"):
         dataclasses.replace(trainer.settings, transition_dims=(0, 7)).for_dataset(trainer.dataset)
-    with pytest.raises(ValueError, match="heading_frame' needs an ant maze dataset"):
+    with pytest.raises(ValueError, match="heading_frame' needs the ant maze state"):
         dataclasses.replace(trainer.settings, low_level_torso="heading_frame").for_dataset(trainer.dataset)
 
 

@@ -1,6 +1,7 @@
 # MO2 on AntMaze large-diverse at CPU scale: the CPU Maze2D setting with the ant's 29-dim states and 8-dim actions.
 # alpha 0.2 as in the paper; m auto (11.98 for the xy target: the paper's 103 belongs to its own, larger target).
 dataset: sb3_mo2/antmaze-large-diverse-v0
+observation: ant  # the D4RL AntMaze state: achieved_goal (x, y) + observation[0:27] (proprioception)
 method: mo2
 total_steps: 4000
 alpha: 0.2

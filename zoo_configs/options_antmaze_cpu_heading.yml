@@ -9,6 +9,7 @@
 #   availability "controller:0.2" with these options) and beta (fire where the data's heading changes);
 # - pi^C, beta and p~T at (64, 64) on the full state, O_pred estimated on a quarter of the (b, t) of each batch.
 dataset: sb3_mo2/antmaze-large-diverse-v0
+observation: ant  # the D4RL AntMaze state: achieved_goal (x, y) + observation[0:27] (proprioception)
 method: mo2
 total_steps: 20000
 alpha: 0.2

@@ -12,6 +12,7 @@
 # 30 episodes of 1000 steps, depth 7.8 / 8.7 cells; MPO over them on AntMazeTransfer: see RESULTS.
 #   sb3-mo2 train-options --config options_antmaze_cpu_heading_fast --save-path ant_options.pt
 dataset: sb3_mo2/antmaze-large-diverse-v0
+observation: ant  # the D4RL AntMaze state: achieved_goal (x, y) + observation[0:27] (proprioception)
 method: mo2
 total_steps: 20000
 alpha: 0.2

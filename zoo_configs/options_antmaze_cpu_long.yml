@@ -5,6 +5,7 @@
 # setting's compute, it flips the ant in 65-80% of trips (benchmarks/ant_bc_gait.py, benchmarks/RESULTS.md session 10).
 # Still ~2% of the paper's 1e6 steps at B = 128.
 dataset: sb3_mo2/antmaze-large-diverse-v0
+observation: ant  # the D4RL AntMaze state: achieved_goal (x, y) + observation[0:27] (proprioception)
 method: mo2
 total_steps: 20000
 alpha: 0.2

@@ -1,6 +1,7 @@
 # MO2 on AntMaze large-diverse, the paper's setting (appendix A-B, Table 2): batch 128, alpha 0.2, m 103.
 # State: concat(achieved_goal, observation) = 29 dims (docs/design.md); p~T predicts the terminal xy.
 dataset: sb3_mo2/antmaze-large-diverse-v0
+observation: ant  # the D4RL AntMaze state: achieved_goal (x, y) + observation[0:27] (proprioception)
 method: mo2
 total_steps: 1000000
 alpha: 0.2

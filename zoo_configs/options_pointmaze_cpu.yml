@@ -7,6 +7,7 @@
 #   MO2 (alpha 0.2, seeds 0-2):        switch rate 0.029, turn lift 0.73   (38 min)
 # (paper, Table 1a: HO2 0.48, HO2-lim 0.15, MO2 0.03). The paper also sweeps HO2-lim's max_switches over 1, 5, 10.
 dataset: sb3_mo2/pointmaze-large-v0
+observation: point  # the paper's Maze2D state: obs["observation"] = (x, y, vx, vy)
 method: mo2
 total_steps: 4000
 alpha: 0.2

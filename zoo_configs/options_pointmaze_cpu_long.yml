@@ -3,6 +3,7 @@
 # reference machine (4.5 steps/s alone, benchmarks/bench_offline.py --settings cpu). Still ~0.15% of the paper's
 # 1e6 steps at B = 256. Measured: benchmarks/RESULTS.md, "CPU-long offline runs".
 dataset: sb3_mo2/pointmaze-large-v0
+observation: point  # the paper's Maze2D state: obs["observation"] = (x, y, vx, vy)
 method: mo2
 total_steps: 12000
 alpha: 0.2

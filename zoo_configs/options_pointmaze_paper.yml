@@ -1,6 +1,7 @@
 # MO2 on Maze2D-large, the paper's setting (appendix A-B, Table 2). Sized for a GPU: 1e6 gradient steps of 256 x 100.
 # HO2 (offline): method: ho2, alpha: 0.   HO2-lim (offline): method: ho2-lim, max_switches: 1 (paper sweep 1, 5, 10).
 dataset: sb3_mo2/pointmaze-large-v0
+observation: point  # the paper's Maze2D state: obs["observation"] = (x, y, vx, vy)
 method: mo2
 total_steps: 1000000
 alpha: 1.0            # predictability weight (grid 0.1, 0.2, 0.4, 0.6, 0.8, 1.0)

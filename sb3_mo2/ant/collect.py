@@ -168,11 +168,22 @@ def collect_antmaze_dataset(
         raise ValueError(f"noise must be a finite number >= 0, got {noise}")
     if max_episode_steps < 1:
         raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
-    if "AntMaze" not in env_id or not env_id.endswith("-v5"):
-        raise ValueError(f"collect_antmaze_dataset drives the AntMaze v5 ant; {env_id!r} is not an AntMaze v5 env")
     check_new_dataset_id(dataset_id, overwrite)
 
-    env = make_maze_env(env_id, continuing_task=True, reset_target=False, max_episode_steps=max_episode_steps)
+    not_ant = f"collect_antmaze_dataset drives the AntMaze v5 ant; {env_id!r} is not an AntMaze v5 env"
+    try:  # the D4RL layout: 27 proprioceptive dims, no contact forces
+        env = make_maze_env(
+            env_id,
+            continuing_task=True,
+            reset_target=False,
+            max_episode_steps=max_episode_steps,
+            include_cfrc_ext_in_observation=False,
+        )
+    except TypeError:  # an env without the ant's keyword arguments
+        raise ValueError(not_ant) from None
+    if not hasattr(env.unwrapped, "ant_env"):
+        env.close()
+        raise ValueError(not_ant)
     core = env.unwrapped  # step the core env: the collector handles goals and time limits itself
     maze = MazeGraph.from_env(env)
     walker = walker if walker is not None else AntWalker.load()

@@ -153,7 +153,9 @@ def evaluate_controller(
     from sb3_mo2.common.registration import make_maze_env
     from sb3_mo2.data.maze import MazeGraph
 
-    env = make_maze_env(env_id, continuing_task=False, max_episode_steps=max_episode_steps)
+    env = make_maze_env(
+        env_id, continuing_task=False, max_episode_steps=max_episode_steps, include_cfrc_ext_in_observation=False
+    )
     maze = MazeGraph.from_env(env)
     controller = AntWaypointController(
         maze, walker, switch_radius=switch_radius, noise_std=noise_std, seed=seed, action_scale=action_scale

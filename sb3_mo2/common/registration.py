@@ -26,6 +26,7 @@ __all__ = [
     "POINT_MAZE_TRANSFER_ID",
     "TRANSFER_ENV_IDS",
     "ensure_robotics_registered",
+    "make_env",
     "make_maze_env",
     "register_envs",
     "remove_maze_xml",
@@ -65,19 +66,32 @@ def register_envs() -> None:
         )
 
 
-def make_maze_env(env_id: str, **kwargs: Any) -> gym.Env:
-    """``gym.make`` for maze ids, making sure gymnasium-robotics and the transfer envs are registered first.
+def make_env(env_id: str | gym.envs.registration.EnvSpec, **kwargs: Any) -> gym.Env:
+    """``gym.make`` with gymnasium-robotics' ids and the transfer envs registered first, and a maze's temporary model
+    file removed once loaded.
 
-    For AntMaze v5 ids the proprioceptive observation is kept at 27 dims (``include_cfrc_ext_in_observation=False``)
-    unless the caller says otherwise, as docs/design.md requires.
+    :param env_id: an env id, or an ``EnvSpec`` (e.g. a Minari dataset's ``env_spec``, whose kwargs are kept)
+    :param kwargs: keyword arguments of ``gym.make`` (over the spec's own)
     """
     ensure_robotics_registered()
     register_envs()
-    if "AntMaze" in env_id and env_id.endswith("-v5"):
-        kwargs.setdefault("include_cfrc_ext_in_observation", False)
     env = gym.make(env_id, **kwargs)
     remove_maze_xml(env)
     return env
+
+
+def make_maze_env(env_id: str | gym.envs.registration.EnvSpec, **kwargs: Any) -> gym.Env:
+    """:func:`make_env` for the mazes of docs/design.md: an env that takes ``include_cfrc_ext_in_observation`` (the
+    AntMaze v5 ant) gets ``False`` unless the caller says otherwise, so that its ``obs["observation"]`` is the 27-dim
+    proprioception of the D4RL layout, which the ant walker and ``FlipTermination`` read. Other envs are made as they
+    are. (Options do not need it: the ``"ant"`` observation preset slices the 27 dims off either observation.)
+    """
+    if "include_cfrc_ext_in_observation" not in kwargs:
+        try:
+            return make_env(env_id, include_cfrc_ext_in_observation=False, **kwargs)
+        except TypeError:  # an env without that argument (a point maze, any other env)
+            pass
+    return make_env(env_id, **kwargs)
 
 
 #: the per-env model file gymnasium-robotics' ``maze_v4.Maze.make_maze`` writes (``ant_maze<time.time()>.xml``)

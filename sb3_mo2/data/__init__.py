@@ -18,11 +18,14 @@ _LAZY_EXPORTS: dict[str, str] = {
     "WaypointController": "sb3_mo2.data.controllers",
     "DatasetNotFoundError": "sb3_mo2.data.datasets",
     "load_minari_dataset": "sb3_mo2.data.datasets",
+    "GOAL_KEYS": "sb3_mo2.data.observation_spec",
+    "ObservationSpec": "sb3_mo2.data.observation_spec",
+    "observation_presets": "sb3_mo2.data.observation_spec",
+    "register_observation_preset": "sb3_mo2.data.observation_spec",
     "MazeGraph": "sb3_mo2.data.maze",
     "SequenceDataset": "sb3_mo2.data.sequences",
     "SnippetBatch": "sb3_mo2.data.sequences",
     "STATE_LAYOUTS": "sb3_mo2.data.states",
-    "layout_for_env_id": "sb3_mo2.data.states",
     "state_from_obs": "sb3_mo2.data.states",
 }
 

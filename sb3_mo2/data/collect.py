@@ -217,6 +217,7 @@ def write_minari_dataset(
     algorithm_name: str,
     description: str,
     overwrite: bool | None = None,
+    requirements: list[str] | None = None,
 ) -> Any:
     """Write collected episodes as a local Minari dataset (hdf5) with sb3-mo2's metadata.
 
@@ -230,6 +231,7 @@ def write_minari_dataset(
     :param description: the dataset description
     :param overwrite: replace an existing dataset of that id; ``None``: only if :func:`check_new_dataset_id`
         allowed it
+    :param requirements: the packages the env needs besides sb3-mo2 (default: gymnasium-robotics, the mazes')
     :return: the written ``minari.MinariDataset``
     """
     import minari
@@ -237,7 +239,7 @@ def write_minari_dataset(
     exists = dataset_id in minari.list_local_datasets()
     if not exists:
         _APPROVED_OVERWRITES.discard(dataset_id)
-        return _create_dataset(dataset_id, buffers, env, algorithm_name, description)
+        return _create_dataset(dataset_id, buffers, env, algorithm_name, description, requirements)
     if not (overwrite or (overwrite is None and dataset_id in _APPROVED_OVERWRITES)):
         raise FileExistsError(f"dataset {dataset_id!r} already exists in {datasets_root()}; pass overwrite=True to replace it")
     root = Path(datasets_root())
@@ -245,7 +247,7 @@ def write_minari_dataset(
     trash = root / f".sb3_mo2_replaced_{os.getpid()}"
     try:
         with _datasets_path(staging):
-            _create_dataset(dataset_id, buffers, env, algorithm_name, description)
+            _create_dataset(dataset_id, buffers, env, algorithm_name, description, requirements)
         _swap_in(staging / dataset_id, root / dataset_id, trash / dataset_id)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -254,10 +256,19 @@ def write_minari_dataset(
     return minari.load_dataset(dataset_id)
 
 
-def _create_dataset(dataset_id: str, buffers: list[Any], env: gym.Env, algorithm_name: str, description: str) -> Any:
+def _create_dataset(
+    dataset_id: str,
+    buffers: list[Any],
+    env: gym.Env,
+    algorithm_name: str,
+    description: str,
+    requirements: list[str] | None = None,
+) -> Any:
     import minari
 
     from sb3_mo2.version import __version__
+
+    extra = ["gymnasium-robotics>=1.4"] if requirements is None else list(requirements)
 
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*(author_email|code_permalink).*")
@@ -269,7 +280,7 @@ def _create_dataset(dataset_id: str, buffers: list[Any], env: gym.Env, algorithm
             algorithm_name=algorithm_name,
             author="sb3-mo2",
             description=description,
-            requirements=[f"sb3-mo2=={__version__}", "gymnasium-robotics>=1.4"],
+            requirements=[f"sb3-mo2=={__version__}", *extra],
             data_format="hdf5",
         )
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_mo2.data.states import STATE_LAYOUTS, layout_for_env_id, state_from_obs
+from sb3_mo2.data.observation_spec import ObservationSpec
 
 
 class DatasetNotFoundError(FileNotFoundError):
@@ -29,7 +29,7 @@ def load_minari_dataset(dataset_id: str) -> Any:
     if dataset_id not in local:
         # Ids of the same namespace first, then by similarity, so that the intended id is listed in a crowded root.
         namespace = dataset_id.rsplit("/", 1)[0] if "/" in dataset_id else None
-        similar = difflib.get_close_matches(dataset_id, local, n=len(local), cutoff=0.0)
+        similar = difflib.get_close_matches(dataset_id, local, n=max(1, len(local)), cutoff=0.0)
         nearest = sorted(similar, key=lambda name: namespace is None or not name.startswith(namespace + "/"))
         shown = 40
         listed = ", ".join(nearest[:shown]) if local else "none"
@@ -37,8 +37,8 @@ def load_minari_dataset(dataset_id: str) -> Any:
             listed += f", ... ({len(local)} in all)"
         raise DatasetNotFoundError(
             f"Minari dataset {dataset_id!r} is not in {get_dataset_path()} (local datasets: {listed}; "
-            "MINARI_DATASETS_PATH sets the folder); collect one with: "
-            f"sb3-mo2 collect pointmaze-large --steps 1000000 --seed 0 --dataset-id {dataset_id}"
+            "MINARI_DATASETS_PATH sets the folder); record your own (docs/your_own_data.md), or collect a maze "
+            f"dataset with: sb3-mo2 collect pointmaze-large --steps 1000000 --seed 0 --dataset-id {dataset_id}"
         )
     return minari.load_dataset(dataset_id)
 
@@ -48,16 +48,23 @@ class FlatEpisodes:
     """All episodes of a dataset as flat arrays: step ``i`` of episode ``e`` is row ``offsets[e] + i``.
 
     ``states`` and ``actions`` hold one row per action (the final observation of each episode, which has no action,
-    is dropped).
+    is dropped). Box actions are stored as they are; Discrete actions one-hot (``actions`` then has ``n`` columns and
+    ``action_space`` says so).
     """
 
     states: np.ndarray  # float32 [N, D]
-    actions: np.ndarray  # float32 [N, A]
+    actions: np.ndarray  # float32 [N, A] (Discrete: one-hot, A = n)
     offsets: np.ndarray  # int64 [E]
     lengths: np.ndarray  # int64 [E]
     episode_ids: np.ndarray  # int64 [E], the Minari episode ids
     env_id: str | None
-    state_layout: str
+    observation_spec: ObservationSpec
+    action_space: Any
+
+    @property
+    def state_layout(self) -> str | None:
+        """The observation preset's name (``"point"``, ``"ant"``), ``None`` for a spec built from the space."""
+        return self.observation_spec.name
 
 
 def _env_id_of(dataset: Any) -> str | None:
@@ -70,59 +77,46 @@ def _space_name(space: Any) -> str:
     return f"{type(space).__name__}{tuple(shape) if shape else ''}"
 
 
-def check_dataset_spaces(dataset: Any, layout: str) -> None:
-    """Raise one clear error when a dataset's spaces do not fit a state layout (before any episode is read).
+def check_action_space(space: Any, where: str) -> None:
+    """Raise one clear error when an action space is neither a ``Box`` nor a ``Discrete`` (what pi^L can model).
 
-    The option state needs dict observations with Box entries (``"observation"``, and ``"achieved_goal"`` for the
-    ant) and continuous (Box) actions: option policies are Gaussian.
-
-    :param dataset: a ``minari.MinariDataset``
-    :param layout: ``"point"`` or ``"ant"``
+    :param space: the action space
+    :param where: how the message names its owner (``"dataset 'x'"``)
     """
     import gymnasium as gym
 
+    if isinstance(space, gym.spaces.Box):
+        if len(space.shape) != 1:
+            raise ValueError(f"{where} has a {_space_name(space)} action space; option policies need flat (1-d) Box actions")
+        if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+            raise ValueError(
+                f"{where} has Box actions with infinite bounds; pi^L's mean lies within the bounds: give the action "
+                "space finite low / high"
+            )
+        return
+    if isinstance(space, gym.spaces.Discrete):
+        return
+    raise ValueError(
+        f"{where} has a {_space_name(space)} action space; option policies model Box (Gaussian) or Discrete "
+        "(categorical) actions"
+    )
+
+
+def check_dataset_spaces(dataset: Any, observation: Any = None) -> ObservationSpec:
+    """The dataset's observation spec, after one clear error where its spaces do not fit (before any episode is read).
+
+    :param dataset: a ``minari.MinariDataset``
+    :param observation: the spec setting (``None``: the default spec of the dataset's observation space; a preset
+        name such as ``"point"`` / ``"ant"``; a mapping ``{keys: [...], position_dims: [...]}``; a spec)
+    :return: the spec, fitted to the dataset's observation space
+    """
     name = getattr(dataset, "id", "?")
-    obs_space, act_space = dataset.observation_space, dataset.action_space
-    needed = _LAYOUT_KEYS[layout]
-    if not isinstance(obs_space, gym.spaces.Dict) or any(key not in obs_space.spaces for key in needed):
-        raise ValueError(
-            f"dataset {name!r} has a {_space_name(obs_space)} observation space; the {layout!r} state layout needs a "
-            f"Dict observation with {' and '.join(repr(k) for k in needed)} (a PointMaze / AntMaze dataset)"
-        )
-    for key in needed:
-        if not isinstance(obs_space[key], gym.spaces.Box):
-            raise ValueError(f"dataset {name!r}: observation {key!r} is {_space_name(obs_space[key])}, expected a Box")
-    dims = sum(int(obs_space[key].shape[-1]) for key in needed)
-    if dims != STATE_LAYOUTS[layout]:
-        raise ValueError(
-            f"dataset {name!r}: the {layout!r} state layout needs {STATE_LAYOUTS[layout]} state dims, "
-            f"its observation gives {dims}"
-        )
-    if not isinstance(act_space, gym.spaces.Box):
-        raise ValueError(
-            f"dataset {name!r} has a {_space_name(act_space)} action space; option policies need continuous (Box) actions"
-        )
-
-
-def _layout_of(dataset: Any, env_id: str | None, state_layout: str | None) -> str:
-    if state_layout is not None:
-        if not isinstance(state_layout, str) or state_layout not in STATE_LAYOUTS:
-            raise ValueError(f"unknown state layout {state_layout!r}; known: {sorted(STATE_LAYOUTS)}")
-        return state_layout
-    if env_id is not None:
-        return layout_for_env_id(env_id)
-    obs_space = dataset.observation_space
-    if not hasattr(obs_space, "spaces") or "observation" not in obs_space.spaces:
-        raise ValueError(
-            f"dataset {dataset.id!r} names no env and has a {_space_name(obs_space)} observation space, "
-            "not a maze observation dict"
-        )
-    obs_dim = obs_space["observation"].shape[0]
-    guesses = {"point": 4, "ant": 27}
-    for layout, dim in guesses.items():
-        if obs_dim == dim:
-            return layout
-    raise ValueError(f"dataset {dataset.id!r} names no env and has a {obs_dim}-dim observation: pass state_layout")
+    try:
+        spec = ObservationSpec.resolve(observation, dataset.observation_space)
+    except ValueError as exc:
+        raise ValueError(f"dataset {name!r}: {exc}") from None
+    check_action_space(dataset.action_space, f"dataset {name!r}")
+    return spec
 
 
 def _check_finite(episode_id: int, dataset_id: str, **arrays: np.ndarray) -> None:
@@ -136,50 +130,85 @@ def _check_finite(episode_id: int, dataset_id: str, **arrays: np.ndarray) -> Non
             )
 
 
-_LAYOUT_KEYS = {"point": ("observation",), "ant": ("achieved_goal", "observation")}
+def _raw_episodes(dataset: Any, spec: ObservationSpec) -> Any:
+    """Yield (id, observations, actions) per episode, reading HDF5 directly where possible (much faster): the
+    observations as an array (non-Dict spaces) or a dict of the spec's keys."""
+    import gymnasium as gym
 
-
-def _raw_episodes(dataset: Any, layout: str) -> Any:
-    """Yield (id, observation dict, actions) per episode, reading HDF5 directly where possible (much faster)."""
     storage = dataset.storage
     path = getattr(storage, "_file_path", None)
-    if type(storage).__name__ == "HDF5Storage" and path is not None and not isinstance(dataset.action_space, dict):
+    plain = isinstance(dataset.observation_space, (gym.spaces.Box, gym.spaces.Dict, gym.spaces.Discrete))
+    if type(storage).__name__ == "HDF5Storage" and path is not None and plain and not isinstance(dataset.action_space, dict):
         import h5py
 
+        keys = [k for k in dict.fromkeys(spec.keys) if k is not None]
         with h5py.File(path, "r") as f:
             for episode_id in dataset.episode_indices:
                 group = f[f"episode_{int(episode_id)}"]
-                obs_group = group["observations"]
-                obs = {k: obs_group[k][()] for k in _LAYOUT_KEYS[layout]}
+                obs_node = group["observations"]
+                if isinstance(obs_node, h5py.Group):
+                    obs: Any = {k: obs_node[k][()] for k in keys}
+                else:
+                    obs = obs_node[()]
                 yield int(episode_id), obs, group["actions"][()]
         return
     for episode in dataset.iterate_episodes():
         yield int(episode.id), episode.observations, episode.actions
 
 
-def flatten_episodes(dataset: Any, state_layout: str | None = None, progress_bar: bool = False) -> FlatEpisodes:
-    """Read every episode of a Minari dataset into flat state/action arrays (option states as in docs/design.md, no goal).
+def encode_actions(actions: Any, space: Any, where: str = "actions") -> np.ndarray:
+    """Dataset actions as float32 rows: Box actions ``[N, A]`` as they are, Discrete ones one-hot ``[N, n]``.
+
+    :param actions: the episode's actions
+    :param space: the action space
+    :param where: how errors name the actions
+    :raises ValueError: a Discrete action that is not an integer of the space
+    """
+    import gymnasium as gym
+
+    if isinstance(space, gym.spaces.Discrete):
+        index = np.asarray(actions).reshape(-1)
+        if index.dtype.kind == "f" and (not np.all(np.isfinite(index)) or np.any(index != np.round(index))):
+            raise ValueError(f"{where}: Discrete actions must be integers")
+        index = index.astype(np.int64) - int(space.start)
+        if index.size and (index.min() < 0 or index.max() >= int(space.n)):
+            bad = np.unique(index[(index < 0) | (index >= int(space.n))] + int(space.start))[:5].tolist()
+            raise ValueError(
+                f"{where}: actions {bad} lie outside the action space Discrete({int(space.n)}, start={int(space.start)})"
+            )
+        return np.eye(int(space.n), dtype=np.float32)[index]
+    act = np.asarray(actions, dtype=np.float32)
+    if act.ndim == 1:
+        act = act[:, None]
+    return act
+
+
+def flatten_episodes(dataset: Any, observation: Any = None, progress_bar: bool = False) -> FlatEpisodes:
+    """Read every episode of a Minari dataset into flat state / action arrays (the option states of an observation
+    spec: never the goal).
 
     :param dataset: a ``minari.MinariDataset``
-    :param state_layout: ``"point"`` or ``"ant"``; inferred from the dataset's env id when omitted
+    :param observation: the observation spec setting (see :func:`check_dataset_spaces`; ``None``: the default spec
+        of the dataset's observation space)
     :param progress_bar: show a progress bar while reading
     """
     from tqdm.auto import tqdm
 
     env_id = _env_id_of(dataset)
-    layout = _layout_of(dataset, env_id, state_layout)
-    check_dataset_spaces(dataset, layout)
+    spec = check_dataset_spaces(dataset, observation)
+    action_space = dataset.action_space
     states, actions, lengths, ids = [], [], [], []
     for episode_id, obs, act in tqdm(
-        _raw_episodes(dataset, layout), total=dataset.total_episodes, desc=f"load {dataset.id}", disable=not progress_bar
+        _raw_episodes(dataset, spec), total=dataset.total_episodes, desc=f"load {dataset.id}", disable=not progress_bar
     ):
-        act = np.asarray(act, dtype=np.float32)
-        if act.ndim == 1:
-            act = act[:, None]
+        act = encode_actions(act, action_space, f"dataset {dataset.id!r}: episode {episode_id}")
         n = act.shape[0]
         if n == 0:
             continue
-        s = state_from_obs(obs, layout)
+        try:
+            s = spec(obs)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"dataset {dataset.id!r}: episode {episode_id}: {exc}") from None
         if s.shape[0] != n + 1:
             raise ValueError(
                 f"dataset {dataset.id!r}: episode {episode_id} has {s.shape[0]} observations for {n} actions (expected n + 1)"
@@ -200,5 +229,6 @@ def flatten_episodes(dataset: Any, state_layout: str | None = None, progress_bar
         lengths=lengths_arr,
         episode_ids=np.asarray(ids, dtype=np.int64),
         env_id=env_id,
-        state_layout=layout,
+        observation_spec=spec,
+        action_space=action_space,
     )

@@ -127,6 +127,13 @@ class MazeGraph:
         cells = self.xy_to_cells(xy)
         return self._junction_mask[cells[..., 0], cells[..., 1]]
 
+    #: the bottleneck cells of a maze are its junctions (:class:`~sb3_mo2.data.geometry.CellGeometry`)
+    bottleneck_name = "junction"
+
+    def in_bottleneck(self, xy: np.ndarray) -> np.ndarray:
+        """The geometry protocol's bottleneck mask (:class:`~sb3_mo2.data.geometry.CellGeometry`): :meth:`in_junction`."""
+        return self.in_junction(xy)
+
     def in_turn(self, xy: np.ndarray) -> np.ndarray:
         """Boolean mask ``[...]``: whether each point ``[..., 2]`` lies in a turn cell (see :meth:`is_turn`)."""
         cells = self.xy_to_cells(xy)

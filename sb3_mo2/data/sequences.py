@@ -27,7 +27,7 @@ class SnippetBatch(NamedTuple):
     """A batch of B snippets of T steps.
 
     :param states: float32 [B, T, D] option states (docs/design.md; never the goal)
-    :param actions: float32 [B, T, A] dataset actions
+    :param actions: float32 [B, T, A] dataset actions (Discrete actions one-hot, A = n)
     :param episode_start: bool [B], the snippet starts at its episode's first step
     :param episode_index: int64 [B], position of the snippet's episode in the dataset (``SequenceDataset.episode_ids``)
     :param start_step: int64 [B], the snippet's first step within its episode
@@ -45,13 +45,17 @@ class SnippetBatch(NamedTuple):
 
 
 class SequenceDataset:
-    """Samples B x T snippets of (state, action) from any Minari dataset of a maze env.
+    """Samples B x T snippets of (state, action) from any Minari dataset with Box or Discrete actions.
 
     :param dataset: a Minari dataset id (loaded from ``MINARI_DATASETS_PATH``) or a ``minari.MinariDataset``
     :param seq_len: snippet length T (paper: 100)
     :param val_fraction: share of the (long enough) episodes held out for validation; at least one when there are two or more
     :param seed: seeds the split and the sampling
-    :param state_layout: ``"point"`` or ``"ant"``; inferred from the dataset's env id when omitted
+    :param observation: how observations become option states
+        (:class:`~sb3_mo2.data.observation_spec.ObservationSpec`): ``None`` (default) for the default spec of the
+        dataset's observation space (a Dict: every key but the goal keys), a preset name (``"point"``, ``"ant"``), a
+        mapping ``{keys: [...], position_dims: [...]}`` or a spec
+    :param state_layout: the earlier name of ``observation`` for the two maze presets (``"point"`` / ``"ant"``)
     :param progress_bar: show a progress bar while reading the dataset
     """
 
@@ -61,8 +65,9 @@ class SequenceDataset:
         seq_len: int = 100,
         val_fraction: float = 0.05,
         seed: int = 0,
-        state_layout: str | None = None,
+        observation: Any = None,
         progress_bar: bool = False,
+        state_layout: str | None = None,
     ) -> None:
         if isinstance(seq_len, bool) or not isinstance(seq_len, numbers.Integral) or seq_len < 1:
             raise ValueError(f"seq_len must be an integer >= 1, got {seq_len!r}")
@@ -78,10 +83,17 @@ class SequenceDataset:
         self.dataset_id: str = self.minari_dataset.id
         self.seq_len = int(seq_len)
         self.seed = int(seed)
-        flat = flatten_episodes(self.minari_dataset, state_layout=state_layout, progress_bar=progress_bar)
+        if state_layout is not None:
+            if observation is not None and observation != state_layout:
+                raise ValueError(f"give observation or state_layout, not both (got {observation!r} and {state_layout!r})")
+            observation = state_layout
+        flat = flatten_episodes(self.minari_dataset, observation=observation, progress_bar=progress_bar)
         self._flat = flat
         self.env_id: str | None = flat.env_id
-        self.state_layout: str = flat.state_layout
+        #: how the dataset's observations became option states (saved with the options trained on it)
+        self.observation_spec = flat.observation_spec
+        #: the dataset's action space (Box: actions as they are; Discrete: stored one-hot)
+        self.action_space = flat.action_space
         self.episode_ids = flat.episode_ids
         self._states = torch.from_numpy(flat.states)
         self._actions = torch.from_numpy(flat.actions)
@@ -115,8 +127,12 @@ class SequenceDataset:
         self.state_mean = train_states.mean(axis=0).astype(np.float32)
         self.state_std = (train_states.std(axis=0) + 1e-6).astype(np.float32)
         space = self.minari_dataset.action_space
-        self.action_low = np.asarray(space.low, dtype=np.float32)
-        self.action_high = np.asarray(space.high, dtype=np.float32)
+        if self.discrete_actions:  # one-hot rows: every column lies in [0, 1]
+            self.action_low = np.zeros(self.action_dim, dtype=np.float32)
+            self.action_high = np.ones(self.action_dim, dtype=np.float32)
+        else:
+            self.action_low = np.asarray(space.low, dtype=np.float32)
+            self.action_high = np.asarray(space.high, dtype=np.float32)
 
     def _valid_starts(self, episodes: np.ndarray) -> np.ndarray:
         """Flat row indices at which a full snippet of ``seq_len`` steps fits inside one episode."""
@@ -129,6 +145,18 @@ class SequenceDataset:
         return np.concatenate(parts).astype(np.int64)
 
     # ------------------------------------------------------------------------------------------------ info
+    @property
+    def state_layout(self) -> str | None:
+        """The observation preset's name (``"point"``, ``"ant"``), ``None`` for a spec built from the space."""
+        return self.observation_spec.name
+
+    @property
+    def discrete_actions(self) -> bool:
+        """Whether the actions are Discrete (stored one-hot: :attr:`action_dim` is the number of actions)."""
+        import gymnasium as gym
+
+        return isinstance(self.action_space, gym.spaces.Discrete)
+
     @property
     def state_dim(self) -> int:
         """Dimension of the option state."""
@@ -178,11 +206,13 @@ class SequenceDataset:
         """Share of a split's steps with at least one action dimension at a bound of the action space.
 
         Data recorded after clipping a behaviour policy's actions (D4RL's Maze2D PD controller plus noise) has many;
-        the trainer's ``likelihood="auto"`` models such actions with the censored Gaussian.
+        the trainer's ``likelihood="auto"`` models such actions with the censored Gaussian. 0 for Discrete actions.
 
         :param split: ``"train"``, ``"val"`` or ``"all"``
         :param tolerance: an action within ``tolerance * (high - low)`` of a bound counts as at the bound
         """
+        if self.discrete_actions:
+            return 0.0
         if split == "all":
             actions = self._flat.actions
         else:
@@ -269,7 +299,8 @@ class SequenceDataset:
 
     def __repr__(self) -> str:
         return (
-            f"SequenceDataset({self.dataset_id!r}, env={self.env_id}, layout={self.state_layout}, steps={self.total_steps}, "
+            f"SequenceDataset({self.dataset_id!r}, env={self.env_id}, state={self.observation_spec.describe()}, "
+            f"steps={self.total_steps}, "
             f"episodes={self.num_episodes}, seq_len={self.seq_len}, train/val episodes="
             f"{self.train_episodes.size}/{self.val_episodes.size})"
         )

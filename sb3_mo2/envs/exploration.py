@@ -10,7 +10,10 @@ each other do not. On ``sb3_mo2/PointMazeTransfer-v0`` the goal is 19 cells from
 ``option_stall_metrics`` runs each option alone from the spawn and counts the executions that *stall*: the agent moves
 less than a few centimetres over many primitive steps while the option does not terminate (typically an option pushing
 into a wall with beta close to 0), which wastes a controller's time. ``exploration_metrics`` bundles both on the
-transfer maze of the options' maze family, the ``exploration_depth`` / ``stall`` columns of ``docs/metrics.md``.
+transfer task of the options' observation preset (:func:`default_exploration_env_id`; the two transfer mazes, and any
+task registered with :func:`register_exploration_task`), the ``exploration_depth`` / ``stall`` columns of
+``docs/metrics.md``. Any env with a grid geometry (:func:`sb3_mo2.data.geometry.geometry_of`) works; the agent's
+position is read from the option state's ``position_dims``.
 """
 
 from __future__ import annotations
@@ -20,11 +23,12 @@ from typing import Any
 import numpy as np
 
 from sb3_mo2.common.registration import ANT_MAZE_TRANSFER_ID, POINT_MAZE_TRANSFER_ID, make_maze_env
-from sb3_mo2.data.maze import MazeGraph
+from sb3_mo2.data.geometry import geometry_of
 from sb3_mo2.envs.option_env import DEFAULT_MAX_OPTION_STEPS, OptionEnv
 from sb3_mo2.options.stall import DEFAULT_STALL
 
-#: The transfer maze of each maze family (the options' state layout).
+#: The transfer task of each observation preset (the options' state layout), the default env of the exploration
+#: metrics; :func:`register_exploration_task` adds more.
 TRANSFER_ENV_IDS: dict[str, str] = {"point": POINT_MAZE_TRANSFER_ID, "ant": ANT_MAZE_TRANSFER_ID}
 
 #: Stall defaults: an execution stalls when the agent moves less than ``STALL_DISTANCE`` (env xy units: metres) over
@@ -37,14 +41,39 @@ STALL_WINDOW, STALL_DISTANCE = DEFAULT_STALL
 #: episode of 800 steps about 0.4 s.
 DEFAULT_EXPLORATION_EPISODES: dict[str, int] = {"point": 10, "ant": 3}
 DEFAULT_STALL_RESETS: dict[str, int] = {"point": 5, "ant": 2}
+#: the counts of an exploration env that no preset names
+OTHER_EXPLORATION_EPISODES, OTHER_STALL_RESETS = 10, 5
 
 
-def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> dict[str, float]:
+def register_exploration_task(preset: str, env_id: str, n_episodes: int = 10, n_stall_resets: int = 5) -> None:
+    """Name the transfer task on which the exploration metrics of options of an observation preset run by default.
+
+    :param preset: the observation preset's name (:func:`sb3_mo2.data.observation_spec.register_observation_preset`)
+    :param env_id: a registered env id with a grid geometry and a fixed spawn
+    :param n_episodes: default random-controller episodes
+    :param n_stall_resets: default spawn resets of the stall count
+    """
+    TRANSFER_ENV_IDS[preset] = env_id
+    DEFAULT_EXPLORATION_EPISODES[preset] = int(n_episodes)
+    DEFAULT_STALL_RESETS[preset] = int(n_stall_resets)
+
+
+def _options_position_dims(options: Any) -> tuple[int, int]:
+    spec = getattr(options, "observation_spec", None)
+    dims = None if spec is None else spec.position_dims
+    return (0, 1) if dims is None else (int(dims[0]), int(dims[1]))
+
+
+def random_controller_depth(
+    env: Any, n_episodes: int = 50, seed: int = 0, position_dims: tuple[int, int] | None = None
+) -> dict[str, float]:
     """Deepest BFS cell distance from the spawn reached by a uniformly random controller over the available options.
 
-    :param env: an ``OptionEnv`` over a maze env (its option state starts with the agent's xy)
+    :param env: an ``OptionEnv`` over an env with a grid geometry (a maze, :func:`sb3_mo2.data.geometry.geometry_of`)
     :param n_episodes: episodes to run (reset seeds ``seed``, ``seed + 1``, ...)
     :param seed: seed of the reset sequence and of the controller's draws
+    :param position_dims: the option-state dims of the agent's position (default: the options' observation spec's,
+        else the first two)
     :return: ``depth_mean``, ``depth_max``, ``success_rate`` (episodes that terminated with a reward > 0),
         ``short_execution_fraction`` (executions under 2 primitive steps), ``available_mean`` (options available per
         decision), ``decisions_mean`` and ``steps_mean`` (primitive steps per episode); in ant mazes also
@@ -54,7 +83,10 @@ def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> di
     """
     if n_episodes < 1:
         raise ValueError(f"random_controller_depth: n_episodes must be >= 1, got {n_episodes}")
-    maze = MazeGraph.from_env(env)
+    maze = geometry_of(env)
+    if maze is None:
+        raise ValueError(f"random_controller_depth: {env.unwrapped!r} offers no grid geometry (a maze, or option_geometry())")
+    px, py = position_dims if position_dims is not None else _options_position_dims(getattr(env, "options", None))
     ant = hasattr(env.unwrapped, "ant_env")
     rng = np.random.default_rng(seed)
     flip_steps: list[int] = []
@@ -64,7 +96,7 @@ def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> di
     available: list[int] = []
     for episode in range(n_episodes):
         state, info = env.reset(seed=seed + episode)
-        start = maze.xy_to_cell(state[:2])
+        start = maze.xy_to_cell(state[[px, py]])
         deepest, n_decisions, n_steps, success, flipped = 0, 0, 0, False, False
         while True:
             mask = np.asarray(info.get("action_mask", np.ones(num_options, dtype=bool)), dtype=bool)
@@ -74,7 +106,7 @@ def random_controller_depth(env: Any, n_episodes: int = 50, seed: int = 0) -> di
             n_steps += int(info["option_duration"])
             short += int(info["option_duration"]) < 2
             total += 1
-            cell = maze.xy_to_cell(state[:2])
+            cell = maze.xy_to_cell(state[[px, py]])
             if maze.is_free(cell):
                 deepest = max(deepest, maze.distance(start, cell))
             success = success or (terminated and float(reward) > 0)
@@ -110,23 +142,30 @@ def _ant_flipped(state: np.ndarray) -> bool:
     return state.shape[-1] == 2 + PROPRIO_DIM and is_flipped(state[2:])
 
 
-def transfer_env_id(options: Any) -> str:
-    """The transfer maze of the options' maze family: ``sb3_mo2/PointMazeTransfer-v0`` or ``sb3_mo2/AntMazeTransfer-v0``.
+def default_exploration_env_id(options: Any) -> str | None:
+    """The transfer task the exploration metrics of these options run on by default: the one registered for their
+    observation preset (:data:`TRANSFER_ENV_IDS`), ``None`` when none is.
 
-    :param options: an options object with ``state_layout`` (``OptionPolicy``) or ``layout`` (``CorridorOptions``)
-        ``"point"`` / ``"ant"``, or else an ``env_id`` naming a PointMaze / AntMaze env
-    :return: the transfer env id
+    :param options: an options object with ``state_layout`` (``OptionPolicy``: its observation preset's name) or
+        ``layout`` (``CorridorOptions``)
     """
     layout = getattr(options, "state_layout", None) or getattr(options, "layout", None)
-    if layout is None:
-        env_id = str(getattr(options, "env_id", None) or "")
-        layout = "ant" if "Ant" in env_id else "point" if "Point" in env_id else None
-    if layout not in TRANSFER_ENV_IDS:
+    return TRANSFER_ENV_IDS.get(layout) if isinstance(layout, str) else None
+
+
+def transfer_env_id(options: Any) -> str:
+    """:func:`default_exploration_env_id`, with a one-line error when no task is known.
+
+    :param options: the options
+    :return: the transfer env id
+    """
+    env_id = default_exploration_env_id(options)
+    if env_id is None:
         raise ValueError(
-            f"cannot tell the maze family of {type(options).__name__} (no state_layout 'point' / 'ant'); "
-            f"name the env, one of {sorted(TRANSFER_ENV_IDS.values())}"
+            f"no transfer task is registered for the observation preset of {type(options).__name__} "
+            f"({getattr(options, 'state_layout', None)!r}); name the env, e.g. one of {sorted(TRANSFER_ENV_IDS.values())}"
         )
-    return TRANSFER_ENV_IDS[layout]
+    return env_id
 
 
 def _stalls(xy: np.ndarray, window: int, distance: float, fired: bool) -> bool:
@@ -149,6 +188,7 @@ def option_stall_metrics(
     distance: float = STALL_DISTANCE,
     seed: int = 0,
     deterministic: bool | None = None,
+    position_dims: tuple[int, int] = (0, 1),
 ) -> dict[str, float]:
     """How many options stall when executed alone from the env's spawn.
 
@@ -173,6 +213,7 @@ def option_stall_metrics(
         (default 0.05)
     :param seed: seeds the resets, the termination draws and the options' action noise
     :param deterministic: execute pi^L's mean actions (``None``: the options' own ``execute_mean``)
+    :param position_dims: the option-state dims of the agent's position
     :return: ``stalled_options`` (mean over resets of the number of options that stalled), ``stall_fraction`` (share
         of all executions that stalled), ``options_executed`` (mean options executed per reset: all, or the available
         ones) and ``execution_steps_mean`` (primitive steps per execution)
@@ -200,7 +241,7 @@ def option_stall_metrics(
                     option_env.reset(seed=seed + reset)
                 option_env.np_random = np.random.default_rng([seed, reset, int(option)])
                 _, _, _, _, info = option_env.step(int(option))
-                xy = np.asarray(info["primitive_transitions"]["states"], dtype=np.float64)[:, :2]
+                xy = np.asarray(info["primitive_transitions"]["states"], dtype=np.float64)[:, list(position_dims)]
                 stalled += _stalls(xy, window, distance, fired=bool(info["option_terminated"]))
                 executed += 1
                 durations.append(int(info["option_duration"]))
@@ -251,13 +292,18 @@ def exploration_metrics(
     if n_episodes == 0 and n_stall_resets == 0:
         return result
     env_id = env_id or transfer_env_id(options)
-    family = "ant" if "Ant" in env_id else "point"
-    n_episodes = DEFAULT_EXPLORATION_EPISODES[family] if n_episodes is None else int(n_episodes)
-    n_stall_resets = DEFAULT_STALL_RESETS[family] if n_stall_resets is None else int(n_stall_resets)
+    preset = next((name for name, task in TRANSFER_ENV_IDS.items() if task == env_id), None)
+    default_episodes = (
+        DEFAULT_EXPLORATION_EPISODES.get(preset, OTHER_EXPLORATION_EPISODES) if preset else OTHER_EXPLORATION_EPISODES
+    )
+    default_resets = DEFAULT_STALL_RESETS.get(preset, OTHER_STALL_RESETS) if preset else OTHER_STALL_RESETS
+    n_episodes = default_episodes if n_episodes is None else int(n_episodes)
+    n_stall_resets = default_resets if n_stall_resets is None else int(n_stall_resets)
+    position = _options_position_dims(options)
     if n_episodes > 0:
         env = OptionEnv(make_maze_env(env_id, max_episode_steps=episode_steps), options, max_option_steps=max_option_steps)
         try:
-            depth = random_controller_depth(env, n_episodes=n_episodes, seed=seed)
+            depth = random_controller_depth(env, n_episodes=n_episodes, seed=seed, position_dims=position)
         finally:
             env.close()
         result["exploration_depth"] = depth["depth_mean"]
@@ -265,7 +311,7 @@ def exploration_metrics(
         if "flip_fraction" in depth:
             result["exploration_flip_fraction"] = depth["flip_fraction"]
     if n_stall_resets > 0:
-        stalls = option_stall_metrics(env_id, options, n_resets=n_stall_resets, seed=seed)
+        stalls = option_stall_metrics(env_id, options, n_resets=n_stall_resets, seed=seed, position_dims=position)
         result["stalled_options"] = stalls["stalled_options"]
         result["stall_fraction"] = stalls["stall_fraction"]
     return result
@@ -277,8 +323,10 @@ __all__ = [
     "STALL_DISTANCE",
     "STALL_WINDOW",
     "TRANSFER_ENV_IDS",
+    "default_exploration_env_id",
     "exploration_metrics",
     "option_stall_metrics",
     "random_controller_depth",
+    "register_exploration_task",
     "transfer_env_id",
 ]

@@ -241,7 +241,10 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _check_state_fits(self, env: gym.Env) -> None:
         check_env = getattr(self.options, "check_env", None)
         if callable(check_env):
-            check_env(env)
+            try:
+                check_env(env)
+            except ValueError as error:  # one line that says who refused the env
+                raise ValueError(f"OptionEnv: {error}") from None
         sample_obs = env.observation_space.sample()
         try:
             state = np.asarray(self.options.state(sample_obs))

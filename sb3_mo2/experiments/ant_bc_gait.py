@@ -121,7 +121,13 @@ def evaluate_with_command(policy: GaussianBC | None, walker: Any, goals: int, se
     from sb3_mo2.data.maze import MazeGraph
     from sb3_mo2.data.states import state_from_obs
 
-    env = make_maze_env(ANTMAZE_ENV_ID, continuing_task=True, reset_target=False, max_episode_steps=1000)
+    env = make_maze_env(
+        ANTMAZE_ENV_ID,
+        continuing_task=True,
+        reset_target=False,
+        max_episode_steps=1000,
+        include_cfrc_ext_in_observation=False,
+    )
     core = env.unwrapped
     maze = MazeGraph.from_env(env)
     controller = AntWaypointController(maze, walker=walker, action_scale=action_scale)

@@ -75,19 +75,15 @@ def option_information(options_spec: str, n_batches: int = 8, horizon: int = 10,
     import torch
 
     from sb3_mo2.data.maze import MazeGraph
-    from sb3_mo2.data.sequences import SequenceDataset
     from sb3_mo2.options.policy import OptionPolicy
 
     options = OptionPolicy.load(options_spec)
     meta = options.metadata
     if not meta.get("dataset_id"):
         raise ValueError(f"{options_spec}: the options' metadata names no dataset_id")
-    data = SequenceDataset(
-        meta["dataset_id"],
-        seq_len=int(meta.get("seq_len", 100)),
-        val_fraction=float(meta.get("val_fraction", 0.05)),
-        seed=int(meta.get("seed", 0)),
-    )
+    from sb3_mo2.offline.metrics import held_out_dataset
+
+    data = held_out_dataset(options, meta["dataset_id"])
     if horizon < 1 or horizon >= data.seq_len:
         raise ValueError(f"--horizon must be in [1, {data.seq_len - 1}], got {horizon}")
     maze = MazeGraph.from_env_id(data.env_id)

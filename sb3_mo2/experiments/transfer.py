@@ -794,7 +794,9 @@ def flat(args: argparse.Namespace, argv: Sequence[str]) -> None:
     eval_env = _make_env(env_id, None)
     policy = "MultiInputPolicy"
     if args.algo == "ho2":
-        train_env, eval_env, policy = OptionStateObservation(train_env), OptionStateObservation(eval_env), "MlpPolicy"
+        # the option state of the maze preset (x, y, vx, vy / xy + proprioception), as OptionEnv gives the option runs
+        train_env = OptionStateObservation(train_env, observation=args.env)
+        eval_env, policy = OptionStateObservation(eval_env, observation=args.env), "MlpPolicy"
     model = algo_class(policy, train_env, seed=args.seed, device=args.device, verbose=0, **resolve_hyperparams(hyperparams))
     callback = _eval_callback(eval_env, run_dir, args)
     summary = _summary_header(args, argv, run_dir, group, "flat", args.algo, env_id, None, None)

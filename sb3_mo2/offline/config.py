@@ -81,8 +81,10 @@ def validate_trainer_config(config: Mapping[str, Any], source: str = "config") -
             result[key] = list(value)
     if "m" in result and not (result["m"] == "auto" or isinstance(result["m"], (int, float))):
         raise ValueError(f"{source}: m must be a number or 'auto', got {result['m']!r}")
-    if "likelihood" in result and result["likelihood"] not in ("auto", "gaussian", "censored"):
-        raise ValueError(f"{source}: likelihood must be one of auto, gaussian, censored, got {result['likelihood']!r}")
+    if "likelihood" in result and result["likelihood"] not in ("auto", "gaussian", "censored", "categorical"):
+        raise ValueError(
+            f"{source}: likelihood must be one of auto, gaussian, censored, categorical, got {result['likelihood']!r}"
+        )
     if "method" in result and result["method"] not in METHODS:
         raise ValueError(f"{source}: method must be one of {', '.join(METHODS)}, got {result['method']!r}")
     return result

@@ -1,5 +1,10 @@
-"""Metrics of learnt options (docs/metrics.md): switch rate, BC, CE(p~T), the junction (bottleneck) and turn lifts, and
-the exploration metrics of the transfer maze (random-controller depth, stalled options).
+"""Metrics of learnt options (docs/metrics.md): switch rate, BC, CE(p~T), the bottleneck (junction, doorway) and turn
+lifts, and the exploration metrics of a transfer task (random-controller depth, stalled options).
+
+Which ones apply depends on what the data and the env offer, not on their names (:func:`metric_applicability`):
+switch rate, BC and p~T's NLL apply to any dataset; CE(p~T) and the option durations need the source env
+(rollouts); the lifts need a grid geometry of the env (:func:`sb3_mo2.data.geometry.geometry_of`) and the position in
+the option state (the observation spec's ``position_dims``); the exploration metrics also a transfer task with a grid.
 
 All posterior-based metrics use the unconstrained posterior (``max_switches=None``) for every method: the switch
 limit of HO2-lim is a training-time device, the options run without a counter at transfer.
@@ -26,6 +31,7 @@ __all__ = [
     "evaluate_options",
     "format_metrics_report",
     "format_metrics_table",
+    "metric_applicability",
     "posterior_metrics",
     "rollout_metrics",
 ]
@@ -42,23 +48,27 @@ def posterior_metrics(
     maze: Any | None = None,
     max_switches: int | None = None,
     seed: int = 0,
+    position_dims: tuple[int, int] | None = None,
 ) -> dict[str, float]:
     """Metrics on held-out snippets.
 
     - ``switch_rate``: mean ``init_prob`` over t >= 1 (paper Table 1a);
     - ``bc``: mean ``log pi(a_t | h_t)`` (paper Table 1b);
     - ``tran_nll``: p~T's negative O_tran on the snippets (terminations sampled, censored targets dropped);
-    - with a ``maze`` (:class:`~sb3_mo2.data.maze.MazeGraph`): ``junction_lift`` = (init_prob-weighted share of
-      states s_t, t >= 1, that lie in a junction cell) / (share of those states in a junction cell), plus both shares;
-      and the same for turn cells (junctions and corners, :meth:`~sb3_mo2.data.maze.MazeGraph.is_turn`):
-      ``turn_lift``, ``turn_visit_share``, ``turn_termination_share`` (when the maze has ``in_turn``).
+    - with a grid geometry ``maze`` (:class:`~sb3_mo2.data.geometry.CellGeometry`, e.g. a
+      :class:`~sb3_mo2.data.maze.MazeGraph`, whose bottlenecks are junctions): ``<name>_lift`` = (init_prob-weighted
+      share of states s_t, t >= 1, that lie in a bottleneck cell) / (share of those states in one), plus both shares,
+      ``<name>`` the geometry's ``bottleneck_name`` (``junction_lift`` in mazes); and the same for turn cells when the
+      geometry has ``in_turn`` (``turn_lift``, ``turn_visit_share``, ``turn_termination_share``).
 
     :param options: the options
     :param transition_model: p~T, or ``None`` to skip ``tran_nll``
     :param batches: snippet batches (``SnippetBatch`` or anything with ``states`` / ``actions``)
-    :param maze: the maze graph for the junction and turn lifts
+    :param maze: the grid geometry for the bottleneck and turn lifts (``None``: none)
     :param max_switches: the posterior's switch cap (``None`` for the metrics of docs/metrics.md)
     :param seed: seeds the sampling inside ``tran_nll``
+    :param position_dims: the option-state dims of the position (default: the options' observation spec's; the
+        lifts need them)
     """
     device = next(options.parameters()).device
     generator = torch.Generator(device=device).manual_seed(seed)
@@ -66,7 +76,14 @@ def posterior_metrics(
     junction_weight = junction_visits = total_weight = 0.0
     turn_weight = turn_visits = 0.0
     visits = 0
+    if position_dims is None and maze is not None:
+        position_dims = _position_dims(options)
+        if position_dims is None:
+            maze = None  # no position in the option state: no lift
     in_turn_fn = getattr(maze, "in_turn", None)
+    # a grid geometry's bottleneck mask (an object with only the earlier in_junction is a maze)
+    in_bottleneck = getattr(maze, "in_bottleneck", None) or getattr(maze, "in_junction", None)
+    position_index = None if position_dims is None else torch.as_tensor(position_dims, device=device)
     for batch in batches:
         states = batch.states.to(device)
         actions = batch.actions.to(device)
@@ -81,8 +98,8 @@ def posterior_metrics(
             sums["tran"] += float(o_tran)
             sums["tran_batches"] += 1
         if maze is not None and init.numel() > 0:
-            xy = states[:, 1:, :2].reshape(-1, 2).cpu().numpy()
-            in_junction = np.asarray(maze.in_junction(xy), dtype=np.float64)
+            xy = states[:, 1:].index_select(-1, position_index).reshape(-1, 2).cpu().numpy()
+            in_junction = np.asarray(in_bottleneck(xy), dtype=np.float64)
             weight = init.reshape(-1).double().cpu().numpy()
             junction_weight += float((weight * in_junction).sum())
             total_weight += float(weight.sum())
@@ -101,11 +118,12 @@ def posterior_metrics(
     if sums["tran_batches"]:
         result["tran_nll"] = -sums["tran"] / sums["tran_batches"]
     if maze is not None and visits:
+        name = str(getattr(maze, "bottleneck_name", "junction"))
         visit_share = junction_visits / visits
         term_share = junction_weight / total_weight if total_weight > 0 else float("nan")
-        result["junction_visit_share"] = visit_share
-        result["junction_termination_share"] = term_share
-        result["junction_lift"] = term_share / visit_share if visit_share > 0 else float("nan")
+        result[f"{name}_visit_share"] = visit_share
+        result[f"{name}_termination_share"] = term_share
+        result[f"{name}_lift"] = term_share / visit_share if visit_share > 0 else float("nan")
         if in_turn_fn is not None:
             turn_visit_share = turn_visits / visits
             turn_term_share = turn_weight / total_weight if total_weight > 0 else float("nan")
@@ -208,38 +226,40 @@ def evaluate_options(
         mazes, 2 in ant mazes; see :func:`sb3_mo2.envs.exploration.option_stall_metrics`)
     :return: a flat dict of floats
     """
-    from sb3_mo2.common.registration import make_maze_env
-    from sb3_mo2.data.maze import MazeGraph
+    from sb3_mo2.data.geometry import geometry_of
     from sb3_mo2.data.sequences import SequenceDataset
 
     if not isinstance(dataset, SequenceDataset):
-        meta = options.metadata
-        dataset = SequenceDataset(
-            dataset,
-            seq_len=int(meta.get("seq_len", 100)),
-            val_fraction=float(meta.get("val_fraction", 0.05)),
-            seed=int(meta.get("seed", 0)),
+        dataset = held_out_dataset(options, dataset)
+    elif options.observation_spec is not None and dataset.observation_spec != options.observation_spec:
+        raise ValueError(
+            f"the dataset's option states ({dataset.observation_spec.describe()}) are not the options' "
+            f"({options.observation_spec.describe()}); build the SequenceDataset with observation=options.observation_spec"
         )
     split = "val" if _has_snippets(dataset, "val") else "train"
     if split == "train":
         warnings.warn(f"{dataset!r} has no held-out episodes: metrics are computed on training snippets", stacklevel=2)
-    env_id = env_id or dataset.env_id or options.env_id
-    if env_id is None:
-        raise ValueError("evaluate_options needs env_id: the dataset does not name its environment")
-    env = make_maze_env(env_id)
+    env = source_env(dataset, env_id or options.env_id)
     try:
-        maze = MazeGraph.from_env(env)
+        geometry = None if env is None else geometry_of(env)
         batches = _held_out_batches(dataset, batch_size, n_val_batches, seed, split)
         was_training = options.training
         options.eval()
-        result = posterior_metrics(options, transition_model, batches, maze=maze, seed=seed)
-        if transition_model is not None and n_rollout_episodes > 0:
+        result = posterior_metrics(options, transition_model, batches, maze=geometry, seed=seed)
+        if env is not None and transition_model is not None and n_rollout_episodes > 0:
             result.update(
                 rollout_metrics(options, transition_model, env, n_rollout_episodes, max_steps=rollout_max_steps, seed=seed)
             )
         options.train(was_training)
     finally:
-        env.close()
+        if env is not None:
+            env.close()
+    if exploration_env_id is None and (n_exploration_episodes != 0 or n_stall_resets != 0):
+        from sb3_mo2.envs.exploration import default_exploration_env_id
+
+        exploration_env_id = default_exploration_env_id(options)
+        if exploration_env_id is None:  # no transfer task with a grid is known for these options
+            n_exploration_episodes = n_stall_resets = 0
     if n_exploration_episodes != 0 or n_stall_resets != 0:
         from sb3_mo2.envs.exploration import exploration_metrics
 
@@ -254,6 +274,100 @@ def evaluate_options(
             )
         )
     return result
+
+
+def held_out_dataset(options: Any, dataset: Any) -> Any:
+    """The options' dataset with the split the trainer made (the seq_len / val_fraction / seed saved in the options'
+    metadata, defaults 100 / 0.05 / 0) and their observation spec, so that the held-out episodes are the trainer's.
+
+    :param options: the options
+    :param dataset: a Minari dataset id or dataset
+    :return: a :class:`~sb3_mo2.data.sequences.SequenceDataset`
+    """
+    from sb3_mo2.data.sequences import SequenceDataset
+
+    meta = options.metadata
+    return SequenceDataset(
+        dataset,
+        seq_len=int(meta.get("seq_len", 100)),
+        val_fraction=float(meta.get("val_fraction", 0.05)),
+        seed=int(meta.get("seed", 0)),
+        observation=options.observation_spec,
+    )
+
+
+def _position_dims(options: Any) -> tuple[int, int] | None:
+    spec = getattr(options, "observation_spec", None)
+    dims = None if spec is None else spec.position_dims
+    return None if dims is None else (int(dims[0]), int(dims[1]))
+
+
+def source_env(dataset: Any, env_id: Any = None) -> Any:
+    """The env a dataset was recorded in, for rollouts (CE) and its grid geometry; ``None`` when it cannot be made.
+
+    :param dataset: a :class:`~sb3_mo2.data.sequences.SequenceDataset`
+    :param env_id: an env id (or ``EnvSpec``) to use instead of the dataset's own spec
+    :return: the env, or ``None`` (the dataset names no env, or it is not installed here: the metrics that need it
+        do not apply, :func:`metric_applicability` says so)
+    """
+    from sb3_mo2.common.registration import make_env
+
+    target = env_id
+    if target is None:
+        minari_dataset = getattr(dataset, "minari_dataset", None)
+        target = getattr(minari_dataset, "env_spec", None) or getattr(dataset, "env_id", None)
+    if target is None:
+        return None
+    try:
+        return make_env(target)
+    except Exception:  # an env of another machine (not installed, not registered): those metrics do not apply
+        return None
+
+
+def metric_applicability(
+    options: Any, dataset: Any, env_id: Any = None, exploration_env_id: str | None = None
+) -> dict[str, str]:
+    """Which metric groups apply to these options and data, and why (what ``sb3-mo2 evaluate-options`` prints).
+
+    :param options: the options
+    :param dataset: their dataset (a ``SequenceDataset``)
+    :param env_id: the source env to use instead of the dataset's
+    :param exploration_env_id: the transfer task of the exploration metrics (default: the one known for the options'
+        observation preset, if any)
+    :return: group -> ``"applies: ..."`` or ``"does not apply: ..."``
+    """
+    from sb3_mo2.data.geometry import geometry_of
+    from sb3_mo2.envs.exploration import default_exploration_env_id
+
+    notes = {"switch rate, BC, p~T NLL": "applies: any dataset (held-out snippets)"}
+    env = source_env(dataset, env_id or getattr(options, "env_id", None))
+    position = _position_dims(options)
+    try:
+        if env is None:
+            notes["CE(p~T), rollout durations"] = "does not apply: the dataset's env cannot be made here (not installed?)"
+            notes["bottleneck lifts"] = "does not apply: no env to read a grid from"
+        else:
+            notes["CE(p~T), rollout durations"] = f"applies: rollouts in {getattr(env.spec, 'id', 'the source env')}"
+            geometry = geometry_of(env)
+            if geometry is None:
+                notes["bottleneck lifts"] = "does not apply: the env offers no grid geometry (option_geometry() or a maze)"
+            elif position is None:
+                notes["bottleneck lifts"] = "does not apply: the observation spec names no position_dims"
+            else:
+                notes["bottleneck lifts"] = f"applies: {geometry.bottleneck_name} cells, position dims {list(position)}"
+    finally:
+        if env is not None:
+            env.close()
+    target = exploration_env_id or default_exploration_env_id(options)
+    if target is None:
+        notes["exploration depth, stalled options"] = (
+            "does not apply: no transfer task with a grid is known for these options (pass exploration_env_id)"
+        )
+    elif position is None:
+        notes["exploration depth, stalled options"] = "does not apply: the observation spec names no position_dims"
+    else:
+        notes["exploration depth, stalled options"] = f"applies: random controller in {target}"
+    return notes
 
 
 def _has_snippets(dataset: Any, split: str) -> bool:

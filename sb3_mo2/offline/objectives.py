@@ -9,6 +9,9 @@
   each component's Gaussian draw is reparameterised (``TransitionModel.expected_log_prob``), so the gradient through
   the mixture weights is kept. The sum over o is exact. p~T's parameters get no gradient from it; the options get it
   through init_prob, pi^H and a.
+  With Discrete actions (a categorical pi^L) the action cannot be reparameterised; the expectation over it is taken
+  exactly instead, ``sum_a pi^L(a | s_t, o) E_{s_f}[log p~T(s_f | s_t, o, a) - m]`` over the n one-hot actions, so the
+  options get the gradient through pi^L's probabilities (n p~T evaluations per (b, t, o)).
   At t = 0 of a snippet that starts mid-episode, init_prob = 1 is an artefact of cutting the snippet, so it is
   left out.
 - ``O_tran`` (eq. 7) trains p~T only: ``o ~ pi^H(o_t | h_t)`` (sampled, no gradient), the termination time ``k > t``
@@ -122,6 +125,7 @@ def pred_objective(
     """
     _batch, seq_len, num_options = posterior.log_prior.shape
     mean, log_std = outputs.action_mean, outputs.action_log_std
+    action_log_probs = outputs.action_log_probs  # Discrete actions: [B, T, M, n]
     log_prior, init_prob = posterior.log_prior, posterior.init_prob
     mask = pred_mask(episode_start, seq_len).to(mean.dtype)
     if fraction < 1.0 and bool(mask.any()):  # (nothing counted: the exact path below gives 0)
@@ -131,16 +135,29 @@ def pred_objective(
         b_idx, t_idx = rows // seq_len, rows % seq_len
         # the chosen (b, t) as a [1, keep] "snippet": every row below is counted
         mean, log_std = mean[b_idx, t_idx].unsqueeze(0), log_std[b_idx, t_idx].unsqueeze(0)
+        if action_log_probs is not None:
+            action_log_probs = action_log_probs[b_idx, t_idx].unsqueeze(0)
         states = states[b_idx, t_idx].unsqueeze(0)
         log_prior, init_prob = log_prior[b_idx, t_idx].unsqueeze(0), init_prob[b_idx, t_idx].unsqueeze(0)
         mask = mask.new_ones(1, keep)
-    noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
-    actions = mean + torch.exp(log_std) * noise  # a~ ~ pi^L(. | s_t, o), [B, T, M, A]
-    if action_low is not None and action_high is not None:
-        actions = torch.maximum(torch.minimum(actions, action_high), action_low)  # what the env executes
     onehot = torch.eye(num_options, dtype=states.dtype, device=states.device)  # broadcast against [B, T, M, .]
-    # [B, T, 1, D]: p~T evaluates the state part of its first layer once per (b, t) for all M options
-    log_p = transition_model.expected_log_prob(states.unsqueeze(-2), onehot, actions, generator=generator, detach_params=True)
+    if action_log_probs is None:
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
+        actions = mean + torch.exp(log_std) * noise  # a~ ~ pi^L(. | s_t, o), [B, T, M, A]
+        if action_low is not None and action_high is not None:
+            actions = torch.maximum(torch.minimum(actions, action_high), action_low)  # what the env executes
+        # [B, T, 1, D]: p~T evaluates the state part of its first layer once per (b, t) for all M options
+        log_p = transition_model.expected_log_prob(
+            states.unsqueeze(-2), onehot, actions, generator=generator, detach_params=True
+        )
+    else:
+        n_actions = action_log_probs.shape[-1]
+        every_action = torch.eye(n_actions, dtype=states.dtype, device=states.device)  # [n, n]
+        # states [B, T, 1, 1, D], options [M, 1, M], actions [n, n]: p~T over [B, T, M, n]
+        log_p_each = transition_model.expected_log_prob(
+            states[..., None, None, :], onehot.unsqueeze(-2), every_action, generator=generator, detach_params=True
+        )
+        log_p = (action_log_probs.exp() * log_p_each).sum(-1)  # E_{a ~ pi^L(. | s, o)} exactly
     predictability = (log_prior.exp() * (log_p - m)).sum(-1)  # [B, T]
     count = mask.sum().clamp(min=1.0)
     o_pred = alpha * (init_prob * predictability * mask).sum() / count
@@ -283,8 +300,8 @@ def compute_losses(
             alpha,
             m,
             generator,
-            action_low=options.low_level.action_low,
-            action_high=options.low_level.action_high,
+            action_low=getattr(options.low_level, "action_low", None),
+            action_high=getattr(options.low_level, "action_high", None),
             fraction=pred_fraction,
         )
         stats["pred"] = o_pred.item()

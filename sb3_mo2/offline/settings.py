@@ -91,14 +91,16 @@ class TrainerSettings:
     :param controller_component_size: pi^C's per-option component layer (paper: 128)
     :param transition_net_arch: hidden layers of p~T (default: ``net_arch``)
     :param n_components: p~T mixture components (paper: 4)
-    :param transition_dims: state dims p~T predicts (default ``(0, 1)``: xy)
+    :param transition_dims: state dims p~T predicts (default: the observation spec's position dims, x, y of the maze
+        presets; every state dim when the spec names no position)
     :param sigma_min: p~T's standard deviation floor (paper: 1e-3)
     :param std_min: pi^L's standard deviation floor
     :param std_max: pi^L's standard deviation ceiling
     :param likelihood: pi^L's likelihood of the dataset actions: ``"gaussian"`` (the paper's), ``"censored"`` (a
         Gaussian clipped at the action bounds, :func:`sb3_mo2.options.networks.censored_gaussian_log_prob`) or
         ``"auto"``: censored when more than 1% of the training steps have an action dimension exactly at a bound
-        (the choice and that share are recorded in the options' metadata)
+        (the choice and that share are recorded in the options' metadata); Discrete actions always take the
+        categorical pi^L (``"auto"`` or ``"categorical"``)
     :param mean_range: pi^L's mean range in half-widths of the action bounds (default: 1 for ``"gaussian"``, 5 for
         ``"censored"``)
     :param low_level_net_arch: pi^L's hidden layers when they differ from ``net_arch`` (``None``: ``net_arch``)
@@ -145,6 +147,11 @@ class TrainerSettings:
     :param torch_compile: compile pi^L, pi^C, beta and p~T's network pass with ``torch.compile`` for the training step
         (:mod:`sb3_mo2.offline.compiled`: the ant heading setting's CPU step 1.12-1.15x faster, seconds to a minute to
         compile; an eager fallback where compiling fails). Off by default. Stored in files only when on
+    :param observation: how the dataset's observations become option states
+        (:class:`~sb3_mo2.data.observation_spec.ObservationSpec`, saved with the options): ``None`` (default) for the
+        default spec of the observation space (a Box as it is, Discrete one-hot, a Dict as every key but the goal keys),
+        a preset name (``"point"`` / ``"ant"``: the paper's maze states), a list of keys (``"observation[0:27]"`` takes a
+        slice of one) or a mapping ``{keys: [...], position_dims: [x, y]}``
     :param seed: seeds the networks' initialisation, the data split, the batches and all sampling
     :param verbose: 0 silent, 1 logger output to stdout, 2 also per-validation prints
     """
@@ -162,7 +169,7 @@ class TrainerSettings:
     controller_component_size: int = 128
     transition_net_arch: tuple[int, ...] | None = None
     n_components: int = 4
-    transition_dims: tuple[int, ...] = (0, 1)
+    transition_dims: tuple[int, ...] | None = None
     sigma_min: float = 1e-3
     std_min: float = 0.01
     std_max: float = 2.0
@@ -196,6 +203,7 @@ class TrainerSettings:
     tb_log_name: str | None = None
     device: str = "auto"
     torch_compile: bool = False
+    observation: str | tuple[str, ...] | dict[str, Any] | None = None
     seed: int = 0
     verbose: int = 1
 
@@ -242,8 +250,8 @@ class TrainerSettings:
             self._set(name, check_int(name, getattr(self, name), minimum=1, allow_none=True))
         self._set("eval_interval", check_int("eval_interval", self.eval_interval, minimum=0, allow_none=True))
         self._set("eval_exploration_episodes", check_int("eval_exploration_episodes", self.eval_exploration_episodes, 0))
-        if self.likelihood not in ("auto", *LIKELIHOODS):
-            raise ValueError(f"likelihood must be 'auto' or one of {LIKELIHOODS}, got {self.likelihood!r}")
+        if self.likelihood not in ("auto", "categorical", *LIKELIHOODS):
+            raise ValueError(f"likelihood must be 'auto', 'categorical' or one of {LIKELIHOODS}, got {self.likelihood!r}")
         self._set("mean_range", check_float("mean_range", self.mean_range, positive=True, allow_none=True))
         if self.low_level_torso not in LOW_LEVEL_TORSOS:
             raise ValueError(f"low_level_torso must be one of {LOW_LEVEL_TORSOS}, got {self.low_level_torso!r}")
@@ -293,9 +301,11 @@ class TrainerSettings:
         self._set("net_arch", _layers("net_arch", self.net_arch))
         if self.transition_net_arch is not None:
             self._set("transition_net_arch", _layers("transition_net_arch", self.transition_net_arch))
-        self._set("transition_dims", _layers("transition_dims", self.transition_dims, minimum=0))
-        if not self.transition_dims:
-            raise ValueError("transition_dims must name at least one state dimension")
+        if self.transition_dims is not None:
+            self._set("transition_dims", _layers("transition_dims", self.transition_dims, minimum=0))
+            if not self.transition_dims:
+                raise ValueError("transition_dims must name at least one state dimension")
+        self._set("observation", _observation_setting(self.observation))
         self._set("device", self.device if isinstance(self.device, str) else str(self.device))
 
     # ------------------------------------------------------------------------------------------- resolving
@@ -337,29 +347,50 @@ class TrainerSettings:
         """
         settings = self.resolved()
         state_dim = dataset.state_dim
-        layout = dataset.state_layout
-        if max(settings.transition_dims) >= state_dim:
-            dims = list(settings.transition_dims)
-            raise ValueError(f"transition_dims {dims} name a dimension beyond the {state_dim}-dim state")
+        spec = dataset.observation_spec
+        position = spec.position_dims
+        transition_dims = settings.transition_dims
+        if transition_dims is None:
+            transition_dims = tuple(position) if position is not None else tuple(range(state_dim))
+        if max(transition_dims) >= state_dim:
+            raise ValueError(f"transition_dims {list(transition_dims)} name a dimension beyond the {state_dim}-dim state")
         likelihood = settings.likelihood
-        if likelihood == "auto":
+        discrete = bool(getattr(dataset, "discrete_actions", False))
+        if discrete:
+            if likelihood not in ("auto", "categorical"):
+                raise ValueError(
+                    f"likelihood {likelihood!r} models Box actions; this dataset's actions are Discrete (a categorical "
+                    "pi^L): leave likelihood at 'auto'"
+                )
+            changed = [n for n in ("mean_range",) if getattr(settings, n) is not None]
+            changed += [n for n, d in (("low_level_std", "learned"), ("execute_mean", False)) if getattr(settings, n) != d]
+            if settings.low_level_torso == "heading_frame":
+                changed.append("low_level_torso='heading_frame'")
+            if changed:
+                raise ValueError(f"{', '.join(changed)} apply to Box actions; this dataset's actions are Discrete")
+            likelihood = "categorical"
+        elif likelihood == "categorical":
+            raise ValueError("likelihood 'categorical' is for Discrete actions; this dataset's actions are a Box")
+        elif likelihood == "auto":
             if clipped_action_fraction is None:
                 clipped_action_fraction = float(dataset.clipped_action_fraction())
             likelihood = "censored" if clipped_action_fraction > CLIPPED_ACTION_THRESHOLD else "gaussian"
-        mean_range = DEFAULT_MEAN_RANGE[likelihood] if settings.mean_range is None else settings.mean_range
-        if settings.low_level_torso == "heading_frame" and layout != "ant":
+        mean_range = (
+            None if discrete else (DEFAULT_MEAN_RANGE[likelihood] if settings.mean_range is None else settings.mean_range)
+        )
+        if settings.low_level_torso == "heading_frame" and spec.name != "ant":
             raise ValueError(
-                f"low_level_torso='heading_frame' needs an ant maze dataset (x, y and the 27-dim proprioception); "
-                f"this dataset's state layout is {layout!r}"
+                "low_level_torso='heading_frame' needs the ant maze state (observation: ant: x, y and the 27-dim "
+                f"proprioception); this dataset's state is {spec.describe()}"
             )
         inputs: Any = settings.low_level_inputs
         if isinstance(inputs, str):  # NO_XY, checked when built
-            if layout not in XY_LAYOUTS:
+            if position is None:
                 raise ValueError(
-                    f"low_level_inputs={NO_XY!r} needs x, y at state dims 0, 1 (a point or ant maze dataset); "
-                    f"this dataset's state layout is {layout!r}"
+                    f"low_level_inputs={NO_XY!r} leaves out the position, and this dataset's observation spec names none "
+                    f"({spec.describe()}); give position_dims in the observation setting, or list the dims"
                 )
-            inputs = list(range(2, state_dim))
+            inputs = [d for d in range(state_dim) if d not in position]
         inputs = check_input_dims(inputs, state_dim)
         fitted = dataclasses.replace(
             settings,
@@ -367,6 +398,7 @@ class TrainerSettings:
             likelihood=likelihood,
             mean_range=mean_range,
             low_level_inputs=None if inputs is None else tuple(inputs),
+            transition_dims=tuple(int(d) for d in transition_dims),
         )
         if fitted.uses_heading_labels:
             fitted._check_heading_data(dataset)
@@ -391,11 +423,11 @@ class TrainerSettings:
         return self.heading_weight * max(0.0, 1.0 - done)
 
     def _check_heading_data(self, dataset: Any) -> None:
-        layout = dataset.state_layout
-        if layout not in XY_LAYOUTS or dataset.state_dim < 2:
+        spec = dataset.observation_spec
+        if spec.position_dims != (0, 1):
             raise ValueError(
-                f"heading labels (heading_warm_start_steps / heading_weight) need x, y at state dims 0, 1 (a point or ant "
-                f"maze dataset); this dataset's state layout is {layout!r}"
+                "heading labels (heading_warm_start_steps / heading_weight) need the position x, y at state dims 0, 1 "
+                f"(position_dims [0, 1], as the maze presets have); this dataset's state is {spec.describe()}"
             )
         spread = np.asarray(dataset.state_std, dtype=np.float64)[:2]
         if not np.all(spread > 1e-5):  # state_std adds 1e-6
@@ -414,6 +446,8 @@ class TrainerSettings:
         values = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in _CONFIG_LAST}
         if not self.torch_compile:
             del values["torch_compile"]  # how a run executes, not what it learns: files without it stay as they were
+        if self.observation is None:
+            del values["observation"]  # the default spec: files of the two maze datasets before specs stay as they were
         values.update((name, getattr(self, name)) for name in _CONFIG_LAST)
         return to_safe_metadata(values)
 
@@ -491,3 +525,35 @@ def yaml_kinds() -> dict[str, set[str]]:
         elif members == {tuple[int, ...]}:
             kinds["list"].add(name)
     return kinds
+
+
+def _observation_setting(value: Any) -> Any:
+    """The ``observation`` setting in plain values (a spec as its ``to_dict()``, a key list as a tuple), with the
+    checks that need no data: a known preset name, the allowed mapping entries."""
+    from sb3_mo2.data.observation_spec import ObservationSpec, observation_presets
+
+    if value is None:
+        return None
+    if isinstance(value, ObservationSpec):
+        return value.to_dict()
+    if isinstance(value, str):
+        if value not in observation_presets():
+            raise ValueError(f"observation: unknown preset {value!r}; the presets: {', '.join(observation_presets())}")
+        return value
+    if isinstance(value, Mapping):
+        data = dict(value)
+        if "parts" not in data:
+            unknown = sorted(set(data) - {"keys", "position_dims", "preset"})
+            if unknown:
+                raise ValueError(f"observation: unknown entries {unknown}; use keys, position_dims or preset")
+            if "keys" in data and data["keys"] is not None:
+                data["keys"] = [str(k) for k in data["keys"]]
+            if data.get("position_dims") is not None:
+                data["position_dims"] = [int(d) for d in data["position_dims"]]
+        return data
+    if isinstance(value, Iterable) and not isinstance(value, bytes):
+        keys = tuple(str(k) for k in value)
+        if not keys:
+            raise ValueError("observation: an empty list of keys; name at least one, or leave observation unset")
+        return keys
+    raise ValueError(f"observation must be a preset name, a list of keys or a mapping, got {value!r}")

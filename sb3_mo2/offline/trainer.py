@@ -151,7 +151,7 @@ class OfflineOptionTrainer:
         resolved = make_settings(method, settings, kwargs, owner=f"{type(self).__name__}()")
         self._settings = resolved
         self.device = resolve_device(resolved.device)
-        self.dataset = self._make_dataset(dataset, resolved.seq_len)
+        self.dataset = self._make_dataset(dataset, resolved.seq_len, resolved.observation)
         self.dataset_id: str | None = dataset if isinstance(dataset, str) else getattr(self.dataset, "dataset_id", None)
         self.clipped_action_fraction = float(self.dataset.clipped_action_fraction())
         self._settings = resolved.for_dataset(self.dataset, self.clipped_action_fraction)
@@ -179,8 +179,10 @@ class OfflineOptionTrainer:
                 low_level_std=self.low_level_std,
                 low_level_fixed_std=self.low_level_fixed_std,
                 execute_mean=self.execute_mean,
-                state_layout=self.dataset.state_layout,
+                observation_spec=self.dataset.observation_spec,
                 env_id=self.dataset.env_id,
+                action_type="discrete" if self.dataset.discrete_actions else "box",
+                action_start=int(getattr(self.dataset.action_space, "start", 0)),
                 **stats,
             ).to(self.device)
             self.transition_model = TransitionModel(
@@ -238,7 +240,8 @@ class OfflineOptionTrainer:
             super().__setattr__(name, value)
 
     # ---------------------------------------------------------------------------------------------- setup
-    def _make_dataset(self, dataset: Any, seq_len: int | None) -> Any:
+    def _make_dataset(self, dataset: Any, seq_len: int | None, observation: Any) -> Any:
+        from sb3_mo2.data.observation_spec import ObservationSpec
         from sb3_mo2.data.sequences import SequenceDataset
 
         if isinstance(dataset, SequenceDataset):
@@ -247,6 +250,13 @@ class OfflineOptionTrainer:
                     f"seq_len={seq_len} differs from the SequenceDataset's seq_len={dataset.seq_len}; "
                     "pass seq_len=None to use the dataset's, or rebuild the dataset"
                 )
+            if observation is not None:
+                wanted = ObservationSpec.resolve(observation, dataset.minari_dataset.observation_space)
+                if wanted != dataset.observation_spec:
+                    raise ValueError(
+                        f"observation={observation!r} gives {wanted.describe()}, but the SequenceDataset was built with "
+                        f"{dataset.observation_spec.describe()}; leave observation unset, or rebuild the dataset"
+                    )
             return dataset
         if isinstance(dataset, (str, os.PathLike)) or (hasattr(dataset, "iterate_episodes") and hasattr(dataset, "id")):
             return SequenceDataset(
@@ -254,6 +264,7 @@ class OfflineOptionTrainer:
                 seq_len=DEFAULT_SEQ_LEN if seq_len is None else int(seq_len),
                 val_fraction=self.val_fraction,
                 seed=self.seed,
+                observation=observation,
             )
         raise TypeError(
             f"dataset must be a Minari dataset id, a minari.MinariDataset or a SequenceDataset, got {type(dataset).__name__}"
@@ -529,19 +540,20 @@ class OfflineOptionTrainer:
         return self._val_batches
 
     def _maze_graph(self) -> Any:
+        """The source env's grid geometry for the bottleneck lifts (:func:`sb3_mo2.data.geometry.geometry_of`), read
+        once; ``None`` when the env cannot be made here, has no grid, or the option state names no position."""
         if not self._maze_loaded:
             self._maze_loaded = True
-            env_id = self.dataset.env_id
-            if env_id is not None:
-                try:
-                    from sb3_mo2.data.maze import MazeGraph
-                    from sb3_mo2.envs.registration import make_maze_env
+            if self.dataset.observation_spec.position_dims is not None:
+                from sb3_mo2.data.geometry import geometry_of
+                from sb3_mo2.offline.metrics import source_env
 
-                    env = make_maze_env(env_id)
-                    self._maze = MazeGraph.from_env(env)
-                    env.close()
-                except Exception as exc:  # a dataset of an env that is not installed: no junction lift
-                    warnings.warn(f"no maze graph for {env_id!r} ({exc}); the junction lift is not computed", stacklevel=2)
+                env = source_env(self.dataset)
+                if env is not None:
+                    try:
+                        self._maze = geometry_of(env)
+                    finally:
+                        env.close()
         return self._maze
 
     def validate(self, log: bool = False) -> dict[str, float]:
@@ -649,7 +661,12 @@ class OfflineOptionTrainer:
         """
         check_names(overrides, f"{cls.__name__}.resume()")
         payload = read_checkpoint(checkpoint_path)
-        settings = TrainerSettings.from_config(payload["trainer_config"], **overrides)
+        config = dict(payload["trainer_config"])
+        if "observation" not in config:
+            # a checkpoint from before observation specs: its options say how the state was made
+            options_config = payload.get("options", {}).get("config", {})
+            config["observation"] = options_config.get("observation_spec") or options_config.get("state_layout")
+        settings = TrainerSettings.from_config(config, **overrides)
         if dataset is None:
             dataset = payload.get("dataset_id")
             if dataset is None:

@@ -16,10 +16,12 @@ import torch
 __all__ = ["CHECKPOINT_FORMAT", "OPTIONS_FORMAT", "OPTIONS_FORMAT_VERSION", "load_torch_file", "to_safe_metadata"]
 
 OPTIONS_FORMAT = "sb3_mo2.options"
-OPTIONS_FORMAT_VERSION = 3
+OPTIONS_FORMAT_VERSION = 4
 # version 2 added pi^L's ``likelihood`` and ``mean_range``; version 3 pi^L's torso, inputs and std mode and
-# ``execute_mean``. A file is written with the lowest version that holds its settings (the paper's Gaussian model is
-# version 1, without those keys), so that older sb3-mo2 releases keep loading what they can represent
+# ``execute_mean``; version 4 the ``observation_spec`` of options trained on any observation space (the two maze
+# presets keep version <= 3's ``state_layout``) and the categorical pi^L of Discrete actions (``action_type``). A file
+# is written with the lowest version that holds its settings (the paper's Gaussian model is version 1, without those
+# keys), so that older sb3-mo2 releases keep loading what they can represent
 # trainer checkpoints hold an options payload under "options"; OptionPolicy.load accepts them too
 CHECKPOINT_FORMAT = "sb3_mo2.offline_checkpoint"
 

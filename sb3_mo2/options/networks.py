@@ -24,6 +24,10 @@ activations and a linear output; tanh / softmax are applied where an output rang
     onto its floor (every clipped step then scores ~+2.5 nats) and spend the option switches on modelling clipping
     noise; the censored model puts the mass where the data has it, and a mean range above 1 lets a policy that
     commands beyond the bound (the PD law does) say so. Acting is the same for both: ``clip(mean + std * noise)``.
+- pi^L over Discrete actions (:class:`CategoricalLowLevelNetwork`): the same torsos (one per option, or one shared
+  with a head per option), each giving the logits of a categorical distribution over the n actions; the likelihood of
+  a dataset action is its log-softmax probability. Beyond the paper, whose domains have continuous actions (it states
+  that MO2 supports discrete ones too).
 - beta (:class:`TerminationNetwork`): one torso with M outputs, the termination logits of the M options.
 
 All networks map states ``[..., D]`` to ``[..., M]`` (pi^L: mean and std ``[..., M, A]``). An optional input
@@ -42,9 +46,11 @@ import torch.nn.functional as F
 from torch import nn
 
 __all__ = [
+    "ACTION_TYPES",
     "LIKELIHOODS",
     "LOW_LEVEL_STD_MODES",
     "LOW_LEVEL_TORSOS",
+    "CategoricalLowLevelNetwork",
     "ControllerNetwork",
     "LowLevelNetwork",
     "StateNormalizer",
@@ -55,6 +61,8 @@ __all__ = [
     "mlp",
 ]
 
+#: the action spaces pi^L models: Box (a diagonal Gaussian per option) or Discrete (a categorical per option)
+ACTION_TYPES = ("box", "discrete")
 #: pi^L's likelihood models (see the module docstring)
 LIKELIHOODS = ("gaussian", "censored")
 #: default ``mean_range`` per likelihood: the censored model's mean may lie beyond the bounds (measured best at 5,
@@ -428,6 +436,97 @@ def censored_gaussian_log_prob(
     lower = torch.special.log_ndtr((low - mean) * std_inv)
     per_dim = torch.where(at_high, upper, torch.where(at_low, lower, inside))
     return per_dim.sum(-1)
+
+
+class CategoricalLowLevelNetwork(nn.Module):
+    """pi^L(a | s, o) over Discrete actions for all M options at once: a categorical per option.
+
+    The torsos are :class:`LowLevelNetwork`'s (``torso="separate"``: one per option, batched; ``"shared"``: one for
+    all options with a head per option) and ``input_dims`` selects the state dims pi^L sees; the heads give the
+    logits of the n actions. Actions enter one-hot (``[..., n]``), as the dataset stores Discrete actions.
+
+    :param state_dim: D
+    :param num_actions: n, the number of actions
+    :param num_options: M
+    :param net_arch: hidden layers of each option's torso (of the shared torso with ``torso="shared"``)
+    :param torso: ``"separate"`` (the paper's layout) or ``"shared"``
+    :param input_dims: the state dimensions pi^L sees (``None``: all)
+    """
+
+    likelihood = "categorical"
+    sees_raw_states = False
+
+    def __init__(
+        self,
+        state_dim: int,
+        num_actions: int,
+        num_options: int,
+        net_arch: Sequence[int],
+        torso: str = "separate",
+        input_dims: Sequence[int] | None = None,
+    ) -> None:
+        super().__init__()
+        if torso not in ("separate", "shared"):
+            raise ValueError(f"a categorical pi^L's torso must be 'separate' or 'shared', got {torso!r}")
+        if num_actions < 2:
+            raise ValueError(f"a categorical pi^L needs at least 2 actions, got {num_actions}")
+        widths = list(net_arch)
+        if not widths:
+            raise ValueError("the low-level policy needs at least one hidden layer")
+        self.input_dims = check_input_dims(input_dims, state_dim)
+        if self.input_dims is not None:
+            self.register_buffer("input_index", torch.tensor(self.input_dims, dtype=torch.long), persistent=False)
+        self.torso = torso
+        self.num_options = num_options
+        self.action_dim = num_actions
+        self.std_mode = "none"
+        in_dim = state_dim if self.input_dims is None else len(self.input_dims)
+        self.input_dim = in_dim
+        self._head_dim = num_actions
+        if torso == "separate":
+            self.first = nn.Linear(in_dim, num_options * widths[0])
+            nn.init.uniform_(self.first.weight, -1 / math.sqrt(in_dim), 1 / math.sqrt(in_dim))
+            self.hidden = nn.ModuleList(_BatchedLinear(num_options, a, b) for a, b in itertools.pairwise(widths))
+            self.out = _BatchedLinear(num_options, widths[-1], num_actions)
+            self._first_width = widths[0]
+        else:
+            self.trunk = mlp(in_dim, widths)
+            self.heads = nn.Linear(widths[-1], num_options * num_actions)
+
+    def config(self) -> dict[str, Any]:
+        """The settings beyond the paper's torso layout, as plain values."""
+        config: dict[str, Any] = {}
+        if self.torso != "separate":
+            config["low_level_torso"] = self.torso
+        if self.input_dims is not None:
+            config["low_level_inputs"] = list(self.input_dims)
+        return config
+
+    def select_inputs(self, states: torch.Tensor) -> torch.Tensor:
+        """The part of (normalised) states ``[..., D]`` that pi^L sees."""
+        return states if self.input_dims is None else states.index_select(-1, self.input_index)
+
+    def forward(self, states: torch.Tensor) -> torch.Tensor:
+        """:return: the log-probabilities of the actions (normalised logits), ``[..., M, n]``"""
+        lead = states.shape[:-1]
+        x = self.select_inputs(states).reshape(-1, self.input_dim)
+        if self.torso == "separate":
+            h = F.elu(self.first(x)).reshape(x.shape[0], self.num_options, self._first_width).transpose(0, 1)
+            for layer in self.hidden:
+                h = F.elu(layer(h))
+            out = self.out(h).transpose(0, 1)  # [N, M, n]
+        else:
+            out = self.heads(self.trunk(x)).unflatten(-1, (self.num_options, self.action_dim))
+        return torch.log_softmax(out, dim=-1).reshape(*lead, self.num_options, self.action_dim)
+
+    def log_prob(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``log pi^L(a | s, o)`` for every option: states ``[..., D]``, one-hot actions ``[..., n]`` -> ``[..., M]``."""
+        return self.log_prob_from_params(actions.unsqueeze(-2), self(states))
+
+    @staticmethod
+    def log_prob_from_params(actions: torch.Tensor, log_probs: torch.Tensor) -> torch.Tensor:
+        """The log-probability of one-hot ``actions`` (broadcast against ``log_probs`` ``[..., n]``)."""
+        return (log_probs * actions).sum(-1)
 
 
 class TerminationNetwork(nn.Module):

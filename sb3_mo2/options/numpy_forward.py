@@ -36,11 +36,12 @@ class NumpyForward:
     def act(
         self, state: np.ndarray, option: int, deterministic: bool = False, rng: np.random.Generator | None = None
     ) -> np.ndarray:
-        """A primitive action of option ``option`` at ``state`` (a ~ pi^L(. | s, o), clipped to the action bounds).
+        """A primitive action of option ``option`` at ``state`` (a ~ pi^L(. | s, o), clipped to the action bounds; for
+        Discrete actions an integer of the action space).
 
         :param state: option state ``[D]``
         :param option: option index in ``[0, M)``
-        :param deterministic: return the Gaussian's mean instead of a sample
+        :param deterministic: return the Gaussian's mean (Discrete: the most probable action) instead of a sample
         :param rng: generator for the noise (default: the policy's own, see :meth:`seed`)
         """
         option = self._check_option(option)
@@ -113,6 +114,8 @@ class NumpyForward:
             h = _elu_(np.dot(weight, h) + bias)
         out_w, out_b = layers[-1]
         out = np.dot(out_w, h) + out_b
+        if cache["categorical"]:
+            return self._categorical_action(out, deterministic, rng)
         a_dim = self.action_dim
         mean = np.tanh(out[:a_dim]) * cache["mean_scale"] + cache["action_bias"]
         if deterministic:
@@ -126,6 +129,16 @@ class NumpyForward:
             noise = (rng if rng is not None else self._rng).standard_normal(a_dim, dtype=np.float32)
             action = mean + np.exp(log_std) * noise
         return np.minimum(np.maximum(action, self.action_low), self.action_high)
+
+    def _categorical_action(self, logits: np.ndarray, deterministic: bool, rng: np.random.Generator | None) -> Any:
+        """An action of the categorical pi^L from its logits: the most probable one, or a draw (inverse CDF)."""
+        start: int = getattr(self, "action_start", 0)
+        if deterministic:
+            return np.int64(int(np.argmax(logits)) + start)
+        probs = np.exp(logits - logits.max()).astype(np.float64)
+        cumulative = np.cumsum(probs)
+        draw = (rng if rng is not None else self._rng).random() * cumulative[-1]
+        return np.int64(min(int(np.searchsorted(cumulative, draw, side="right")), logits.shape[0] - 1) + start)
 
     @staticmethod
     def _termination_from_hidden(h: np.ndarray, option: int, cache: dict[str, Any]) -> float:
@@ -211,6 +224,7 @@ class NumpyForward:
 
         low_layers = []
         frame = None
+        categorical = getattr(self, "action_type", "box") == "discrete"
         if low.torso == "heading_frame":
             trunk = [m for m in low.trunk if isinstance(m, nn.Linear)]
             chain = [layer(arr(m.weight), arr(m.bias)) for m in trunk] + [layer(arr(low.heads.weight), arr(low.heads.bias))]
@@ -237,7 +251,7 @@ class NumpyForward:
             head_w = arr(low.heads.weight).reshape(self.num_options, low._head_dim, -1)
             head_b = arr(low.heads.bias).reshape(self.num_options, low._head_dim)
             low_layers = [[*trunk_layers, layer(head_w[o], head_b[o])] for o in range(self.num_options)]
-        if low.std_mode == "learned":
+        if categorical or low.std_mode == "learned":
             constant_log_std = None
         else:
             with torch.no_grad():  # [M, A]: the same at every state
@@ -261,10 +275,11 @@ class NumpyForward:
         )
         cache = {
             "low": low_layers,
-            "mean_scale": (low.mean_range * arr(low.action_scale)).astype(np.float32),
-            "action_bias": arr(low.action_bias).astype(np.float32),
-            "log_std_min": np.float32(low.log_std_min),
-            "log_std_range": np.float32(low.log_std_max - low.log_std_min),
+            "categorical": categorical,
+            "mean_scale": None if categorical else (low.mean_range * arr(low.action_scale)).astype(np.float32),
+            "action_bias": None if categorical else arr(low.action_bias).astype(np.float32),
+            "log_std_min": None if categorical else np.float32(low.log_std_min),
+            "log_std_range": None if categorical else np.float32(low.log_std_max - low.log_std_min),
             "constant_log_std": constant_log_std,
             "frame": frame,
             "termination": termination,

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from sb3_mo2.data.observation_spec import ObservationSpec
 from sb3_mo2.options.file_format import (
     CHECKPOINT_FORMAT,
     OPTIONS_FORMAT,
@@ -25,7 +26,9 @@ from sb3_mo2.options.file_format import (
 )
 from sb3_mo2.options.inference import PosteriorOutput, hindsight_option_posterior
 from sb3_mo2.options.networks import (
+    ACTION_TYPES,
     DEFAULT_FIXED_STD,
+    CategoricalLowLevelNetwork,
     ControllerNetwork,
     LowLevelNetwork,
     StateNormalizer,
@@ -53,8 +56,10 @@ class OptionOutputs(NamedTuple):
     :param log_pi_low: ``[..., M]`` ``log pi^L(a | s, o)`` of the given actions
     :param controller_logits: ``[..., M]`` logits of ``pi^C(o | s)``
     :param termination_logits: ``[..., M]`` logits of ``beta(s, o)``
-    :param action_mean: ``[..., M, A]`` mean of each option's Gaussian
-    :param action_log_std: ``[..., M, A]`` its log standard deviation
+    :param action_mean: ``[..., M, A]`` mean of each option's Gaussian (Discrete actions: the action probabilities,
+        the mean of the one-hot action)
+    :param action_log_std: ``[..., M, A]`` its log standard deviation (Discrete actions: zeros, unused)
+    :param action_log_probs: Discrete actions: ``[..., M, n]`` each option's action log-probabilities (``None`` for Box)
     """
 
     log_pi_low: torch.Tensor
@@ -62,6 +67,7 @@ class OptionOutputs(NamedTuple):
     termination_logits: torch.Tensor
     action_mean: torch.Tensor
     action_log_std: torch.Tensor
+    action_log_probs: torch.Tensor | None = None
 
 
 class OptionPolicy(nn.Module, NumpyForward):
@@ -72,9 +78,9 @@ class OptionPolicy(nn.Module, NumpyForward):
     :meth:`termination_prob`, :meth:`controller_probs`) implement the options protocol used by ``OptionEnv``.
 
     :param state_dim: D, the option state dimension (4 for the point maze, 29 for the ant maze)
-    :param action_dim: A
-    :param action_low: lower action bounds (length A)
-    :param action_high: upper action bounds (length A)
+    :param action_dim: A (Discrete actions: n, the number of actions)
+    :param action_low: lower action bounds (length A; ignored for Discrete actions)
+    :param action_high: upper action bounds (length A; ignored for Discrete actions)
     :param num_options: M
     :param net_arch: hidden layers of every torso (paper: (256, 256))
     :param controller_component_size: width of pi^C's per-option component layer (paper: 128)
@@ -96,7 +102,15 @@ class OptionPolicy(nn.Module, NumpyForward):
         its ``deterministic_actions``); training is unchanged
     :param state_mean: per-dimension state mean for input normalisation (``None``: no normalisation)
     :param state_std: per-dimension state std for input normalisation
-    :param state_layout: ``"point"`` or ``"ant"``: how :meth:`state` turns an env observation into an option state
+    :param state_layout: an observation preset's name (``"point"``, ``"ant"``): how :meth:`state` turns an env
+        observation into an option state (the earlier form of ``observation_spec``)
+    :param observation_spec: how :meth:`state` turns an env observation into an option state
+        (:class:`~sb3_mo2.data.observation_spec.ObservationSpec` or its ``to_dict()``); it wins over ``state_layout``.
+        With neither, 4-dim states take the ``"point"`` preset, as earlier versions did, and other states have no spec
+        (:meth:`state` then takes option states only)
+    :param action_type: ``"box"`` (a Gaussian pi^L, the paper's) or ``"discrete"`` (a categorical pi^L over
+        ``action_dim`` actions; ``low_level_torso`` ``"separate"`` or ``"shared"``, no std or likelihood settings)
+    :param action_start: Discrete actions: the first action's value (gymnasium's ``Discrete(n, start)``)
     :param env_id: the source env id the options were trained on (e.g. ``"PointMaze_Large-v3"``)
     :param metadata: free-form information saved with the weights (method, hyperparameters, ...)
     """
@@ -122,9 +136,12 @@ class OptionPolicy(nn.Module, NumpyForward):
         execute_mean: bool = False,
         state_mean: Sequence[float] | np.ndarray | None = None,
         state_std: Sequence[float] | np.ndarray | None = None,
-        state_layout: str = "point",
+        state_layout: str | None = None,
         env_id: str | None = None,
         metadata: Mapping[str, Any] | None = None,
+        observation_spec: ObservationSpec | Mapping[str, Any] | None = None,
+        action_type: str = "box",
+        action_start: int = 0,
     ) -> None:
         super().__init__()
         if num_options < 1:
@@ -143,9 +160,15 @@ class OptionPolicy(nn.Module, NumpyForward):
             raise ValueError(f"low_level_net_arch must list at least one hidden layer width >= 1, got {low_level_net_arch}")
         self.std_min = float(std_min)
         self.std_max = float(std_max)
-        self.state_layout = state_layout
+        if action_type not in ACTION_TYPES:
+            raise ValueError(f"action_type must be one of {ACTION_TYPES}, got {action_type!r}")
+        self.action_type = action_type
+        self.action_start = int(action_start)
+        self.observation_spec = _resolve_spec(observation_spec, state_layout, self.state_dim)
         self.env_id = env_id
         self.metadata: dict[str, Any] = to_safe_metadata(dict(metadata or {}))
+        if action_type == "discrete":  # one-hot actions: every column lies in [0, 1]
+            action_low, action_high = np.zeros(self.action_dim), np.ones(self.action_dim)
         self.action_low = np.asarray(action_low, dtype=np.float32).reshape(self.action_dim)
         self.action_high = np.asarray(action_high, dtype=np.float32).reshape(self.action_dim)
 
@@ -153,27 +176,51 @@ class OptionPolicy(nn.Module, NumpyForward):
         std = None if state_std is None else torch.as_tensor(np.asarray(state_std, dtype=np.float32))
         self.normalizer = StateNormalizer(self.state_dim, mean, std)
         self.controller = ControllerNetwork(self.state_dim, self._num_options, self.net_arch, self.controller_component_size)
-        self.low_level = LowLevelNetwork(
-            self.state_dim,
-            self.action_dim,
-            self._num_options,
-            self.net_arch if self.low_level_net_arch is None else self.low_level_net_arch,
-            self.action_low,
-            self.action_high,
-            std_min,
-            std_max,
-            likelihood=likelihood,
-            mean_range=mean_range,
-            torso=low_level_torso,
-            input_dims=low_level_inputs,
-            std_mode=low_level_std,
-            fixed_std=low_level_fixed_std,
-        )
+        low_widths = self.net_arch if self.low_level_net_arch is None else self.low_level_net_arch
+        self.low_level: LowLevelNetwork | CategoricalLowLevelNetwork
+        if action_type == "discrete":
+            changed = [
+                name
+                for name, value, default in (
+                    ("likelihood", likelihood, "gaussian"),
+                    ("mean_range", mean_range, None),
+                    ("low_level_std", low_level_std, "learned"),
+                    ("low_level_fixed_std", low_level_fixed_std, DEFAULT_FIXED_STD),
+                )
+                if value != default and not (name == "likelihood" and value == "categorical")
+            ]
+            if changed:
+                raise ValueError(f"a categorical pi^L (Discrete actions) has no {', '.join(changed)} setting")
+            self.low_level = CategoricalLowLevelNetwork(
+                self.state_dim,
+                self.action_dim,
+                self._num_options,
+                low_widths,
+                torso=low_level_torso,
+                input_dims=low_level_inputs,
+            )
+        else:
+            self.low_level = LowLevelNetwork(
+                self.state_dim,
+                self.action_dim,
+                self._num_options,
+                low_widths,
+                self.action_low,
+                self.action_high,
+                std_min,
+                std_max,
+                likelihood=likelihood,
+                mean_range=mean_range,
+                torso=low_level_torso,
+                input_dims=low_level_inputs,
+                std_mode=low_level_std,
+                fixed_std=low_level_fixed_std,
+            )
         self.execute_mean = bool(execute_mean)
         #: where the training data's x, y went (:mod:`sb3_mo2.options.support`; saved with heading-frame options)
         self.position_support: PositionSupport | None = None
         self.likelihood = self.low_level.likelihood
-        self.mean_range = self.low_level.mean_range
+        self.mean_range = getattr(self.low_level, "mean_range", 1.0)
         self.termination = TerminationNetwork(self.state_dim, self._num_options, self.net_arch)
 
         self._observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.state_dim,), dtype=np.float32)
@@ -197,61 +244,84 @@ class OptionPolicy(nn.Module, NumpyForward):
         """Seed the generator used by :meth:`act` for its Gaussian noise."""
         self._rng = np.random.default_rng(seed)
 
+    @property
+    def state_layout(self) -> str | None:
+        """The observation preset's name (``"point"``, ``"ant"``), ``None`` for other specs (and for no spec)."""
+        return None if self.observation_spec is None else self.observation_spec.name
+
+    @property
+    def discrete_actions(self) -> bool:
+        """Whether pi^L is categorical over Discrete actions."""
+        return self.action_type == "discrete"
+
+    @property
+    def action_space(self) -> gym.Space:
+        """The primitive action space these options act in (``Box`` bounds, or ``Discrete(n, start)``)."""
+        if self.discrete_actions:
+            return gym.spaces.Discrete(self.action_dim, start=self.action_start)
+        return gym.spaces.Box(self.action_low, self.action_high, dtype=np.float32)
+
     def state(self, obs: Any) -> np.ndarray:
-        """The option state of an env observation (the goal is dropped), via ``sb3_mo2.data.states.state_from_obs``.
+        """The option state of an env observation (the goal is dropped), through the options' observation spec.
 
-        :param obs: a maze observation dict (single or batched) or an already extracted state array
+        :param obs: an env observation (single or batched; a dict for Dict spaces), or an already extracted state
+            array of :attr:`state_dim` dims (options whose spec reads a non-Dict observation take the raw observation)
         """
+        spec = self.observation_spec
         if isinstance(obs, Mapping):
-            from sb3_mo2.data.states import state_from_obs
-
-            return state_from_obs(obs, self.state_layout)
+            if spec is None:
+                raise ValueError(
+                    f"these options have no observation spec, so they take {self.state_dim}-dim option states, not dicts"
+                )
+            return spec(obs)
+        if spec is not None and spec.parts[0].key is None:
+            return spec(obs)
         state = np.asarray(obs, dtype=np.float32)
-        if state.shape[-1] != self.state_dim:
+        if state.shape[-1:] != (self.state_dim,):
             raise ValueError(f"expected an observation dict or a state with {self.state_dim} dims, got shape {state.shape}")
         return state
 
     def check_env(self, env: gym.Env, strict_env_id: bool = False) -> None:
-        """Raise a clear error if these options cannot drive ``env`` (state dim, action dim / bounds, maze family).
+        """Raise a one-line error if these options cannot drive ``env``: its observation space does not fit the
+        options' observation spec, or its action space is not the one they were trained on (type, dims, bounds).
 
-        The transfer envs (``sb3_mo2/PointMazeTransfer-v0``) differ in id from the source env the options were trained
-        on, so by default ids only need to name the same maze family (point / ant); ``strict_env_id=True`` demands
-        the same id.
-
-        :param env: a (possibly wrapped) maze env
-        :param strict_env_id: require ``env.spec.id == self.env_id``
+        :param env: a (possibly wrapped) env
+        :param strict_env_id: also require ``env.spec.id`` to be the id the options were trained on (by default any
+            env whose spaces fit is accepted: the transfer tasks have ids of their own)
         """
-        from sb3_mo2.data.states import layout_for_env_id
-
         spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", env), "spec", None)
         env_id = getattr(spec, "id", None)
-        if env_id is not None:
-            if strict_env_id and self.env_id is not None and env_id != self.env_id:
-                raise ValueError(f"options were trained on {self.env_id!r} but the env is {env_id!r}")
-            try:
-                env_layout = layout_for_env_id(env_id)
-            except ValueError:
-                env_layout = None
-            if env_layout is not None and env_layout != self.state_layout:
-                raise ValueError(
-                    f"options use the {self.state_layout!r} state layout (trained on {self.env_id!r}) "
-                    f"but env {env_id!r} is a {env_layout!r} maze"
-                )
+        if strict_env_id and env_id is not None and self.env_id is not None and env_id != self.env_id:
+            raise ValueError(f"options were trained on {self.env_id!r} but the env is {env_id!r}")
         action_space = env.action_space
-        if not isinstance(action_space, gym.spaces.Box) or action_space.shape != (self.action_dim,):
-            raise ValueError(f"options produce {self.action_dim}-dim Box actions, the env's action space is {action_space}")
-        if not (np.allclose(action_space.low, self.action_low) and np.allclose(action_space.high, self.action_high)):
-            raise ValueError(
-                f"options were trained with action bounds [{self.action_low.tolist()}, {self.action_high.tolist()}], "
-                f"the env's are [{action_space.low.tolist()}, {action_space.high.tolist()}]"
-            )
+        if self.discrete_actions:
+            if not isinstance(action_space, gym.spaces.Discrete):
+                raise ValueError(f"options act in Discrete({self.action_dim}), the env's action space is {action_space}")
+            if int(action_space.n) != self.action_dim or int(action_space.start) != self.action_start:
+                raise ValueError(
+                    f"options act in Discrete({self.action_dim}, start={self.action_start}), the env's action space is "
+                    f"Discrete({int(action_space.n)}, start={int(action_space.start)})"
+                )
+        else:
+            if not isinstance(action_space, gym.spaces.Box) or action_space.shape != (self.action_dim,):
+                raise ValueError(
+                    f"options produce {self.action_dim}-dim Box actions, the env's action space is {action_space}"
+                )
+            if not (np.allclose(action_space.low, self.action_low) and np.allclose(action_space.high, self.action_high)):
+                raise ValueError(
+                    f"options were trained with action bounds [{self.action_low.tolist()}, {self.action_high.tolist()}], "
+                    f"the env's are [{action_space.low.tolist()}, {action_space.high.tolist()}]"
+                )
         obs_space = env.observation_space
-        try:
-            state = self.state(obs_space.sample())
-        except (TypeError, ValueError, KeyError) as exc:
-            raise ValueError(f"the env's observations do not give a {self.state_layout!r} option state: {exc}") from exc
-        if state.shape[-1] != self.state_dim:
-            raise ValueError(f"options expect {self.state_dim}-dim states, the env gives {state.shape[-1]}-dim ones")
+        if self.observation_spec is not None:
+            self.observation_spec.check_space(obs_space, "the env's observation space")
+            return
+        shape = getattr(obs_space, "shape", None)
+        if not isinstance(obs_space, gym.spaces.Box) or shape != (self.state_dim,):
+            raise ValueError(
+                f"options without an observation spec take {self.state_dim}-dim Box observations, the env's observation "
+                f"space is {obs_space}"
+            )
 
     # ------------------------------------------------------------------------------------------- torch side
     def evaluate(self, states: torch.Tensor, actions: torch.Tensor) -> OptionOutputs:
@@ -261,6 +331,13 @@ class OptionPolicy(nn.Module, NumpyForward):
         if actions.shape[-1] != self.action_dim:
             raise ValueError(f"actions must have {self.action_dim} dims in the last axis, got shape {tuple(actions.shape)}")
         x = self.normalizer(states)
+        if isinstance(self.low_level, CategoricalLowLevelNetwork):
+            log_probs = self.low_level(x)  # [..., M, n]
+            log_pi_low = self.low_level.log_prob_from_params(actions.unsqueeze(-2), log_probs)
+            probs = log_probs.exp()
+            return OptionOutputs(
+                log_pi_low, self.controller(x), self.termination(x), probs, torch.zeros_like(probs), log_probs
+            )
         mean, log_std = self.low_level(states if self.low_level.sees_raw_states else x)
         log_pi_low = self.low_level.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
         return OptionOutputs(log_pi_low, self.controller(x), self.termination(x), mean, log_std)
@@ -289,10 +366,14 @@ class OptionPolicy(nn.Module, NumpyForward):
             "std_min": self.std_min,
             "std_max": self.std_max,
             "normalize_states": self.normalizer.enabled,
-            "state_layout": self.state_layout,
+            "state_layout": self._legacy_layout(),
             "env_id": self.env_id,
         }
-        if self._format_version() >= 2:
+        if self._legacy_layout() is None and self.observation_spec is not None:
+            config["observation_spec"] = self.observation_spec.to_dict()
+        if self.discrete_actions:
+            config.update(action_type="discrete", action_start=self.action_start)
+        elif self._format_version() >= 2:
             config.update(likelihood=self.likelihood, mean_range=self.mean_range)
         if self.low_level_net_arch is not None:
             config["low_level_net_arch"] = list(self.low_level_net_arch)
@@ -309,6 +390,9 @@ class OptionPolicy(nn.Module, NumpyForward):
             low.torso, "one network in each option's heading frame"
         )
         torso = f"{torso} {widths}"
+        if isinstance(low, CategoricalLowLevelNetwork):
+            inputs = f"all {self.state_dim} state dims" if low.input_dims is None else f"{len(low.input_dims)} state dims"
+            return f"pi^L: {torso}, {inputs}, categorical over {self.action_dim} actions"
         if low.torso == "heading_frame":
             inputs = "yaw-free proprioception and the option's heading (not x, y)"
         elif low.input_dims is None:
@@ -317,13 +401,26 @@ class OptionPolicy(nn.Module, NumpyForward):
             hidden = sorted(set(range(self.state_dim)) - set(low.input_dims))
             inputs = f"{len(low.input_dims)} of {self.state_dim} state dims (not {hidden})"
         std = {"learned": "learned std", "state_independent": "state-independent std"}.get(
-            low.std_mode, f"fixed std {low.fixed_std:g}"
+            low.std_mode, f"fixed std {getattr(low, 'fixed_std', 0.0):g}"
         )
         executed = "executed with the mean action" if self.execute_mean else "executed with sampled actions"
         return f"pi^L: {torso}, {inputs}, {std}, {self.likelihood} likelihood; {executed}"
 
+    def _legacy_layout(self) -> str | None:
+        """The preset name files of format version <= 3 stored as ``state_layout`` (the two maze presets exactly, or no
+        spec at all: the 4-dim ``"point"`` default), ``None`` when the spec needs version 4's ``observation_spec``."""
+        spec = self.observation_spec
+        if spec is None:
+            return None
+        for name in ("point", "ant"):
+            if spec.name == name and spec == ObservationSpec.preset(name):
+                return name
+        return None
+
     def _format_version(self) -> int:
         """The lowest options format version that holds these settings."""
+        if self.discrete_actions or (self.observation_spec is not None and self._legacy_layout() is None):
+            return 4
         if self.low_level.config() or self.execute_mean or self.low_level_net_arch is not None:
             return 3
         return 1 if (self.likelihood == "gaussian" and self.mean_range == 1.0) else 2
@@ -414,3 +511,21 @@ class OptionPolicy(nn.Module, NumpyForward):
         self._np_cache = None
         self._cached_tensors = None
         return super()._apply(fn, *args, **kwargs)
+
+
+def _resolve_spec(spec: Any, state_layout: str | None, state_dim: int) -> ObservationSpec | None:
+    """The options' observation spec from the constructor's ``observation_spec`` / ``state_layout`` (see its
+    docstring), checked against the state dimension."""
+    if spec is not None:
+        resolved = spec if isinstance(spec, ObservationSpec) else ObservationSpec.from_dict(spec)
+    elif state_layout is not None:
+        resolved = ObservationSpec.preset(state_layout)
+    elif state_dim == 4:  # the default of earlier versions: options of the 4-dim point maze state
+        resolved = ObservationSpec.preset("point")
+    else:
+        return None
+    if resolved.dim >= 0 and resolved.dim != state_dim:
+        raise ValueError(
+            f"the observation spec gives {resolved.dim}-dim states ({resolved.describe()}), state_dim is {state_dim}"
+        )
+    return resolved

@@ -11,7 +11,7 @@ class OptionRollout(NamedTuple):
     """One episode of options acting in an env.
 
     :param states: ``[n + 1, D]`` option states s_0 .. s_n
-    :param actions: ``[n, A]`` primitive actions
+    :param actions: ``[n, A]`` primitive actions (Discrete actions one-hot, as datasets store them and p~T reads them)
     :param options: ``[n]`` the option active at each step
     :param switched: ``[n]`` bool, a termination fired on reaching ``states[t + 1]`` (a new option starts there)
     :param done: the episode ended by the env (terminated or truncated) rather than by the step cap
@@ -77,9 +77,13 @@ def rollout_options(
         switched.append(fired)
         if fired:
             option = options.sample_option(state, rng)
+    action_array = np.stack(actions)
+    if getattr(options, "discrete_actions", False):
+        start = int(getattr(options, "action_start", 0))
+        action_array = np.eye(int(options.action_dim), dtype=np.float32)[action_array.astype(np.int64).reshape(-1) - start]
     return OptionRollout(
         states=np.stack(states),
-        actions=np.stack(actions),
+        actions=action_array,
         options=np.asarray(active, dtype=np.int64),
         switched=np.asarray(switched, dtype=bool),
         done=done,
