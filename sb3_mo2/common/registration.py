@@ -18,11 +18,15 @@ import gymnasium as gym
 
 POINT_MAZE_TRANSFER_ID = "sb3_mo2/PointMazeTransfer-v0"
 ANT_MAZE_TRANSFER_ID = "sb3_mo2/AntMazeTransfer-v0"
+FOUR_ROOMS_ID = "sb3_mo2/FourRooms-v0"
+FOUR_ROOMS_TRANSFER_ID = "sb3_mo2/FourRoomsTransfer-v0"
 #: The transfer mazes by short name (the ``--env`` choices of the transfer and exploration commands).
 TRANSFER_ENV_IDS = {"point": POINT_MAZE_TRANSFER_ID, "ant": ANT_MAZE_TRANSFER_ID}
 
 __all__ = [
     "ANT_MAZE_TRANSFER_ID",
+    "FOUR_ROOMS_ID",
+    "FOUR_ROOMS_TRANSFER_ID",
     "POINT_MAZE_TRANSFER_ID",
     "TRANSFER_ENV_IDS",
     "ensure_robotics_registered",
@@ -51,7 +55,8 @@ def ensure_robotics_registered() -> None:
 
 
 def register_envs() -> None:
-    """Register ``sb3_mo2/PointMazeTransfer-v0`` and ``sb3_mo2/AntMazeTransfer-v0``; idempotent, run by ``import sb3_mo2``."""
+    """Register ``sb3_mo2/PointMazeTransfer-v0``, ``sb3_mo2/AntMazeTransfer-v0``, ``sb3_mo2/FourRooms-v0`` and
+    ``sb3_mo2/FourRoomsTransfer-v0``; idempotent, run by ``import sb3_mo2``."""
     if POINT_MAZE_TRANSFER_ID not in gym.registry:
         gym.register(
             id=POINT_MAZE_TRANSFER_ID,
@@ -63,6 +68,14 @@ def register_envs() -> None:
             id=ANT_MAZE_TRANSFER_ID,
             entry_point="sb3_mo2.envs.transfer:make_ant_maze_transfer",
             max_episode_steps=1000,
+        )
+    if FOUR_ROOMS_ID not in gym.registry:  # the four rooms' own time limit (minigrid's max_steps) truncates episodes
+        gym.register(id=FOUR_ROOMS_ID, entry_point="sb3_mo2.fourrooms.env:FourRoomsEnv", kwargs={"max_steps": 1000})
+    if FOUR_ROOMS_TRANSFER_ID not in gym.registry:
+        gym.register(
+            id=FOUR_ROOMS_TRANSFER_ID,
+            entry_point="sb3_mo2.fourrooms.env:FourRoomsEnv",
+            kwargs={"start": (1, 1, 0), "goal": (11, 11), "max_steps": 200},
         )
 
 

@@ -508,6 +508,14 @@ def observation_presets() -> list[str]:
 register_observation_preset(
     "point", lambda: ObservationSpec([ObservationPart("observation", "box", size=4, ndim=1)], position_dims=(0, 1))
 )
+#: the four-rooms state: x, y and the direction one-hot (sb3_mo2/FourRooms-v0; the goal is left out)
+register_observation_preset(
+    "fourrooms",
+    lambda: ObservationSpec(
+        [ObservationPart("position", "box", size=2, ndim=1), ObservationPart("direction", "discrete", n=4)],
+        position_dims=(0, 1),
+    ),
+)
 #: the ant maze state (the D4RL layout): xy, then the 27-dim proprioception (AntMaze v5's contact forces sliced off)
 register_observation_preset(
     "ant",

@@ -22,14 +22,23 @@ from typing import Any
 
 import numpy as np
 
-from sb3_mo2.common.registration import ANT_MAZE_TRANSFER_ID, POINT_MAZE_TRANSFER_ID, make_maze_env
+from sb3_mo2.common.registration import (
+    ANT_MAZE_TRANSFER_ID,
+    FOUR_ROOMS_TRANSFER_ID,
+    POINT_MAZE_TRANSFER_ID,
+    make_maze_env,
+)
 from sb3_mo2.data.geometry import geometry_of
 from sb3_mo2.envs.option_env import DEFAULT_MAX_OPTION_STEPS, OptionEnv
 from sb3_mo2.options.stall import DEFAULT_STALL
 
 #: The transfer task of each observation preset (the options' state layout), the default env of the exploration
 #: metrics; :func:`register_exploration_task` adds more.
-TRANSFER_ENV_IDS: dict[str, str] = {"point": POINT_MAZE_TRANSFER_ID, "ant": ANT_MAZE_TRANSFER_ID}
+TRANSFER_ENV_IDS: dict[str, str] = {
+    "point": POINT_MAZE_TRANSFER_ID,
+    "ant": ANT_MAZE_TRANSFER_ID,
+    "fourrooms": FOUR_ROOMS_TRANSFER_ID,
+}
 
 #: Stall defaults: an execution stalls when the agent moves less than ``STALL_DISTANCE`` (env xy units: metres) over
 #: ``STALL_WINDOW`` consecutive primitive steps without the option terminating (the rule ``sb3_mo2.options.stall``'s
@@ -39,8 +48,8 @@ STALL_WINDOW, STALL_DISTANCE = DEFAULT_STALL
 #: Default random-controller episodes and stall resets of :func:`exploration_metrics` per maze family: an ant episode
 #: of 1000 steps takes about 2 s on one CPU core with learnt options (5 s with the scripted corridor options), a point
 #: episode of 800 steps about 0.4 s.
-DEFAULT_EXPLORATION_EPISODES: dict[str, int] = {"point": 10, "ant": 3}
-DEFAULT_STALL_RESETS: dict[str, int] = {"point": 5, "ant": 2}
+DEFAULT_EXPLORATION_EPISODES: dict[str, int] = {"point": 10, "ant": 3, "fourrooms": 20}
+DEFAULT_STALL_RESETS: dict[str, int] = {"point": 5, "ant": 2, "fourrooms": 5}
 #: the counts of an exploration env that no preset names
 OTHER_EXPLORATION_EPISODES, OTHER_STALL_RESETS = 10, 5
 
@@ -132,6 +141,74 @@ def random_controller_depth(
         result["flip_fraction"] = len(flip_steps) / n_episodes
         result["flip_steps_median"] = float(np.median(flip_steps)) if flip_steps else float("nan")
     return result
+
+
+def execution_bottleneck_lift(
+    options: Any,
+    env: Any,
+    n_episodes: int = 20,
+    seed: int = 0,
+    max_option_steps: int = DEFAULT_MAX_OPTION_STEPS,
+    position_dims: tuple[int, int] | None = None,
+) -> dict[str, float]:
+    """Where options end when they run: the bottleneck lift in execution, under a uniformly random controller.
+
+    A controller that picks uniformly among the available options runs ``n_episodes`` episodes of an ``OptionEnv``;
+    every primitive step's state and every state where an option's termination fired (not the step cap, not the
+    episode's end) is kept. The lift is (share of those option ends in the geometry's bottleneck zone, e.g. at a
+    doorway) / (share of the primitive steps' states there): above 1, options hand back control at the bottlenecks more
+    often than the time spent there explains.
+
+    :param options: the options (anything ``OptionEnv`` takes)
+    :param env: an env with a grid geometry (:func:`sb3_mo2.data.geometry.geometry_of`), or its id (made, and closed
+        again); random starts give the measure coverage
+    :param n_episodes: episodes (reset seeds ``seed``, ``seed + 1``, ...)
+    :param seed: seeds the resets, the controller and the executions
+    :param max_option_steps: cap on one execution
+    :param position_dims: the option-state dims of the position (default: the options' observation spec's, else 0, 1)
+    :return: ``<name>_lift_execution``, ``<name>_end_share``, ``<name>_step_share`` (``<name>`` the geometry's
+        ``bottleneck_name``), ``option_ends`` (terminations that fired), ``primitive_steps``, ``execution_mean``
+        (primitive steps per execution)
+    """
+    owned = isinstance(env, str)
+    base = make_maze_env(env) if owned else env
+    try:
+        option_env = OptionEnv(base, options, max_option_steps=max_option_steps, record_transitions=True)
+        geometry = geometry_of(option_env)
+        if geometry is None:
+            raise ValueError(f"execution_bottleneck_lift: {base.unwrapped!r} offers no grid geometry")
+        px, py = position_dims if position_dims is not None else _options_position_dims(option_env.options)
+        rng = np.random.default_rng(seed)
+        num_options = int(option_env.action_space.n)
+        step_states, end_states, executions = [], [], 0
+        for episode in range(n_episodes):
+            _, info = option_env.reset(seed=seed + episode)
+            done = False
+            while not done:
+                mask = np.asarray(info.get("action_mask", np.ones(num_options, dtype=bool)), dtype=bool)
+                _, _, terminated, truncated, info = option_env.step(int(rng.choice(np.flatnonzero(mask))))
+                states = np.asarray(info["primitive_transitions"]["states"], dtype=np.float64)
+                step_states.append(states[1:, [px, py]])
+                executions += 1
+                done = terminated or truncated
+                if info["option_terminated"] and not done:
+                    end_states.append(states[-1, [px, py]])
+    finally:
+        if owned:
+            base.close()
+    name = str(getattr(geometry, "bottleneck_name", "bottleneck"))
+    steps = np.concatenate(step_states) if step_states else np.zeros((0, 2))
+    ends = np.asarray(end_states).reshape(-1, 2)
+    step_share = float(np.mean(geometry.in_bottleneck(steps))) if len(steps) else float("nan")
+    end_share = float(np.mean(geometry.in_bottleneck(ends))) if len(ends) else float("nan")
+    return {
+        f"{name}_lift_execution": end_share / step_share if step_share > 0 else float("nan"),
+        f"{name}_end_share": end_share,
+        f"{name}_step_share": step_share,
+        "option_ends": float(len(ends)),
+        "primitive_steps": float(len(steps)),
+        "execution_mean": float(len(steps) / max(executions, 1)),
+    }
 
 
 def _ant_flipped(state: np.ndarray) -> bool:
@@ -324,6 +401,7 @@ __all__ = [
     "STALL_WINDOW",
     "TRANSFER_ENV_IDS",
     "default_exploration_env_id",
+    "execution_bottleneck_lift",
     "exploration_metrics",
     "option_stall_metrics",
     "random_controller_depth",

@@ -101,6 +101,7 @@ OFFLINE_METRICS = (
     "switch_rate",
     "bc",
     "junction_lift",
+    "doorway_lift",
     "turn_lift",
     "ce",
     "tran_nll",
@@ -800,7 +801,9 @@ def load_sweep(
     seeds = _check_seeds(check, data.get("seeds"))
     metrics = OFFLINE_METRICS if kind == "offline" else TRANSFER_METRICS
     metric = data.get("metric", "switch_rate" if kind == "offline" else "success_greedy_last5")
-    if metric not in metrics:
+    # an env's grid names its bottleneck lift (<name>_lift, sb3_mo2.data.geometry): any such name is an offline metric
+    lift = kind == "offline" and isinstance(metric, str) and re.fullmatch(r"[a-z]+_lift", metric) is not None
+    if metric not in metrics and not lift:
         check.fail(f"metric {metric!r} is not a {kind} metric; use one of {', '.join(metrics)}")
     mode = data.get("mode", "min" if metric in LOWER_IS_BETTER else "max")
     if mode not in ("min", "max"):
