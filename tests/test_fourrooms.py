@@ -18,7 +18,7 @@ def test_the_layout_has_four_rooms_joined_by_one_cell_doorways():
     rooms = {room_of(c) for c in g.free_cells} - {-1}
     assert rooms == {0, 1, 2, 3}
     # every shortest path between cells of two different rooms crosses a doorway: removing the doorways disconnects them
-    blocked = FourRoomsGeometry(layout=[row for row in _without_doorways()], doorways=[(1, 1)])
+    blocked = FourRoomsGeometry(layout=_without_doorways(), doorways=[(1, 1)])
     a, b = (1, 1), (11, 11)
     assert g.cell_distance(a, b) == 20
     with pytest.raises(KeyError):
@@ -54,7 +54,7 @@ def test_the_envs_are_registered_with_three_actions_and_an_option_state_without_
     while not terminated:
         core = env.unwrapped
         action = planner.best_actions(*core.agent_pos, core.agent_dir, core.goal_pos)[0]
-        obs, reward, terminated, truncated, info = env.step(action)
+        obs, reward, terminated, _, info = env.step(action)
         steps += 1
     assert reward == 1.0 and info["is_success"] and steps == planner.distances((11, 11))[1, 1, 0]
     random_env = gym.make("sb3_mo2/FourRooms-v0")

@@ -83,7 +83,7 @@ class FourRoomsGeometry:
     # ------------------------------------------------------------------------------------------ the protocol
     def xy_to_cell(self, xy: Sequence[float]) -> tuple[int, int]:
         """The cell (row, col) = (y, x) of a position (x, y)."""
-        return int(round(float(xy[1]))), int(round(float(xy[0])))
+        return round(float(xy[1])), round(float(xy[0]))
 
     def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xy = np.asarray(xy, dtype=np.float64)
