@@ -94,8 +94,8 @@ def _check_picture_path(path: str, what: str) -> None:
 
 # --------------------------------------------------------------------------------------------------------- collect
 def _add_collect(sub: argparse._SubParsersAction) -> None:
-    p = _add_parser(sub, "collect", "collect a D4RL-style maze dataset into Minari's format")
-    p.add_argument("env", help=f"which collector: {' or '.join(COLLECTORS)} (the ant maze's drives the ant walker)")
+    p = _add_parser(sub, "collect", "collect a D4RL-style maze or four-rooms dataset into Minari's format")
+    p.add_argument("env", help=f"which collector: {', '.join(COLLECTORS)} (the ant maze's drives the ant walker)")
     p.add_argument(
         "--steps", type=_positive_int, default=1_000_000, help="environment steps to collect (D4RL Maze2D: 4000000)"
     )
@@ -109,7 +109,8 @@ def _add_collect(sub: argparse._SubParsersAction) -> None:
         "--noise",
         type=_finite_float,
         default=None,
-        help="std of the Gaussian action noise (default: "
+        help="action noise: the std of Gaussian noise on the mazes' actions, the probability of a random action in the "
+        "four rooms (default: "
         + ", ".join(f"{name} {spec.noise:g}" for name, spec in COLLECTORS.items())
         + "; the point maze's is D4RL's)",
     )

@@ -514,3 +514,26 @@ def test_pred_fraction_on_snippets_with_nothing_counted_gives_zero():
         posterior, outputs, states, torch.zeros(3, dtype=torch.bool), model, 1.0, 0.0, fraction=0.5
     )
     assert o_pred.item() == 0.0 and logged.item() == 0.0
+
+
+def test_learned_headings_are_trained_parameters_that_save_and_load(tmp_path):
+    torch.manual_seed(0)
+    policy = OptionPolicy(
+        29, 8, [-1.0] * 8, [1.0] * 8, net_arch=(8,), state_layout="ant", low_level_torso="heading_frame",
+        low_level_std="fixed", low_level_headings="learned",
+    )  # fmt: skip
+    headings = policy.option_headings
+    assert not np.allclose(headings, 2 * np.pi * np.arange(4) / 4)  # not the given compass directions
+    states, actions = torch.randn(5, 29), torch.randn(5, 8).clamp(-1, 1)
+    policy.evaluate(states, actions).log_pi_low.sum().backward()
+    assert policy.low_level.option_angles.grad is not None and policy.low_level.option_angles.grad.abs().sum() > 0
+    policy.save(tmp_path / "h.pt")
+    loaded = OptionPolicy.load(tmp_path / "h.pt")
+    np.testing.assert_allclose(loaded.option_headings, headings)
+    assert loaded.to_payload()["format_version"] == 4 and loaded.low_level.headings == "learned"
+    with pytest.raises(ValueError, match="learned low-level headings belong to the 'heading_frame' torso"):
+        OptionPolicy(4, 2, [-1.0] * 2, [1.0] * 2, net_arch=(8,), low_level_headings="learned")
+    from sb3_mo2.offline.settings import TrainerSettings
+
+    with pytest.raises(ValueError, match="low_level_headings='learned' needs low_level_torso='heading_frame'"):
+        TrainerSettings(low_level_headings="learned")

@@ -32,6 +32,7 @@ from sb3_mo2.options.file_format import to_safe_metadata
 from sb3_mo2.options.networks import (
     DEFAULT_FIXED_STD,
     DEFAULT_MEAN_RANGE,
+    HEADING_MODES,
     LIKELIHOODS,
     LOW_LEVEL_STD_MODES,
     LOW_LEVEL_TORSOS,
@@ -111,6 +112,8 @@ class TrainerSettings:
     :param low_level_std: pi^L's std, ``"learned"`` (the paper's state-dependent head), ``"state_independent"`` or
         ``"fixed"`` (see :class:`~sb3_mo2.options.networks.LowLevelNetwork`)
     :param low_level_fixed_std: the std of ``low_level_std="fixed"``
+    :param low_level_headings: with ``low_level_torso="heading_frame"``: ``"fixed"`` (option k walks the given compass
+        heading ``2 pi k / M``) or ``"learned"`` (a heading parameter per option, initialised at random and trained)
     :param execute_mean: the saved options act with pi^L's mean when ``OptionEnv`` runs them (training is unchanged)
     :param heading_warm_start_steps: for this many first steps, option k's pi^L is trained only to clone the steps whose
         x, y displacement over the next ``heading_horizon`` steps points into compass sector k
@@ -180,6 +183,7 @@ class TrainerSettings:
     low_level_inputs: tuple[int, ...] | str | None = None
     low_level_std: str = "learned"
     low_level_fixed_std: float = DEFAULT_FIXED_STD
+    low_level_headings: str = "fixed"
     execute_mean: bool = False
     heading_warm_start_steps: int = 0
     heading_weight: float = 0.0
@@ -258,6 +262,10 @@ class TrainerSettings:
         if self.low_level_std not in LOW_LEVEL_STD_MODES:
             raise ValueError(f"low_level_std must be one of {LOW_LEVEL_STD_MODES}, got {self.low_level_std!r}")
         self._set("low_level_fixed_std", check_float("low_level_fixed_std", self.low_level_fixed_std, positive=True))
+        if self.low_level_headings not in HEADING_MODES:
+            raise ValueError(f"low_level_headings must be one of {HEADING_MODES}, got {self.low_level_headings!r}")
+        if self.low_level_headings != "fixed" and self.low_level_torso != "heading_frame":
+            raise ValueError("low_level_headings='learned' needs low_level_torso='heading_frame'")
         if self.low_level_net_arch is not None:
             self._set("low_level_net_arch", _layers("low_level_net_arch", self.low_level_net_arch))
         inputs = self.low_level_inputs
@@ -448,6 +456,8 @@ class TrainerSettings:
             del values["torch_compile"]  # how a run executes, not what it learns: files without it stay as they were
         if self.observation is None:
             del values["observation"]  # the default spec: files of the two maze datasets before specs stay as they were
+        if self.low_level_headings == "fixed":
+            del values["low_level_headings"]  # the given headings: files from before the setting stay as they were
         values.update((name, getattr(self, name)) for name in _CONFIG_LAST)
         return to_safe_metadata(values)
 

@@ -178,6 +178,7 @@ class OfflineOptionTrainer:
                 low_level_inputs=self.low_level_inputs,
                 low_level_std=self.low_level_std,
                 low_level_fixed_std=self.low_level_fixed_std,
+                low_level_headings=self.low_level_headings,
                 execute_mean=self.execute_mean,
                 observation_spec=self.dataset.observation_spec,
                 env_id=self.dataset.env_id,

@@ -47,6 +47,7 @@ from torch import nn
 
 __all__ = [
     "ACTION_TYPES",
+    "HEADING_MODES",
     "LIKELIHOODS",
     "LOW_LEVEL_STD_MODES",
     "LOW_LEVEL_TORSOS",
@@ -73,6 +74,8 @@ DEFAULT_MEAN_RANGE = {"gaussian": 1.0, "censored": 5.0}
 LOW_LEVEL_TORSOS = ("separate", "shared", "heading_frame")
 #: the state ``heading_frame`` needs: the ant layout, x, y then the 27-dim proprioception
 ANT_STATE_DIM = 29
+#: the heading of each option of the ``heading_frame`` torso: given (``2 pi k / M``) or a learnt parameter
+HEADING_MODES = ("fixed", "learned")
 #: pi^L standard deviations: a state-dependent head (the paper's), a learnt constant per option, or a fixed value
 LOW_LEVEL_STD_MODES = ("learned", "state_independent", "fixed")
 #: ``std_mode="fixed"``'s default standard deviation (the ant collector's action noise is 0.1)
@@ -196,6 +199,9 @@ class LowLevelNetwork(nn.Module):
     :param input_dims: the state dimensions pi^L sees (``None``: all)
     :param std_mode: ``"learned"`` (paper), ``"state_independent"`` or ``"fixed"``
     :param fixed_std: the standard deviation of ``std_mode="fixed"``
+    :param headings: ``torso="heading_frame"``: ``"fixed"`` (option k walks the given compass heading ``2 pi k / M``)
+        or ``"learned"`` (each option's heading is a parameter, initialised at a uniformly random angle, and trained
+        with the rest: the direction is not given)
     """
 
     def __init__(
@@ -214,8 +220,13 @@ class LowLevelNetwork(nn.Module):
         input_dims: Sequence[int] | None = None,
         std_mode: str = "learned",
         fixed_std: float = DEFAULT_FIXED_STD,
+        headings: str = "fixed",
     ) -> None:
         super().__init__()
+        if headings not in HEADING_MODES:
+            raise ValueError(f"low-level headings must be one of {HEADING_MODES}, got {headings!r}")
+        if headings != "fixed" and torso != "heading_frame":
+            raise ValueError("learned low-level headings belong to the 'heading_frame' torso")
         if not 0 < std_min < std_max:
             raise ValueError(f"need 0 < std_min < std_max, got std_min={std_min}, std_max={std_max}")
         if likelihood not in LIKELIHOODS:
@@ -279,8 +290,12 @@ class LowLevelNetwork(nn.Module):
             self.heads = nn.Linear(widths[-1], self._head_dim)  # one head: the option enters as the direction input
             self.register_buffer("frame_mean", torch.zeros(ANT_STATE_DIM - 2))
             self.register_buffer("frame_std", torch.ones(ANT_STATE_DIM - 2))
-            angles = 2 * math.pi * torch.arange(num_options, dtype=torch.float32) / num_options
-            self.register_buffer("option_angles", angles, persistent=False)
+            if headings == "learned":
+                self.option_angles = nn.Parameter(2 * math.pi * torch.rand(num_options))
+            else:
+                angles = 2 * math.pi * torch.arange(num_options, dtype=torch.float32) / num_options
+                self.register_buffer("option_angles", angles, persistent=False)
+        self.headings = headings
         if std_mode == "state_independent":
             # pre-sigmoid value 0: the std starts at the geometric-ish middle of [std_min, std_max], like the learned head
             self.log_std_param = nn.Parameter(torch.zeros(num_options, action_dim))
@@ -296,6 +311,8 @@ class LowLevelNetwork(nn.Module):
             config["low_level_std"] = self.std_mode
             if self.std_mode == "fixed":
                 config["low_level_fixed_std"] = self.fixed_std
+        if self.headings != "fixed":
+            config["low_level_headings"] = self.headings
         return config
 
     @property

@@ -98,6 +98,8 @@ class OptionPolicy(nn.Module, NumpyForward):
     :param low_level_inputs: the state dimensions pi^L sees (``None``: all; pi^C and beta always see the full state)
     :param low_level_std: pi^L's std: ``"learned"`` (the paper's), ``"state_independent"`` or ``"fixed"``
     :param low_level_fixed_std: the std of ``low_level_std="fixed"``
+    :param low_level_headings: ``low_level_torso="heading_frame"``: ``"fixed"`` (option k walks ``2 pi k / M``) or
+        ``"learned"`` (a heading parameter per option, initialised at random)
     :param execute_mean: the options act with pi^L's mean when executed (``OptionEnv`` reads this as the default of
         its ``deterministic_actions``); training is unchanged
     :param state_mean: per-dimension state mean for input normalisation (``None``: no normalisation)
@@ -133,6 +135,7 @@ class OptionPolicy(nn.Module, NumpyForward):
         low_level_inputs: Sequence[int] | None = None,
         low_level_std: str = "learned",
         low_level_fixed_std: float = DEFAULT_FIXED_STD,
+        low_level_headings: str = "fixed",
         execute_mean: bool = False,
         state_mean: Sequence[float] | np.ndarray | None = None,
         state_std: Sequence[float] | np.ndarray | None = None,
@@ -215,6 +218,7 @@ class OptionPolicy(nn.Module, NumpyForward):
                 input_dims=low_level_inputs,
                 std_mode=low_level_std,
                 fixed_std=low_level_fixed_std,
+                headings=low_level_headings,
             )
         self.execute_mean = bool(execute_mean)
         #: where the training data's x, y went (:mod:`sb3_mo2.options.support`; saved with heading-frame options)
@@ -419,7 +423,11 @@ class OptionPolicy(nn.Module, NumpyForward):
 
     def _format_version(self) -> int:
         """The lowest options format version that holds these settings."""
-        if self.discrete_actions or (self.observation_spec is not None and self._legacy_layout() is None):
+        if (
+            self.discrete_actions
+            or (self.observation_spec is not None and self._legacy_layout() is None)
+            or "low_level_headings" in self.low_level.config()
+        ):
             return 4
         if self.low_level.config() or self.execute_mean or self.low_level_net_arch is not None:
             return 3
@@ -428,11 +436,13 @@ class OptionPolicy(nn.Module, NumpyForward):
     @property
     def option_headings(self) -> np.ndarray | None:
         """Heading-frame options (``low_level_torso="heading_frame"``): the world-frame compass heading each option
-        walks, ``2 pi k / M`` radians (0 = +x, pi / 2 = +y); ``None`` for other pi^L (an optional part of OptionEnv's
-        options protocol, read by the ``"support"`` availability rule)."""
+        walks, ``2 pi k / M`` radians (0 = +x, pi / 2 = +y; learned headings: their values); ``None`` for other pi^L
+        (an optional part of OptionEnv's options protocol, read by the ``"support"`` availability rule)."""
         if self.low_level.torso != "heading_frame":
             return None
-        return 2 * np.pi * np.arange(self.num_options) / self.num_options
+        if self.low_level.headings == "fixed":
+            return 2 * np.pi * np.arange(self.num_options) / self.num_options
+        return np.mod(self.low_level.option_angles.detach().cpu().double().numpy(), 2 * np.pi)
 
     def to_payload(self) -> dict[str, Any]:
         """What :meth:`save` writes: format tag, package version, config, metadata, CPU weights and, when set, the
