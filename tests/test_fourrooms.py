@@ -130,3 +130,33 @@ class _DoorwayOptions:
 
     def termination_prob(self, state, option):
         return float(self.zone.in_bottleneck(state[:2]))
+
+
+def test_doorway_metrics_heat_maps_and_executions_of_trained_options(minari_root):
+    from sb3_mo2.experiments.fourrooms import doorway_metrics, option_executions, switch_map
+    from sb3_mo2.fourrooms.collect import collect_fourrooms_dataset
+    from sb3_mo2.offline.trainer import HO2
+
+    collect_fourrooms_dataset("sb3_mo2_test/fourrooms-small-v0", n_steps=4000, seed=1, progress_bar=False)
+    trainer = HO2(
+        "sb3_mo2_test/fourrooms-small-v0",
+        observation="fourrooms",
+        seq_len=20,
+        batch_size=8,
+        net_arch=(16,),
+        controller_component_size=4,
+        eval_interval=None,
+        verbose=0,
+    )
+    trainer.learn(3)
+    assert trainer.options.discrete_actions and trainer.options.observation_spec.name == "fourrooms"
+    metrics = doorway_metrics(trainer.options, trainer.dataset, n_val_batches=1, n_execution_episodes=1)
+    assert {"doorway_lift", "doorway_lift_execution", "switch_rate", "bc", "exploration_depth"} <= set(metrics)
+    assert "junction_lift" not in metrics  # the grid names its bottlenecks
+    maps = switch_map(trainer.options, trainer.dataset, n_batches=1)
+    assert maps["visits"].sum() == 64 * 19 and np.isnan(maps["rate"][0, 0])  # a wall cell is never visited
+    assert maps["switches"].sum() == pytest.approx(
+        float(trainer.options.posterior(*trainer.dataset.validation_batches(64, 1)[0][:2])[0].init_prob[:, 1:].sum()), rel=1e-5
+    )
+    (episode,) = option_executions(trainer.options, n_episodes=1, max_steps=30)
+    assert len(episode["xy"]) == len(episode["option"]) + 1 <= 31 and set(episode["option"]) <= {0, 1, 2, 3}
