@@ -90,6 +90,17 @@ def test_ant_layout_is_xy_then_proprioception(minari_writer):
     np.testing.assert_allclose(s[:2], step + 0.5 + np.arange(2) / 100.0, rtol=1e-6)
 
 
+def test_a_missing_dataset_in_an_empty_root_is_named_with_the_command_that_makes_it(tmp_path, monkeypatch):
+    from sb3_mo2.data.datasets import load_minari_dataset
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))  # a fresh machine: no dataset at all
+    with pytest.raises(DatasetNotFoundError) as info:
+        load_minari_dataset("nobody/missing-v0")
+    message = str(info.value)
+    assert "'nobody/missing-v0'" in message and "local datasets: none" in message
+    assert "sb3-mo2 collect pointmaze-large --steps 1000000 --seed 0 --dataset-id nobody/missing-v0" in message
+
+
 def test_errors_name_the_problem(pointmaze_dataset_id, minari_writer):
     with pytest.raises(DatasetNotFoundError) as info:
         SequenceDataset("sb3_mo2_test/missing-v0")

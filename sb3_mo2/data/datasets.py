@@ -29,7 +29,7 @@ def load_minari_dataset(dataset_id: str) -> Any:
     if dataset_id not in local:
         # Ids of the same namespace first, then by similarity, so that the intended id is listed in a crowded root.
         namespace = dataset_id.rsplit("/", 1)[0] if "/" in dataset_id else None
-        similar = difflib.get_close_matches(dataset_id, local, n=len(local), cutoff=0.0)
+        similar = difflib.get_close_matches(dataset_id, local, n=max(1, len(local)), cutoff=0.0)
         nearest = sorted(similar, key=lambda name: namespace is None or not name.startswith(namespace + "/"))
         shown = 40
         listed = ", ".join(nearest[:shown]) if local else "none"
