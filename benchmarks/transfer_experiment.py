@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from sb3_mo2.experiments.transfer import main
+from sb3_mo2.experiments.transfer.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(prog=("python", "benchmarks/transfer_experiment.py")))

@@ -48,6 +48,10 @@ _LAZY_EXPORTS: dict[str, str] = {
     "MPO": "sb3_mo2.mpo",
     # online HO2 from scratch (the paper's "HO2 scratch" baseline)
     "HO2Online": "sb3_mo2.ho2_online",
+    # the transfer experiment (paper Figure 4) as a Python API
+    "TransferSettings": "sb3_mo2.experiments.transfer.settings",
+    "TransferResult": "sb3_mo2.experiments.transfer.run",
+    "run_transfer": "sb3_mo2.experiments.transfer.run",
 }
 
 __all__ = ["__version__", "register_envs", *_LAZY_EXPORTS]

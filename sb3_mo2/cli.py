@@ -805,7 +805,7 @@ def _add_transfer(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_transfer(args: argparse.Namespace) -> int:
-    from sb3_mo2.experiments.transfer import main as transfer_main
+    from sb3_mo2.experiments.transfer.cli import main as transfer_main
 
     return transfer_main(args.rest, prog=("sb3-mo2", "transfer"))
 

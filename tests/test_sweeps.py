@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -79,7 +80,10 @@ def test_bad_transfer_sweep_values_are_refused(tmp_path):
     settings = {"env": "point", "decisions": 10, "eval_freq": 5}
     cases = [
         ({"settings": {**settings, "desicions": 10}}, r"settings: unknown key 'desicions'; allowed keys \(sb3-mo2 transfer"),
-        ({"settings": {**settings, "env": "maze"}}, r"argument --env: invalid choice: 'maze'"),
+        ({"settings": {**settings, "env": "maze"}}, r"the base mpo.yml has no entry for maze"),  # any env id, with an entry
+        ({"settings": {**settings, "eval_freq": "often"}}, r"trial base_seed0: eval_freq must be an integer, got 'often'"),
+        ({"settings": {**settings, "algo": "sac"}}, r"'algo' is not for a transfer sweep"),
+        ({"settings": {"env": "point", "eval_freq": 5}}, r"trial base_seed0: no decisions \(set it in settings or the grid\)"),
         ({"settings": {**settings, "out": "x"}}, r"'out' is set by the sweep"),
         ({"settings": {**settings, "hyperparams": {"gamma": 0.9}}}, r"use the --gamma flag instead"),
         ({"settings": settings, "base": "options_pointmaze_cpu"}, r"not an rl-zoo3 hyperparameter file"),
@@ -434,3 +438,28 @@ def test_a_results_folder_keeps_finished_trials_and_a_fresh_output_folder_contin
         restore_kept_trials(results, tmp_path / "machine_c", other.trials(), "offline")
     assert not (tmp_path / "machine_c").exists()
     assert keep_trial(trial_dir(fresh, first.key), tmp_path / "copy", "offline").joinpath("options.pt").is_file()
+
+
+def test_a_transfer_trial_reports_each_evaluation_as_it_comes_and_is_not_recomputed(tmp_path, capsys):
+    """A transfer trial is one run_transfer call: its evaluations go to the reporter through the callback (no polling
+    of curve.csv), the last one as the final report with the run's metrics."""
+    from sb3_mo2.sweeps.trials import run_transfer_trial
+
+    spec = load_sweep("smoke_transfer")
+    trial = spec.trials()[1]
+    reporter = LocalReporter(tmp_path / "ckpt")
+    result = run_transfer_trial(trial, spec, tmp_path / "out", reporter)
+    assert [(r["decisions"], r["final"]) for r in reporter.reports] == [(30, False), (60, True)]
+    folder = tmp_path / "out" / "trials" / trial.key
+    summary = json.loads((folder / result["run_dir"] / "summary.json").read_text())
+    assert (
+        summary["config"]["hyperparams"]["data_grad_ratio"] == 5 and summary["config"]["zoo_config"] == "zoo_configs/mpo.yml"
+    )
+    assert summary["command"].startswith("sb3-mo2 transfer run --env point --eval-freq 30")
+    metrics = result["metrics"]
+    assert metrics["decisions"] == 60 and metrics["n_evaluations"] == 2 and metrics["primitive_steps"] > 60
+    assert metrics["success_greedy_last5"] == pytest.approx(np.mean([r["success_greedy"] for r in reporter.reports]))
+    capsys.readouterr()
+    again = LocalReporter(tmp_path / "ckpt_again")
+    assert run_transfer_trial(trial, spec, tmp_path / "out", again)["metrics"] == metrics
+    assert again.reports[-1]["recomputed"] is False and "not recomputed" in capsys.readouterr().out

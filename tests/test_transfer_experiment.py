@@ -259,16 +259,14 @@ def test_default_group_names_say_what_changed():
 
 
 def test_a_name_that_ends_in_its_seed_gets_no_second_suffix_and_another_seed_is_refused(tmp_path):
-    import argparse
-
     def run_dir(name: str | None, seed: int) -> tuple[str, Path]:
-        return te._run_dir(argparse.Namespace(name=name, seed=seed, out=str(tmp_path)), "point_default_smdp")
+        return te.run_directory(tmp_path, name, seed, "point_default_smdp")
 
     assert run_dir(None, 3) == ("point_default_smdp", tmp_path / "point_default_smdp_seed3")
     assert run_dir("ant_mo2_support", 1) == ("ant_mo2_support", tmp_path / "ant_mo2_support_seed1")
-    # the session-15 runs named their folders themselves: the harness used to write ant_mo2_support_seed1_seed1
+    # runs that named their folders themselves once got ant_mo2_support_seed1_seed1
     assert run_dir("ant_mo2_support_seed1", 1) == ("ant_mo2_support", tmp_path / "ant_mo2_support_seed1")
-    with pytest.raises(SystemExit, match="ends in _seed0 but --seed is 1"):
+    with pytest.raises(te.TransferError, match="ends in _seed0 but the seed is 1"):
         run_dir("ant_mo2_support_seed0", 1)
 
 
@@ -280,9 +278,16 @@ def test_flip_termination_ends_ant_training_episodes_and_is_refused_for_the_poin
     assert summary["config"]["flip_termination"] is True
     # 40 steps of random torques in episodes of at most 20 steps (fewer when a flip ends one early)
     assert summary["train_episodes"] >= 2 and 0 <= summary["train_flips"] <= summary["train_episodes"]
+    capsys.readouterr()
+    point = ["flat", "--env", "point", "--algo", "sac", "--steps", "10", "--eval-freq", "10", "--flip-termination"]
     with pytest.raises(SystemExit):
-        te.main(["flat", "--env", "point", "--algo", "sac", "--steps", "10", "--eval-freq", "10", "--flip-termination"])
-    assert "--flip-termination is for the ant maze" in capsys.readouterr().err
+        te.main([*point, "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert (
+        "flip_termination is for ant mazes, not sb3_mo2/PointMazeTransfer-v0" in err
+        and len([line for line in err.splitlines() if "error:" in line]) == 1
+    )
+    assert not (tmp_path / "point_flat-sac-flip_seed0").exists()  # refused before anything was written
 
 
 class CorridorEnv(gym.Env):
@@ -336,8 +341,8 @@ class ScriptedModel:
 
 def test_evaluation_counts_successes_returns_and_primitive_steps():
     env = Monitor(gym.wrappers.TimeLimit(CorridorEnv(), max_episode_steps=10))
-    greedy = te.run_episodes(ScriptedModel(), env, 3, True, 0)
-    stochastic = te.run_episodes(ScriptedModel(), env, 2, False, 0)
+    greedy = te.run_episodes(ScriptedModel(), env, 3, True, 0, success="positive_return")
+    stochastic = te.run_episodes(ScriptedModel(), env, 2, False, 0, success="positive_return")
     assert (greedy["success"], greedy["mean_return"], greedy["mean_steps"]) == (1.0, 1.0, 3.0)
     assert (stochastic["success"], stochastic["mean_return"], stochastic["mean_steps"]) == (0.0, 0.0, 10.0)
     assert len(greedy["observations"]) == 9
@@ -350,7 +355,9 @@ def test_callback_counts_training_successes_on_an_option_env(tmp_path):
         return OptionEnv(Monitor(gym.wrappers.TimeLimit(CorridorEnv(), max_episode_steps=12)), CorridorOptions(), gamma=0.9)
 
     model = MPO("MlpPolicy", make(), gamma=0.9, learning_starts=1000, batch_size=8, policy_kwargs={"net_arch": [8]}, seed=0)
-    callback = te.TransferEvalCallback(make(), tmp_path / "curve.csv", 50, 2, 0, "corridor", verbose=0)
+    callback = te.TransferEvalCallback(
+        make(), tmp_path / "curve.csv", 50, 2, 0, "corridor", verbose=0, success="positive_return"
+    )
     model.learn(120, callback=callback)  # uniformly random options throughout (learning_starts > 120)
     summary = callback.summary()
     assert summary["decisions"] == 120 and summary["n_evaluations"] == 3  # at 50, 100 and the end (120)
@@ -371,7 +378,9 @@ def test_callback_counts_training_successes_on_an_option_env(tmp_path):
     # episodes that end with info["flipped"] (FlipTermination) are counted, and are not successes
     flipping = OptionEnv(Monitor(gym.wrappers.TimeLimit(FlippingCorridorEnv(), max_episode_steps=12)), CorridorOptions())
     model = MPO("MlpPolicy", flipping, learning_starts=1000, batch_size=8, policy_kwargs={"net_arch": [8]}, seed=0)
-    callback = te.TransferEvalCallback(make(), tmp_path / "curve_flip.csv", 100, 1, 0, "flip", verbose=0)
+    callback = te.TransferEvalCallback(
+        make(), tmp_path / "curve_flip.csv", 100, 1, 0, "flip", verbose=0, success="positive_return"
+    )
     model.learn(100, callback=callback)
     summary = callback.summary()
     assert 0 < summary["train_flips"] < summary["train_episodes"]
@@ -398,7 +407,7 @@ def test_route_statistics_counts_route_lengths_and_where_the_steps_go():
 
     limit = 10
     env = OptionEnv(Monitor(gym.wrappers.TimeLimit(CorridorEnv(), max_episode_steps=limit)), CorridorOptions(), gamma=0.9)
-    stats = te.route_statistics(OptionPicker(), env, LineMaze(), n_episodes=4, first_seed=0)
+    stats = te.route_statistics(OptionPicker(), env, LineMaze(), n_episodes=4, first_seed=0, success="positive_return")
     # right every step: x = 0 -> 3 in 3 primitive steps, whatever the termination draws
     assert stats["success"] == 1.0 and stats["lengths"] == [3, 3, 3, 3] and stats["median_length"] == 3.0
     assert stats["success_within"] == {"800": 1.0, "1000": 1.0, "2000": 1.0}
@@ -411,6 +420,150 @@ def test_route_statistics_counts_route_lengths_and_where_the_steps_go():
         def predict(self, obs, deterministic=False):
             return np.array(0), None  # left: pushes into the wall at x = 0
 
-    stuck = te.route_statistics(Stuck(), env, LineMaze(), n_episodes=2, first_seed=0)
+    stuck = te.route_statistics(Stuck(), env, LineMaze(), n_episodes=2, first_seed=0, success="positive_return")
     assert stuck["success"] == 0.0 and stuck["lengths"] == [limit, limit]
     assert stuck["cells"][0]["cell"] == [0, 0] and stuck["cells"][0]["still_share"] == pytest.approx(1.0)
+
+
+# ---------------------------------------------------------------------------------------------------- the Python API
+TINY_SETTINGS = {
+    "env": "point",
+    "eval_freq": 30,
+    "eval_episodes": 1,
+    "train_time_limit": 200,
+    "learning_starts": 20,
+    "gamma": 0.999,
+    "hyperparams": {"batch_size": 16, "buffer_size": 2000, "policy_kwargs": "dict(net_arch=[32, 32])"},
+    "verbose": 0,
+}
+
+
+def test_the_package_exports_the_api():
+    from sb3_mo2 import TransferResult, TransferSettings, run_transfer
+
+    assert TransferSettings is te.TransferSettings and run_transfer is te.run_transfer
+    assert TransferResult is te.TransferResult
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"eval_freq": 0}, r"^eval_freq must be >= 1, got 0$"),
+        ({"decisions": None}, r"^decisions is needed"),
+        ({"steps": 10}, r"^steps is for flat runs"),
+        ({"algo": "ppo"}, r"^algo must be one of mpo, sac, tqc, ho2, got 'ppo'$"),
+        ({"gamma": 1.5}, r"^gamma must be in \(0, 1\], got 1.5$"),
+        ({"value_learning": "td"}, r"^value_learning must be one of smdp, mdp"),
+        ({"success": "maybe"}, r"^success must be one of auto, positive_return"),
+        ({"hyperparams": {"gamma": 0.9}}, r"use the --gamma flag instead"),
+        ({"hyperparams": {"env": "x"}}, r"env is set by the harness"),
+        ({"stall_termination": "50"}, r"stall termination must be WINDOW,DISTANCE"),
+        ({"algo": "sac", "steps": 10, "decisions": None, "options": "scripted:corridor"}, r"^options: for MPO over options"),
+        ({"env": ""}, r"^env must be a Gymnasium id"),
+    ],
+)
+def test_settings_refuse_a_bad_value_in_one_line_naming_it(changes, message):
+    base = {**TINY_SETTINGS, "decisions": 60}
+    with pytest.raises(ValueError, match=message) as error:
+        te.TransferSettings(**{**base, **changes})
+    assert "\n" not in str(error.value)
+
+
+def test_settings_normalise_their_values_and_name_the_env():
+    settings = te.TransferSettings(
+        env="sb3_mo2/PointMazeTransfer-v0", eval_freq=30.0, decisions=60, stall_termination=[50, 0.05]
+    )
+    assert settings.env_id == "sb3_mo2/PointMazeTransfer-v0" and settings.env_label == "point"  # the alias's runs
+    assert settings.eval_freq == 30 and isinstance(settings.eval_freq, int) and settings.stall_termination == (50, 0.05)
+    assert settings.replace(stall_termination="20,0.1").stall_termination == (20, 0.1)
+    other = te.TransferSettings(env="LunarLander-v3", eval_freq=10, decisions=10)
+    assert (other.env_id, other.env_label, other.total_steps, other.command) == ("LunarLander-v3", "LunarLander-v3", 10, "run")
+    # the command line of the settings parses back into the same settings
+    from sb3_mo2.experiments.transfer.cli import build_parser, settings_from_args
+
+    for case in (settings, te.TransferSettings(**{**TINY_SETTINGS, "algo": "sac", "steps": 40, "success": "positive_return"})):
+        assert settings_from_args(build_parser().parse_args(case.to_argv())).replace(verbose=case.verbose) == case
+
+
+def test_run_transfer_reports_each_evaluation_and_is_the_run_of_its_command_line(tmp_path):
+    settings = te.TransferSettings(**TINY_SETTINGS, options="scripted:corridor", decisions=60, out=str(tmp_path / "api"))
+    reported: list[dict] = []
+    result = te.run_transfer(settings, callback=reported.append)
+    assert (
+        not result.skipped
+        and result.model is not None
+        and result.run_dir == tmp_path / "api" / ("point_scripted-corridor_smdp_seed0")
+    )
+    assert [r["decisions"] for r in reported] == [30, 60] and reported == result.rows
+    _, rows = _read_csv(result.run_dir / "curve.csv")
+    assert [float(r["return_greedy"]) for r in rows] == [r["return_greedy"] for r in reported]
+    summary = json.loads((result.run_dir / "summary.json").read_text())
+    assert summary == json.loads(json.dumps(result.summary, default=str))
+    assert summary["command"] == settings.command_line() and summary["argv"] == settings.to_argv()
+    # the command it records runs the same run (the same curve, wall times aside)
+    assert te.main([*settings.to_argv()[:-2], "--out", str(tmp_path / "cli")], prog=("sb3-mo2", "transfer")) == 0
+    _, cli_rows = _read_csv(tmp_path / "cli" / result.run_dir.name / "curve.csv")
+    assert [{k: v for k, v in r.items() if k != "wall_s"} for r in cli_rows] == [
+        {k: v for k, v in r.items() if k != "wall_s"} for r in rows
+    ]
+    again = te.run_transfer(settings, callback=reported.append)  # finished: read back, nothing trained or reported
+    assert again.skipped and again.model is None and len(reported) == 2 and again.rows == result.rows
+
+
+def test_any_gymnasium_env_runs_flat_and_records_returns_without_a_success_it_does_not_report(tmp_path, capsys):
+    settings = te.TransferSettings(
+        env="Pendulum-v1",
+        algo="sac",
+        steps=40,
+        eval_freq=20,
+        eval_episodes=1,
+        train_time_limit=15,  # training episodes end (the evaluation keeps the registered 200 steps)
+        learning_starts=10,
+        hyperparams={"batch_size": 8, "buffer_size": 100, "policy_kwargs": {"net_arch": [16]}},
+        out=str(tmp_path),
+        verbose=0,
+    )
+    result = te.run_transfer(settings)
+    assert result.run_dir.name == "Pendulum-v1_flat-sac_seed0"
+    assert [r["success_greedy"] for r in result.rows] == [None, None]  # Pendulum reports no success
+    assert all(r["return_greedy"] < 0 and r["ep_steps_greedy"] == 200 for r in result.rows)
+    _, rows = _read_csv(result.run_dir / "curve.csv")
+    assert [r["success_greedy"] for r in rows] == ["", ""] and rows[0]["return_greedy"] != ""
+    summary = result.summary
+    assert (summary["env"], summary["env_id"], summary["train_successes"]) == ("Pendulum-v1", "Pendulum-v1", None)
+    assert summary["config"]["eval_time_limit"] == 200 and summary["final_success_greedy"] is None
+    capsys.readouterr()
+    te.main(["summarise", "--out", str(tmp_path), "--plot", str(tmp_path / "figure.png")])
+    assert "| Pendulum-v1_flat-sac | 0 | 40 | n/a | n/a |" in capsys.readouterr().out
+
+
+def test_what_an_env_cannot_serve_is_refused_in_one_line_before_anything_is_written(tmp_path):
+    plain = {"eval_freq": 10, "out": str(tmp_path), "verbose": 0}
+    cases = [
+        (te.TransferSettings(env="Pendulum-v1", decisions=10, **plain), "options are needed: no zoo entry for Pendulum-v1"),
+        (
+            te.TransferSettings(env="Pendulum-v1", decisions=10, zoo_config=str(te.DEFAULT_ZOO_CONFIG), **plain),
+            r"mpo.yml has no entry for 'Pendulum-v1'",
+        ),
+        (te.TransferSettings(env="CartPole-v1", algo="sac", steps=10, **plain), r"needs a Box action space; CartPole-v1 has"),
+        (
+            te.TransferSettings(env="Pendulum-v1", algo="sac", steps=10, flip_termination=True, **plain),
+            "flip_termination is for ant mazes, not Pendulum-v1",
+        ),
+        (te.TransferSettings(env="NoSuchEnv-v0", algo="sac", steps=10, **plain), "env 'NoSuchEnv-v0'"),
+    ]
+    for settings, message in cases:
+        with pytest.raises(te.TransferError, match=message) as error:
+            te.run_transfer(settings)
+        assert "\n" not in str(error.value)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_success_is_the_envs_own_report_or_a_positive_return_at_termination():
+    assert te.episode_success({"is_success": 1.0}, False, -3.0) is True  # SB3's key, even when truncated
+    assert te.episode_success({"success": False, "is_success": True}, True, 0.0) is True  # is_success first
+    assert te.episode_success({"success": True}, True, 1.0) is True  # the gymnasium-robotics mazes' key
+    assert te.episode_success({}, True, 5.0) is None  # nothing reported: no success
+    assert te.episode_success({}, True, 5.0, "positive_return") is True
+    assert te.episode_success({}, False, 5.0, "positive_return") is False  # truncated
+    assert te.episode_success({"success": True}, True, 0.0, "positive_return") is False

@@ -23,8 +23,9 @@ A sweep file is one YAML mapping::
 
 Offline settings and grid keys are those of an option-training config (``zoo_configs/options_*.yml``) except the ones
 the sweep sets itself (``seed`` from ``seeds``; where checkpoints and logs go). Transfer settings and grid keys are the
-flags of ``sb3-mo2 transfer run`` by their long names with ``_`` for ``-`` (``env``, ``options``, ``decisions``,
-``eval_freq``, ...), and ``hyperparams`` (a mapping of MPO keywords) or ``hyperparams.<keyword>`` for one of them
+fields of :class:`~sb3_mo2.experiments.transfer.settings.TransferSettings`, which are the flags of
+``sb3-mo2 transfer run`` by their long names with ``_`` for ``-`` (``env``, ``options``, ``decisions``, ``eval_freq``,
+...), and ``hyperparams`` (a mapping of MPO keywords) or ``hyperparams.<keyword>`` for one of them
 (``hyperparams.data_grad_ratio: [50, 500, 5000]``). A bad file is refused with one line that names the problem.
 """
 
@@ -95,7 +96,12 @@ TRANSFER_SWEEP_KEYS = {
     "zoo_config": "the sweep's base",
     "threads": "set by the sweep (resources: cpu)",
     "device": "set by the sweep (resources: gpu)",
+    "verbose": "set by the sweep",
+    "algo": "not for a transfer sweep, which trains MPO over options",
+    "steps": "not for a transfer sweep (its budget is decisions)",
 }
+#: What a transfer trial's settings must name (in settings, grid or linked values).
+TRANSFER_REQUIRED_KEYS = ("env", "decisions", "eval_freq")
 #: The offline metrics a trial reports (the trainer's validation as it trains, evaluate_options at the end).
 OFFLINE_METRICS = (
     "switch_rate",
@@ -590,64 +596,36 @@ def _check_offline_trial(check: _Checker, trial: TrialSpec) -> None:
         check.fail(f"{where}: total_steps must be an integer >= 1, got {steps!r}")
 
 
-def _transfer_run_parser() -> Any:
-    """The ``run`` sub-parser of ``sb3-mo2 transfer`` (imports the transfer harness)."""
-    from sb3_mo2.experiments.transfer import build_parser
+def transfer_setting_names() -> tuple[str, ...]:
+    """The keys of a transfer sweep's settings: the fields of ``TransferSettings`` (no torch is imported)."""
+    from dataclasses import fields
 
-    parser = build_parser(prog="sb3-mo2 transfer")
-    for action in parser._actions:
-        if getattr(action, "choices", None) and "run" in action.choices:
-            return action.choices["run"]
-    raise RuntimeError("sb3-mo2 transfer has no run command")
+    from sb3_mo2.experiments.transfer.settings import TransferSettings
+
+    return tuple(f.name for f in fields(TransferSettings))
 
 
-def transfer_run_arguments() -> dict[str, Any]:
-    """``transfer run``'s arguments by ``dest``: the argparse actions (``--help`` excluded)."""
-    parser = _transfer_run_parser()
-    return {a.dest: a for a in parser._actions if a.option_strings and a.dest != "help"}
+def transfer_trial_settings(
+    trial: TrialSpec, out: str, threads: int, device: str, zoo_config: str, name: str = "run", verbose: int = 1
+) -> Any:
+    """The :class:`~sb3_mo2.experiments.transfer.settings.TransferSettings` of a transfer trial.
 
-
-def transfer_argv(
-    settings: Mapping[str, Any], seed: int, out: str, name: str, threads: int, device: str, zoo_config: str
-) -> list[str]:
-    """The ``sb3-mo2 transfer run`` arguments of a transfer trial's settings.
-
-    :param settings: ``run`` arguments by name (``hyperparams`` a mapping); lists become comma-separated values
-    :param seed: the seed
+    :param trial: the trial (its settings are ``TransferSettings`` fields, ``hyperparams`` a mapping)
     :param out: the runs' folder
-    :param name: the run group name (the run's folder is ``<out>/<name>_seed<seed>``)
     :param threads: torch threads
     :param device: the torch device
-    :param zoo_config: the rl-zoo3 file of the hyperparameters
-    :return: the arguments after ``sb3-mo2 transfer``
+    :param zoo_config: the rl-zoo3 file of the hyperparameters (the sweep's base)
+    :param name: the run group (the run's folder is ``<out>/<name>_seed<seed>``)
+    :param verbose: the run's verbosity
+    :raises ValueError: a bad value (one line naming the setting)
     """
-    actions = transfer_run_arguments()
-    argv = ["run"]
-    for key, value in settings.items():
-        if key == "hyperparams":
-            continue
-        action = actions[key]
-        flag = max(action.option_strings, key=len)
-        if action.nargs == 0:  # store_true
-            if value:
-                argv.append(flag)
-        elif value is not None:
-            text = ",".join(str(v) for v in value) if isinstance(value, (list, tuple)) else str(value)
-            argv += [flag, text]
-    hyperparams = settings.get("hyperparams") or {}
-    if hyperparams:
-        argv += ["--hyperparams", *(f"{k}={_hyperparam_text(v)}" for k, v in hyperparams.items())]
-    argv += ["--seed", str(seed), "--out", out, "--name", name, "--threads", str(threads), "--device", device]
-    argv += ["--zoo-config", zoo_config]
-    return argv
+    from sb3_mo2.experiments.transfer.settings import TransferSettings
 
-
-def _hyperparam_text(value: Any) -> str:
-    if isinstance(value, bool):
-        return str(value)
-    if isinstance(value, (list, tuple, dict)):
-        return json.dumps(value)
-    return str(value)
+    values = {key: value for key, value in trial.settings.items() if value is not None or key == "hyperparams"}
+    values["hyperparams"] = dict(values.get("hyperparams") or {})
+    return TransferSettings(
+        **values, seed=trial.seed, out=out, name=name, threads=threads, device=device, zoo_config=zoo_config, verbose=verbose
+    )
 
 
 def _transfer_base(check: _Checker, base: str) -> Path:
@@ -674,7 +652,7 @@ def _absolute_options(value: Any) -> Any:
     return value
 
 
-def _check_transfer_values(check: _Checker, where: str, values: Mapping[str, Any], actions: Mapping[str, Any]) -> None:
+def _check_transfer_values(check: _Checker, where: str, values: Mapping[str, Any], names: Sequence[str]) -> None:
     for key, value in values.items():
         name = key.split(".", 1)[0] if key.startswith("hyperparams.") else key
         if name in TRANSFER_SWEEP_KEYS:
@@ -687,39 +665,23 @@ def _check_transfer_values(check: _Checker, where: str, values: Mapping[str, Any
             if value is not None and not isinstance(value, Mapping):
                 check.fail(f"{where}: hyperparams must be a mapping of MPO keyword -> value, got {value!r}")
             continue
-        if key not in actions:
-            allowed = ", ".join(sorted(k for k in actions if k not in TRANSFER_SWEEP_KEYS)) + ", hyperparams"
-            check.fail(f"{where}: unknown key {key!r}; allowed keys (sb3-mo2 transfer run flags): {allowed}")
+        if key not in names:
+            allowed = ", ".join(sorted(k for k in names if k not in TRANSFER_SWEEP_KEYS and k != "hyperparams"))
+            check.fail(f"{where}: unknown key {key!r}; allowed keys (sb3-mo2 transfer run flags): {allowed}, hyperparams")
 
 
 def _check_transfer_trial(check: _Checker, trial: TrialSpec, base_path: Path) -> None:
-    import argparse
-
-    from sb3_mo2.common.registration import TRANSFER_ENV_IDS
-    from sb3_mo2.experiments.transfer import parse_hyperparams
-
     where = f"trial {trial.key}"
-    argv = transfer_argv(trial.settings, trial.seed, "out", "run", 1, "cpu", os.fspath(base_path))
-    parser = _transfer_run_parser()
-    errors: list[str] = []
-
-    def _error(message: str) -> None:
-        errors.append(message)
-        raise argparse.ArgumentError(None, message)
-
-    parser.error = _error  # type: ignore[method-assign]
+    missing = [key for key in TRANSFER_REQUIRED_KEYS if trial.settings.get(key) is None]
+    if missing:
+        check.fail(f"{where}: no {', '.join(missing)} (set it in settings or the grid)")
     try:
-        args = parser.parse_args(argv[1:])
-    except (argparse.ArgumentError, SystemExit):
-        check.fail(f"{where}: {errors[0] if errors else 'bad transfer run arguments'} (arguments: {' '.join(argv)})")
-    try:
-        parse_hyperparams(args.hyperparams)
-    except ValueError as exc:
+        settings = transfer_trial_settings(trial, "out", 1, "cpu", os.fspath(base_path))
+    except (ValueError, TypeError) as exc:
         check.fail(f"{where}: {exc}")
     entries = yaml.safe_load(base_path.read_text(encoding="utf-8"))
-    env_id = TRANSFER_ENV_IDS[args.env]
-    if env_id not in entries:
-        check.fail(f"{where}: the base {base_path.name} has no entry for {env_id}")
+    if settings.env_id not in entries:
+        check.fail(f"{where}: the base {base_path.name} has no entry for {settings.env_id}")
 
 
 # ------------------------------------------------------------------------------------------------------ loading
@@ -839,13 +801,13 @@ def load_sweep(
             settings["options"] = _absolute_options(settings["options"])
         if "options" in grid:
             grid["options"] = [_absolute_options(v) for v in grid["options"]]
-        actions = transfer_run_arguments()
-        _check_transfer_values(check, "settings", settings, actions)
-        _check_transfer_values(check, "grid", dict.fromkeys(grid), actions)
+        names = transfer_setting_names()
+        _check_transfer_values(check, "settings", settings, names)
+        _check_transfer_values(check, "grid", dict.fromkeys(grid), names)
         for key, table in linked.items():
             for label, values in table.items():
-                _check_transfer_values(check, f"linked: {key}: {label}", values, actions)
-        _check_transfer_values(check, "search", dict.fromkeys(search), actions)
+                _check_transfer_values(check, f"linked: {key}: {label}", values, names)
+        _check_transfer_values(check, "search", dict.fromkeys(search), names)
     spec = SweepSpec(
         name=name,
         kind=kind,

@@ -14,8 +14,9 @@ Every trial keeps its own folder ``<out>/trials/<key>/`` (on a cluster, ``<out>`
 An offline trial reports the trainer's validation metrics every ``report_interval`` gradient steps with a Tune
 checkpoint holding the trainer's exact checkpoint (:meth:`~sb3_mo2.offline.trainer.OfflineOptionTrainer.save`); a
 restarted trial resumes from it (:meth:`~sb3_mo2.offline.trainer.OfflineOptionTrainer.resume`) and ends bitwise where
-an uninterrupted one would. A transfer trial reports each evaluation row of ``curve.csv`` as it is written; MPO has no
-exact mid-run checkpoint here (its replay buffer), so an interrupted transfer trial starts again from its beginning.
+an uninterrupted one would. A transfer trial is one :func:`~sb3_mo2.experiments.transfer.run.run_transfer` call that
+reports each evaluation as it comes; MPO has no exact mid-run checkpoint here (its replay buffer), so an interrupted
+transfer trial starts again from its beginning.
 
 The reporting goes through a :class:`Reporter`: :class:`LocalReporter` runs a trial without Ray (tests, debugging);
 ``sb3_mo2.sweeps.runner`` has Tune's.
@@ -24,20 +25,18 @@ The reporting goes through a :class:`Reporter`: :class:`LocalReporter` runs a tr
 from __future__ import annotations
 
 import contextlib
-import csv
 import hashlib
 import json
 import os
 import shutil
 import socket
 import tempfile
-import threading
 import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from sb3_mo2.sweeps.spec import SweepSpec, TrialSpec, transfer_argv
+from sb3_mo2.sweeps.spec import SweepSpec, TrialSpec, transfer_trial_settings
 
 __all__ = [
     "KEPT_FILES",
@@ -71,10 +70,15 @@ PRELOAD = {
         "sb3_mo2.data.maze",
         "sb3_mo2.common.registration",
     ),
-    "transfer": ("sb3_mo2.experiments.transfer", "sb3_mo2.mpo", "sb3_mo2.envs.option_env", "sb3_mo2.envs.transfer"),
+    "transfer": (
+        "sb3_mo2.experiments.transfer.run",
+        "sb3_mo2.experiments.transfer.evaluation",
+        "sb3_mo2.experiments.transfer.aggregation",
+        "sb3_mo2.mpo",
+        "sb3_mo2.envs.option_env",
+        "sb3_mo2.envs.transfer",
+    ),
 }
-#: seconds between two reads of a transfer run's curve.csv
-POLL_S = 1.0
 #: what a results folder (``sb3-mo2 sweep --results DIR``) keeps of each finished trial: small files, meant to be
 #: committed; a transfer trial also keeps its run's ``curve.csv`` and ``summary.json`` (not ``model.zip``)
 KEPT_FILES = {
@@ -474,19 +478,6 @@ def _result(trial: TrialSpec, spec: SweepSpec, reporter: Reporter, directory: Pa
 
 
 # -------------------------------------------------------------------------------------------------- transfer
-def _curve_rows(path: Path) -> list[dict[str, Any]]:
-    """The complete rows of a ``curve.csv`` being written (numbers as floats, empty cells None)."""
-    if not path.is_file():
-        return []
-    text = path.read_text()
-    if not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]
-    rows = []
-    for row in csv.DictReader(text.splitlines()):
-        rows.append({k: (float(v) if v not in ("", None) else None) for k, v in row.items()})
-    return rows
-
-
 def _last_mean(rows: list[dict[str, Any]], column: str, n: int = 5) -> float | None:
     values = [r[column] for r in rows[-n:] if r.get(column) is not None]
     return sum(values) / len(values) if values else None
@@ -495,7 +486,8 @@ def _last_mean(rows: list[dict[str, Any]], column: str, n: int = 5) -> float | N
 def run_transfer_trial(
     trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[str], reporter: Reporter, results: str | None = None
 ) -> dict[str, Any]:
-    """One ``sb3-mo2 transfer run`` (MPO over frozen options), each evaluation reported as it is written.
+    """One transfer run (MPO over frozen options, :func:`~sb3_mo2.experiments.transfer.run.run_transfer`), each
+    evaluation reported as it comes.
 
     Final metrics: the last evaluation's ``success_greedy`` / ``success_stochastic`` / returns, their means over the
     last 5 evaluations (``success_greedy_last5``), and the run summary's training counts and wall time.
@@ -507,7 +499,7 @@ def run_transfer_trial(
     :param results: a results folder that keeps the finished trial's small files (:func:`keep_trial`)
     :return: the trial's result (also ``<out>/trials/<key>/result.json``)
     """
-    from sb3_mo2.experiments.transfer import main as transfer_main
+    from sb3_mo2.experiments.transfer.run import run_transfer
 
     directory, finished_before = _start_trial("transfer", trial, out, reporter)
     if finished_before is not None:
@@ -516,51 +508,27 @@ def run_transfer_trial(
         return finished_before
     runs = directory / "run"
     run_dir = runs / f"run_seed{trial.seed}"
-    finished = (run_dir / "summary.json").is_file()
-    if not finished and run_dir.exists():  # an interrupted run: MPO starts again from its beginning
+    if not (run_dir / "summary.json").is_file() and run_dir.exists():  # interrupted: MPO starts again from its beginning
         shutil.rmtree(run_dir)
     threads = max(1, int(spec.resources.get("cpu", 1)))
     device = "cuda" if reporter.gpu_ids else "cpu"
-    argv = transfer_argv(trial.settings, trial.seed, os.fspath(runs), "run", threads, device, spec.base_path)
+    settings = transfer_trial_settings(trial, os.fspath(runs), threads, device, spec.base_path)
     starts = _record_start(directory, reporter, 0, False)
-    print(
-        f"{trial.key}: started on node {reporter.node_id[:12]} (start {starts}): sb3-mo2 transfer {' '.join(argv)}", flush=True
-    )
+    print(f"{trial.key}: started on node {reporter.node_id[:12]} (start {starts}): {settings.command_line()}", flush=True)
     base = {"trial": trial.key, "node_id": reporter.node_id}
-    errors: list[BaseException] = []
+    total = settings.total_steps
 
-    def _target() -> None:
-        try:
-            transfer_main(argv, prog=("sb3-mo2", "transfer"))
-        except BaseException as exc:  # SystemExit from its parser too
-            errors.append(exc)
-
-    worker = threading.Thread(target=_target, name=f"transfer-{trial.key}", daemon=True)
-    if not finished:
-        worker.start()
-    reported = 0
-    total = int(trial.settings["decisions"])
-    curve = run_dir / "curve.csv"
-    while worker.is_alive():
-        worker.join(POLL_S)
-        if not worker.is_alive():
-            break
-        rows = [r for r in _curve_rows(curve) if (r.get("decisions") or 0) < total]  # the last one: the final report
-        for row in rows[reported:]:
+    def _report_evaluation(row: dict[str, Any]) -> None:
+        if (row.get("decisions") or 0) < total:  # the last one goes out as the final report
             _report(directory, reporter, {**base, **_numbers(row), "final": False})
-        reported = max(reported, len(rows))
-    if errors:
-        error = errors[0]
-        if isinstance(error, SystemExit) and error.code in (0, None):
-            pass
-        else:
-            raise RuntimeError(f"{trial.key}: sb3-mo2 transfer {' '.join(argv)} failed: {error!r}") from error
-    rows = _curve_rows(curve)
-    for row in rows[reported:-1]:
-        _report(directory, reporter, {**base, **_numbers(row), "final": False})
-    summary = json.loads((run_dir / "summary.json").read_text())
-    last = rows[-1] if rows else {}
-    metrics = _numbers(last)
+
+    result = run_transfer(settings, callback=_report_evaluation)
+    rows = result.rows
+    if result.skipped:  # finished before result.json was written: its evaluations were never reported
+        for row in rows[:-1]:
+            _report_evaluation(row)
+    summary = result.summary
+    metrics = _numbers(rows[-1] if rows else {})
     metrics.update(
         success_greedy_last5=_last_mean(rows, "success_greedy"),
         success_stochastic_last5=_last_mean(rows, "success_stochastic"),
@@ -573,9 +541,9 @@ def run_transfer_trial(
         n_evaluations=len(rows),
         seed=trial.seed,
     )
-    result = _result(trial, spec, reporter, directory, metrics)
-    result["run_dir"] = os.fspath(run_dir.relative_to(directory))
-    _write_json(directory / RESULT_FILE, result)
+    trial_result = _result(trial, spec, reporter, directory, metrics)
+    trial_result["run_dir"] = os.fspath(result.run_dir.relative_to(directory))
+    _write_json(directory / RESULT_FILE, trial_result)
     if results:
         keep_trial(directory, results, "transfer")
     _report(directory, reporter, {**base, **metrics, "final": True})
@@ -584,7 +552,7 @@ def run_transfer_trial(
         f"{metrics['success_greedy_last5']}), {metrics.get('wall_s')} s",
         flush=True,
     )
-    return result
+    return trial_result
 
 
 def run_trial(
