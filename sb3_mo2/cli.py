@@ -568,41 +568,46 @@ def _earlier_run_error(args: argparse.Namespace, checkpoint: Path, options_path:
     )
 
 
+#: The flags of ``train-options`` by the setting they set (named in a refusal to resume).
+_TRAIN_FLAGS = {
+    "method": "--method",
+    "seed": "--seed",
+    "alpha": "--alpha",
+    "max_switches": "--max-switches",
+    "device": "--device",
+    "tensorboard_log": "--tensorboard-log",
+    "checkpoint_dir": "--checkpoint-dir",
+    "keep_checkpoints": "--keep-checkpoints",
+}
+
+
 def _run_train_options(args: argparse.Namespace) -> int:
     from sb3_mo2.common.outputs import check_free_space
-    from sb3_mo2.offline.config import build_trainer, load_trainer_config, validate_trainer_config
-    from sb3_mo2.offline.metrics import evaluate_options, format_metrics_report
-    from sb3_mo2.offline.trainer import OfflineOptionTrainer, TrainingInterrupted, resolve_device
+    from sb3_mo2.offline.config import load_trainer_config, validate_trainer_config
+    from sb3_mo2.offline.metrics import format_metrics_report
+    from sb3_mo2.offline.run import OfflineRun
+    from sb3_mo2.offline.trainer import TrainingInterrupted, resolve_device
 
     _set_num_threads(args.num_threads)
     if args.device is not None:
         resolve_device(args.device)  # before the dataset is loaded
-    overrides = {
-        key: value
-        for key, value in {
-            "method": args.method,
-            "dataset": args.dataset,
-            "seed": args.seed,
-            "alpha": args.alpha,
-            "max_switches": args.max_switches,
-            "device": args.device,
-            "tensorboard_log": args.tensorboard_log,
-            "checkpoint_dir": args.checkpoint_dir,
-            "keep_checkpoints": args.keep_checkpoints,
-        }.items()
-        if value is not None
-    }
-    if args.method in ("ho2", "ho2-lim") and args.alpha is None:
-        overrides["alpha"] = 0.0
+    overrides = {key: getattr(args, key) for key in _TRAIN_FLAGS if getattr(args, key) is not None}
+    config = load_trainer_config(args.config) if args.config else {}
     if args.resume:
         if args.steps is None:
             raise ValueError("--resume needs --steps (the total step count to reach)")
-        resume_keys = ("device", "tensorboard_log", "checkpoint_dir", "keep_checkpoints")
-        resume_overrides = {k: v for k, v in overrides.items() if k in resume_keys}
-        trainer = OfflineOptionTrainer.resume(
-            args.resume, dataset=args.dataset, allow_dataset_change=args.allow_dataset_change, **resume_overrides
+        # what the command asks for (a config, flags) must agree with the checkpoint; one line names what does not
+        labels = {**{key: f"--config's {key}" for key in config}, **_TRAIN_FLAGS}
+        run = OfflineRun.start(
+            config,
+            resume=args.resume,
+            total_steps=args.steps,
+            dataset=args.dataset,
+            allow_dataset_change=args.allow_dataset_change,
+            labels=labels,
+            **overrides,
         )
-        total_steps = args.steps
+        trainer, total_steps = run.trainer, args.steps
         if total_steps <= trainer.num_steps:
             raise ValueError(
                 f"{args.resume!r} is at step {trainer.num_steps} already and --steps is the total to reach: "
@@ -613,7 +618,10 @@ def _run_train_options(args: argparse.Namespace) -> int:
     else:
         if args.allow_dataset_change:
             raise ValueError("--allow-dataset-change only applies with --resume")
-        config = load_trainer_config(args.config) if args.config else {}
+        if args.dataset is not None:
+            overrides["dataset"] = args.dataset
+        if args.method in ("ho2", "ho2-lim") and args.alpha is None:
+            overrides["alpha"] = 0.0
         settings = validate_trainer_config({**config, **overrides}, source="settings")
         if "dataset" not in settings:
             raise ValueError("name a dataset with --dataset or a config that has one")
@@ -628,7 +636,8 @@ def _run_train_options(args: argparse.Namespace) -> int:
             if earlier_run is not None:
                 raise earlier_run
         _check_result_files(options_path, checkpoint_path, args.overwrite, None)  # before the dataset is loaded
-        trainer, _ = build_trainer(config, **overrides)
+        run = OfflineRun.start(config, total_steps=total_steps, **overrides)
+        trainer = run.trainer
         earlier = _periodic_checkpoints(trainer) if trainer.checkpoint_interval else []
         if earlier and not args.overwrite:
             step, latest = earlier[-1]
@@ -644,7 +653,7 @@ def _run_train_options(args: argparse.Namespace) -> int:
 
     print(f"training {trainer!r} to {total_steps} steps")
     try:
-        trainer.learn(int(total_steps), progress_bar=not args.no_progress)
+        run.learn(int(total_steps), progress_bar=not args.no_progress)
     except TrainingInterrupted:
         written, error = _save_checkpoint_or_fallback(trainer, checkpoint_path)
         note = f" ({error})" if error else ""
@@ -674,8 +683,7 @@ def _run_train_options(args: argparse.Namespace) -> int:
         return 1
     print(f"options: {options_path}\ntrainer checkpoint (options + p~T + optimisers, resumable): {written}")
     if not args.no_eval:
-        metrics = evaluate_options(trainer.options, trainer.transition_model, trainer.dataset, seed=0)
-        print(format_metrics_report({trainer.method: metrics}))
+        print(format_metrics_report({trainer.method: run.metrics(seed=0)}))
     return 0
 
 

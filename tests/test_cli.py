@@ -313,6 +313,40 @@ def test_after_a_crash_the_rerun_points_to_the_latest_periodic_checkpoint(tiny_r
 
 
 @pytest.mark.usefixtures("restore_torch_threads")
+def test_resume_refuses_flags_and_config_values_that_disagree_with_the_checkpoint(
+    tiny_run_config, tmp_path, monkeypatch, capsys
+):
+    import torch
+
+    from sb3_mo2.options.policy import OptionPolicy
+
+    monkeypatch.chdir(tmp_path)
+    quiet = ["--no-eval", "--no-progress"]
+    first = ["train-options", "--config", str(tiny_run_config), "--alpha", "0.5", "--seed", "1", *quiet]
+    assert main([*first, "--steps", "3", "--save-path", "a.pt"]) == 0
+    assert main([*first, "--save-path", "straight.pt"]) == 0  # the same run without a break (6 steps)
+    other = tmp_path / "other.yml"
+    other.write_text(yaml.safe_dump({**yaml.safe_load(tiny_run_config.read_text()), "batch_size": 4}))
+    resume = ["train-options", "--resume", "a_trainer.pt", "--steps", "6", *quiet]
+    for flags, named in [
+        (["--alpha", "0.2"], "--alpha 0.2 (the checkpoint's: 0.5) disagree"),
+        (["--method", "ho2", "--seed", "2"], "--method 'ho2' (the checkpoint's: 'mo2'), --seed 2 (the checkpoint's: 1)"),
+        (["--config", str(other)], "--config's batch_size 4 (the checkpoint's: 8)"),
+    ]:
+        capsys.readouterr()
+        assert main([*resume, *flags]) == 1
+        (err,) = capsys.readouterr().err.strip().splitlines()
+        assert named in err and err.startswith("error: a_trainer.pt: a resumed run keeps its checkpoint's settings"), err
+    assert OptionPolicy.load(tmp_path / "a.pt").metadata["num_steps"] == 3  # refused before anything was trained
+    # the run's own config and flags agree (its likelihood "auto", eval_interval None as the trainer resolved them;
+    # the device may change), and the resumed run ends bitwise where the uninterrupted one did
+    assert main([*resume, "--config", str(tiny_run_config), "--alpha", "0.5", "--seed", "1", "--device", "cpu"]) == 0
+    straight = OptionPolicy.load(tmp_path / "straight.pt").state_dict()
+    resumed = OptionPolicy.load(tmp_path / "a.pt").state_dict()
+    assert all(torch.equal(straight[k], resumed[k]) for k in straight)
+
+
+@pytest.mark.usefixtures("restore_torch_threads")
 def test_keep_checkpoints_prunes_the_older_periodic_checkpoints(tiny_run_config, tmp_path, monkeypatch):
     from sb3_mo2.offline.trainer import OfflineOptionTrainer
 

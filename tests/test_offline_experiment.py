@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 import yaml
 from conftest import TINY_TRAINER
@@ -79,6 +80,10 @@ def test_run_trains_from_the_config_resumes_by_step_and_summarises(pointmaze_dat
     second = out / "ho2_seed1"
     assert oe.main([*run, "--seed", "1", *fast, "--steps", "2"]) == 0
     (second / "metrics.json").unlink()
+    from sb3_mo2.offline.run import ResumeMismatchError
+
+    with pytest.raises(ResumeMismatchError, match=r"batch_size 4 \(the checkpoint's: 8\)"):  # not silently ignored
+        oe.main([*run, "--seed", "1", *fast, "--steps", "4", "--batch-size", "4"])
     capsys.readouterr()
     assert oe.main([*run, "--seed", "1", *fast, "--steps", "4"]) == 0
     assert "at step 2" in capsys.readouterr().out

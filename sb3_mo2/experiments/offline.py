@@ -91,21 +91,24 @@ def run_offline(
 ) -> dict[str, Any]:
     """Train one method and seed into ``run_dir`` (or resume it there), save the options and measure them.
 
+    The lifecycle is :class:`~sb3_mo2.offline.run.OfflineRun`'s: a run with periodic checkpoints in
+    ``<run_dir>/checkpoints`` resumes from the latest one (by step), and the settings asked for must agree with it.
+
     :param config: an option-training config (a file, a packaged config's name, or its loaded mapping)
     :param run_dir: the run's folder (``<out>/<name>_seed<seed>``); its ``checkpoints/`` and ``tb/`` are the trainer's
     :param seed: the training seed
     :param overrides: trainer settings that replace the config's (e.g. ``method``, ``alpha``, ``max_switches``)
     :param steps: gradient steps (None: the config's ``total_steps``)
-    :param evaluation: :func:`~sb3_mo2.offline.metrics.evaluate_options` arguments (default: 16 held-out batches of
-        64 snippets, 4 CE rollout episodes, seed 0)
+    :param evaluation: :func:`~sb3_mo2.offline.metrics.evaluate_options` arguments over
+        :data:`~sb3_mo2.offline.run.DEFAULT_EVALUATION` (16 held-out batches of 64 snippets, 4 CE rollout episodes,
+        seed 0)
     :param progress_bar: show the trainer's progress bar
     :param config_label: what ``metrics.json`` records as ``config`` (default: the config file's name)
     :return: the metrics, also written to ``<run_dir>/metrics.json``
+    :raises ~sb3_mo2.offline.run.ResumeMismatchError: resuming with settings that disagree with the checkpoint
     """
-    from sb3_mo2.common.outputs import atomic_torch_save
-    from sb3_mo2.offline.config import build_trainer, load_trainer_config
-    from sb3_mo2.offline.metrics import evaluate_options
-    from sb3_mo2.offline.trainer import OfflineOptionTrainer
+    from sb3_mo2.offline.config import load_trainer_config
+    from sb3_mo2.offline.run import DEFAULT_EVALUATION, OfflineRun
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -121,34 +124,12 @@ def run_offline(
     }
     run_name = settings.get("tb_log_name") or overrides.get("method") or settings.get("method") or "mo2"
     checkpoint = latest_checkpoint(run_dir / "checkpoints", run_name)
-    start = time.time()
+    run = OfflineRun.start(settings, resume=checkpoint, total_steps=steps, **overrides)
     if checkpoint is not None:
-        trainer = OfflineOptionTrainer.resume(checkpoint, verbose=0, tensorboard_log=str(run_dir / "tb"))
-        print(f"resumed from {checkpoint} at step {trainer.num_steps}")
-        total_steps = steps or settings.get("total_steps")
-    else:
-        trainer, config_steps = build_trainer(settings, **overrides)
-        total_steps = steps or config_steps
-    trainer.learn(int(total_steps), progress_bar=progress_bar)
-    train_minutes = (time.time() - start) / 60
-    trainer.save_options(run_dir / "options.pt")
-    atomic_torch_save(trainer.transition_model.state_dict(), run_dir / "transition_model.pt", what="transition model")
-    trainer.save(run_dir / "final_checkpoint.pt")
-    evaluation = {"n_val_batches": 16, "batch_size": 64, "n_rollout_episodes": 4, "seed": 0, **(evaluation or {})}
-    metrics = evaluate_options(trainer.options, trainer.transition_model, trainer.dataset, **evaluation)
-    metrics.update(
-        train_minutes=train_minutes,
-        steps=int(trainer.num_steps),
-        method=trainer.method,
-        alpha=float(trainer.alpha),
-        max_switches=trainer.max_switches,
-        seed=seed,
-        config=config_label,
-        batch_size=int(trainer.batch_size),
-        seq_len=int(trainer.seq_len),
-        likelihood=trainer.likelihood,
-        clipped_action_fraction=trainer.clipped_action_fraction,
-    )
+        print(f"resumed from {checkpoint} at step {run.trainer.num_steps}")
+    run.learn(progress_bar=progress_bar)
+    run.save_files(run_dir)
+    metrics = run.evaluate({**DEFAULT_EVALUATION, **(evaluation or {})}, config=config_label)
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics
 

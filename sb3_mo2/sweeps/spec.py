@@ -44,6 +44,8 @@ from typing import Any
 
 import yaml
 
+from sb3_mo2.offline.run import DEFAULT_EVALUATION as OFFLINE_RUN_EVALUATION
+
 __all__ = [
     "KINDS",
     "OFFLINE_METRICS",
@@ -144,8 +146,8 @@ LOWER_IS_BETTER = (
     "primitive_steps",
     "wall_s",
 )
-#: The final ``evaluate_options`` arguments of an offline trial (``sb3_mo2.experiments.offline.run_offline``'s).
-DEFAULT_EVALUATION = {"n_val_batches": 16, "batch_size": 64, "n_rollout_episodes": 4, "seed": 0}
+#: The final ``evaluate_options`` arguments of an offline trial (those of every offline run, ``OfflineRun.evaluate``).
+DEFAULT_EVALUATION = dict(OFFLINE_RUN_EVALUATION)
 EVALUATION_KEYS = (
     "n_val_batches",
     "batch_size",

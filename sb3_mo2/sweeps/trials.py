@@ -313,7 +313,8 @@ def run_offline_trial(
 ) -> dict[str, Any]:
     """Train one method / grid point / seed, report as it trains, then evaluate and save the options.
 
-    The final metrics are those of ``sb3-mo2``'s offline experiment (``sb3_mo2.experiments.offline.run_offline``):
+    The run's lifecycle is :class:`~sb3_mo2.offline.run.OfflineRun`'s, the one of ``sb3-mo2``'s offline experiment
+    (``sb3_mo2.experiments.offline.run_offline``), with the same final metrics:
     :func:`~sb3_mo2.offline.metrics.evaluate_options` on held-out snippets with the sweep's ``evaluation`` arguments
     (default: 16 batches of 64, 4 CE rollouts, seed 0), plus the training minutes.
 
@@ -326,10 +327,7 @@ def run_offline_trial(
     """
     import torch
 
-    from sb3_mo2.common.outputs import atomic_torch_save
-    from sb3_mo2.offline.config import build_trainer
-    from sb3_mo2.offline.metrics import evaluate_options
-    from sb3_mo2.offline.trainer import OfflineOptionTrainer
+    from sb3_mo2.offline.run import OfflineRun
 
     directory, finished_before = _start_trial("offline", trial, out, reporter)
     if finished_before is not None:
@@ -339,40 +337,37 @@ def run_offline_trial(
 
     threads = max(1, int(spec.resources.get("cpu", 1)))
     torch.set_num_threads(threads)
-    settings = dict(trial.settings)
-    total_steps = int(settings.pop("total_steps"))
-    device = "cuda" if reporter.gpu_ids else settings.get("device", "auto")
-    tensorboard = str(directory / "tb")
-    state = {"train_seconds": 0.0}
+    total_steps = int(trial.settings["total_steps"])
+    device = "cuda" if reporter.gpu_ids else trial.settings.get("device", "auto")
+    # what the sweep sets itself (OFFLINE_SWEEP_KEYS): checkpoints go through Tune, logs into the trial's folder
+    overrides = {
+        "seed": trial.seed,
+        "checkpoint_interval": None,
+        "checkpoint_dir": None,
+        "keep_checkpoints": None,
+        "tensorboard_log": str(directory / "tb"),
+        "verbose": 0,
+        "device": device,
+    }
     trained = None  # the state of a trainer that finished training in an earlier start (its evaluation failed)
     if (directory / FINAL_CHECKPOINT).is_file() and (directory / FINAL_STATE).is_file():
         saved = json.loads((directory / FINAL_STATE).read_text())
         trained = saved if saved.get("step") == total_steps else None
     with reporter.restored_checkpoint() as checkpoint:
+        state = {"train_seconds": 0.0}
         if trained is not None:
-            trainer = OfflineOptionTrainer.resume(
-                directory / FINAL_CHECKPOINT, verbose=0, device=device, tensorboard_log=tensorboard
-            )
-            state.update(trained)
             checkpoint = os.fspath(directory / FINAL_CHECKPOINT)
+            state.update(trained)
+            resume = directory / FINAL_CHECKPOINT
         elif checkpoint is not None:
-            trainer = OfflineOptionTrainer.resume(
-                Path(checkpoint) / TRAINER_FILE, verbose=0, device=device, tensorboard_log=tensorboard
-            )
+            resume = Path(checkpoint) / TRAINER_FILE
             state_path = Path(checkpoint) / STATE_FILE
             if state_path.is_file():
                 state.update(json.loads(state_path.read_text()))
         else:
-            trainer, _ = build_trainer(
-                settings,
-                seed=trial.seed,
-                checkpoint_interval=None,
-                checkpoint_dir=None,
-                keep_checkpoints=None,
-                tensorboard_log=tensorboard,
-                verbose=0,
-                device=device,
-            )
+            resume = None
+        run = OfflineRun.start(trial.settings, resume=resume, earlier_seconds=float(state["train_seconds"]), **overrides)
+    trainer = run.trainer
     starts = _record_start(directory, reporter, trainer.num_steps, checkpoint is not None)
     interval = spec.report_interval or trainer.eval_interval or max(1, total_steps // 10)
     print(
@@ -385,59 +380,32 @@ def run_offline_trial(
     segment_start = time.time()
     steps_at_start = trainer.num_steps
 
-    def _elapsed() -> float:
-        return float(state["train_seconds"]) + time.time() - segment_start
-
     def _checkpoint_and_report(metrics: Mapping[str, Any], final: bool = False) -> None:
         with tempfile.TemporaryDirectory(prefix="sweep_ckpt_") as folder:
             trainer.save(Path(folder) / TRAINER_FILE)
-            _write_json(Path(folder) / STATE_FILE, {"train_seconds": _elapsed(), "step": trainer.num_steps})
+            _write_json(Path(folder) / STATE_FILE, {"train_seconds": run.train_seconds, "step": trainer.num_steps})
             _report(directory, reporter, {**base, **metrics, "step": trainer.num_steps, "final": final}, folder)
 
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class _ReportCallback(BaseCallback):
-        """Every ``interval`` steps (not the last one, which the final evaluation reports): validation metrics and a
-        Tune checkpoint of the trainer."""
-
-        def _on_step(self) -> bool:
-            step = self.num_timesteps
-            if step % interval or step >= total_steps:
-                return True
-            model: Any = self.model
-            validated = bool(model.eval_interval) and step % model.eval_interval == 0 and model.last_validation
-            metrics = dict(model.last_validation) if validated else model.validate()
-            metrics = _numbers(metrics)
-            per_second = (step - steps_at_start) / max(time.time() - segment_start, 1e-9)
-            metrics["train_minutes"] = _elapsed() / 60
-            _checkpoint_and_report(metrics)
-            print(_offline_progress(trial, step, total_steps, metrics, per_second), flush=True)
-            return True
+    def _report_progress(model: Any) -> None:
+        """Validation metrics and a Tune checkpoint of the trainer (every report interval but the last)."""
+        step = model.num_steps
+        validated = bool(model.eval_interval) and step % model.eval_interval == 0 and model.last_validation
+        metrics = _numbers(dict(model.last_validation) if validated else model.validate())
+        per_second = (step - steps_at_start) / max(time.time() - segment_start, 1e-9)
+        metrics["train_minutes"] = run.train_seconds / 60
+        _checkpoint_and_report(metrics)
+        print(_offline_progress(trial, step, total_steps, metrics, per_second), flush=True)
 
     if trained is None:
-        trainer.learn(total_steps, progress_bar=False, callback=_ReportCallback())
-        train_seconds = _elapsed()
-        trainer.save_options(directory / "options.pt")
-        atomic_torch_save(trainer.transition_model.state_dict(), directory / "transition_model.pt", what="transition model")
-        trainer.save(directory / FINAL_CHECKPOINT)
-        _write_json(directory / FINAL_STATE, {"train_seconds": train_seconds, "step": trainer.num_steps})
+        run.learn(total_steps, report=_report_progress, report_interval=interval)
+        run.save_files(directory)
+        _write_json(directory / FINAL_STATE, {"train_seconds": run.train_seconds, "step": trainer.num_steps})
     else:
-        train_seconds = float(trained["train_seconds"])
         print(f"{trial.key}: trained in an earlier start ({directory / FINAL_CHECKPOINT}); evaluating it", flush=True)
-    metrics = _numbers(evaluate_options(trainer.options, trainer.transition_model, trainer.dataset, **spec.evaluation))
-    metrics.update(
-        train_minutes=train_seconds / 60,
-        steps=int(trainer.num_steps),
-        method=trainer.method,
-        alpha=float(trainer.alpha),
-        max_switches=trainer.max_switches,
-        seed=trial.seed,
-        batch_size=int(trainer.batch_size),
-        seq_len=int(trainer.seq_len),
-        likelihood=trainer.likelihood,
-        clipped_action_fraction=trainer.clipped_action_fraction,
-        options_sha256=parameters_sha256(trainer.options, trainer.transition_model),
-    )
+    train_seconds = run.train_seconds
+    metrics = run.evaluate(spec.evaluation, options_sha256=parameters_sha256(trainer.options, trainer.transition_model))
+    metrics = _numbers(metrics)
+    metrics["train_minutes"] = train_seconds / 60
     result = _result(trial, spec, reporter, directory, metrics)
     _write_json(directory / RESULT_FILE, result)
     if results:
