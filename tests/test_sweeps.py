@@ -463,3 +463,45 @@ def test_a_transfer_trial_reports_each_evaluation_as_it_comes_and_is_not_recompu
     again = LocalReporter(tmp_path / "ckpt_again")
     assert run_transfer_trial(trial, spec, tmp_path / "out", again)["metrics"] == metrics
     assert again.reports[-1]["recomputed"] is False and "not recomputed" in capsys.readouterr().out
+
+
+def test_a_sweep_makes_its_missing_datasets_from_their_recipes_and_names_the_others_in_one_line(tmp_path, monkeypatch, capsys):
+    import minari
+
+    from sb3_mo2.data.datasets import DatasetNotFoundError
+    from sb3_mo2.sweeps.datasets import ensure_datasets
+    from sb3_mo2.sweeps.runner import _check_local_datasets, describe_sweep
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "fresh"))  # a machine without any dataset
+    recipe = {"collect": "pointmaze-large", "steps": 1500, "seed": 3, "noise": 0.5}
+    path = write_sweep(tmp_path, settings={"dataset": "sb3_mo2_test/recipe-v0"}, datasets={"sb3_mo2_test/recipe-v0": recipe})
+    spec = load_sweep(path)
+    assert (
+        spec.datasets == {"sb3_mo2_test/recipe-v0": recipe} and type(spec).from_dict(spec.to_dict()).datasets == spec.datasets
+    )
+    command = "sb3-mo2 collect pointmaze-large --steps 1500 --seed 3 --noise 0.5 --dataset-id sb3_mo2_test/recipe-v0"
+    assert f"dataset sb3_mo2_test/recipe-v0: missing here; the sweep makes it: {command}" in describe_sweep(spec, tmp_path)
+    _check_local_datasets(spec)
+    assert "sb3_mo2_test/recipe-v0" in minari.list_local_datasets()
+    dataset = minari.load_dataset("sb3_mo2_test/recipe-v0")
+    assert dataset.total_steps == 1500 and "made sb3_mo2_test/recipe-v0" in capsys.readouterr().out
+    assert ensure_datasets(["sb3_mo2_test/recipe-v0"], spec.datasets) == []  # there now: nothing is made again
+    # datasets without a recipe: all named in one line with the commands that make them, before anything is made
+    with pytest.raises(DatasetNotFoundError) as error:
+        ensure_datasets(["nobody/a-v0", "sb3_mo2/pointmaze-large-v0", "sb3_mo2_test/recipe-v0"])
+    message = str(error.value)
+    assert "\n" not in message and message.startswith("Minari datasets 'nobody/a-v0', 'sb3_mo2/pointmaze-large-v0' are not")
+    assert "sb3-mo2 collect pointmaze-large --steps 1000000 --seed 0 --dataset-id nobody/a-v0" in message
+    for datasets, text in [
+        ({"x/y-v0": {"collect": "nothing"}}, "datasets: x/y-v0: no collector 'nothing'; supported: antmaze-large-diverse"),
+        ({"x/y-v0": {"collect": "pointmaze-large", "stesp": 5}}, r"unknown key\(s\) \['stesp'\]"),
+        ({"x/y-v0": {"collect": "pointmaze-large", "steps": 0}}, "steps must be an integer >= 1, got 0"),
+        ({"x/y-v0": "pointmaze-large"}, "needs a collector"),
+    ]:
+        with pytest.raises(ValueError, match=text):
+            load_sweep(write_sweep(tmp_path, datasets=datasets))
+    with pytest.raises(ValueError, match="datasets is for offline sweeps"):
+        transfer = {"env": "point", "decisions": 10, "eval_freq": 5}
+        load_sweep(
+            write_sweep(tmp_path, kind="transfer", base="mpo", grid=None, settings=transfer, datasets={"x/y-v0": recipe})
+        )

@@ -124,6 +124,25 @@ def test_the_smoke_sweep_killed_after_a_finished_trial_resumes_without_recomputi
     assert again.returncode == 1 and "holds a sweep already: add --resume" in again.stderr
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_the_smoke_sweep_runs_in_an_empty_folder_on_a_machine_without_any_dataset(tmp_path):
+    """A fresh machine: no Minari dataset at all and an empty working folder. The smoke sweep makes its tiny dataset
+    (its datasets: recipe) before Ray starts, then runs every trial on local Ray."""
+    fresh, work = tmp_path / "minari", tmp_path / "work"
+    fresh.mkdir()
+    work.mkdir()
+    sweep = subprocess.run([*SWEEP, "smoke"], env=_env(str(fresh)), capture_output=True, text=True, cwd=work, timeout=380)
+    assert sweep.returncode == 0, sweep.stdout[-3000:] + sweep.stderr[-3000:]
+    assert "sweep smoke: made sb3_mo2_test/pointmaze-tiny-v0" in sweep.stdout
+    assert sweep.stdout.index("made sb3_mo2_test") < sweep.stdout.index("local Ray")  # before Ray started
+    assert [p.name for p in fresh.iterdir()] == ["sb3_mo2_test"]
+    out = work / "runs" / "sweeps" / "smoke"
+    with (out / "trials.csv").open() as handle:
+        assert len(list(csv.DictReader(handle))) == 4
+    assert json.loads((out / "summary.json").read_text())["trials_finished"] == 4
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -123,6 +123,19 @@ def describe_sweep(spec: SweepSpec, out: str | os.PathLike[str]) -> str:
         lines.append(
             f"  {trial.key}: {values or 'base'}, seed {trial.seed}, {budget} {unit}" + (" (finished)" if done else "")
         )
+    if spec.kind == "offline":
+        from sb3_mo2.sweeps.datasets import collect_command, missing_datasets
+
+        wanted = sorted({str(t.settings["dataset"]) for t in trials})
+        missing = set(missing_datasets(wanted))
+        for dataset in wanted:
+            if dataset not in missing:
+                state = "here"
+            elif dataset in spec.datasets:
+                state = f"missing here; the sweep makes it: {collect_command(dataset, spec.datasets[dataset])}"
+            else:
+                state = f"missing here: collect it first with {collect_command(dataset)}"
+            lines.append(f"dataset {dataset}: {state}")
     lines.append(f"output: {Path(out) / TUNE_DIR} (Tune), {Path(out) / 'trials'} (each trial's files)")
     return "\n".join(lines)
 
@@ -155,13 +168,16 @@ def _check_output(spec: SweepSpec, out: Path, resume: bool) -> None:
 
 
 def _check_local_datasets(spec: SweepSpec) -> None:
-    """On this machine, an offline sweep's datasets must be here before any trial starts (else one line naming them)."""
+    """On this machine, an offline sweep's datasets must be here before any trial starts: the missing ones the sweep
+    file has a recipe for are made now, any other missing one is refused in one line that names it and the command
+    that makes it (:func:`~sb3_mo2.sweeps.datasets.ensure_datasets`)."""
     if spec.kind != "offline":
         return
-    from sb3_mo2.data.datasets import load_minari_dataset
+    from sb3_mo2.sweeps.datasets import ensure_datasets
 
-    for dataset in sorted({str(t.settings["dataset"]) for t in spec.trials()}):
-        load_minari_dataset(dataset)  # DatasetNotFoundError: the local datasets and the collect command
+    made = ensure_datasets(sorted({str(t.settings["dataset"]) for t in spec.trials()}), spec.datasets)
+    if made:
+        print(f"sweep {spec.name}: made {', '.join(made)} (the sweep file's datasets)", flush=True)
 
 
 def _init_ray(ray: Any, address: str | None, num_cpus: int | None) -> str:

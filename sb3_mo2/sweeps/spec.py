@@ -20,6 +20,8 @@ A sweep file is one YAML mapping::
     resources: {cpu: 1, gpu: 0}        # per trial; gpu: auto takes one GPU per trial where the cluster has GPUs
     evaluation: {n_val_batches: 16}    # offline: the final evaluate_options arguments
     report_interval: 500               # offline: gradient steps between reports and Tune checkpoints
+    datasets:                          # offline: how to make a dataset that is missing (sb3-mo2 collect NAME, flags)
+      sb3_mo2/pointmaze-large-v0: {collect: pointmaze-large, steps: 1000000, seed: 0}
 
 Offline settings and grid keys are those of an option-training config (``zoo_configs/options_*.yml``) except the ones
 the sweep sets itself (``seed`` from ``seeds``; where checkpoints and logs go). Transfer settings and grid keys are the
@@ -79,6 +81,7 @@ SPEC_KEYS = (
     "resources",
     "evaluation",
     "report_interval",
+    "datasets",
 )
 #: Option-training config keys the sweep sets itself (a sweep file may not).
 OFFLINE_SWEEP_KEYS = {
@@ -267,7 +270,8 @@ class SweepSpec:
     :param source: the file it was read from
     :param overrides: ``--set`` values applied over ``settings`` (recorded with the results)
     :param only: run only these trials (their keys, ``--only``; empty: every trial), e.g. to split a sweep over
-        machines or sessions; ``sb3-mo2 sweep summarise OUT --results DIR --merge`` joins the parts' tables
+        machines; ``sb3-mo2 sweep summarise OUT --results DIR --merge`` joins the parts' tables
+    :param datasets: offline: dataset id -> how to make it when it is missing (:mod:`sb3_mo2.sweeps.datasets`)
     """
 
     name: str
@@ -291,6 +295,7 @@ class SweepSpec:
     overrides: dict[str, Any] = field(default_factory=dict)
     only: list[str] = field(default_factory=list)
     linked: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
+    datasets: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     # -------------------------------------------------------------------------------------------------- trials
     def samples(self) -> list[dict[str, Any]]:
@@ -416,6 +421,7 @@ class SweepSpec:
                 "overrides": self.overrides,
                 "only": self.only,
                 "linked": self.linked,
+                "datasets": self.datasets,
             }
         )
 
@@ -770,6 +776,11 @@ def load_sweep(
     if mode not in ("min", "max"):
         check.fail(f"mode must be min or max, got {mode!r}")
     resources = _check_resources(check, data.get("resources"))
+    from sb3_mo2.sweeps.datasets import check_recipes
+
+    datasets = check_recipes(data.get("datasets"), check.fail)
+    if datasets and kind != "offline":
+        check.fail("datasets is for offline sweeps (a transfer sweep trains over options, on no dataset)")
     evaluation = data.get("evaluation") or {}
     report_interval = data.get("report_interval")
     if kind == "offline":
@@ -831,6 +842,7 @@ def load_sweep(
         source=os.fspath(resolved),
         overrides=override_values,
         linked=linked,
+        datasets=datasets,
     )
     trials = spec.all_trials()
     keys = [t.key for t in trials]

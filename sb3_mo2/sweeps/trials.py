@@ -335,6 +335,9 @@ def run_offline_trial(
             keep_trial(directory, results, "offline")
         return finished_before
 
+    from sb3_mo2.sweeps.datasets import ensure_datasets
+
+    ensure_datasets([str(trial.settings["dataset"])], spec.datasets)  # on a cluster node: made here where missing
     threads = max(1, int(spec.resources.get("cpu", 1)))
     torch.set_num_threads(threads)
     total_steps = int(trial.settings["total_steps"])

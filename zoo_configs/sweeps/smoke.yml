@@ -1,6 +1,6 @@
 # The smoke sweep (tests/test_sweeps_ray.py runs it): 4 offline trials of 30 gradient steps on a 20k-step dataset,
-# MO2 at two alphas x two seeds, with tiny networks and a tiny final evaluation. The dataset is the test suite's:
-#   sb3-mo2 collect pointmaze-large --steps 20000 --seed 0 --dataset-id sb3_mo2_test/pointmaze-tiny-v0
+# MO2 at two alphas x two seeds, with tiny networks and a tiny final evaluation. The dataset is the test suite's; the
+# sweep makes it where it is missing (datasets: below), so it runs in an empty folder on a fresh machine:
 #   sb3-mo2 sweep smoke --out runs/sweeps/smoke
 name: smoke
 kind: offline
@@ -32,3 +32,6 @@ evaluation:
   n_exploration_episodes: 1
   exploration_max_steps: 50
   n_stall_resets: 1
+# made where it is missing (a fresh machine), exactly as the test suite collects it
+datasets:
+  sb3_mo2_test/pointmaze-tiny-v0: {collect: pointmaze-large, steps: 20000, seed: 0, noise: 0.5}
