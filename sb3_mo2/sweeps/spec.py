@@ -47,6 +47,24 @@ from typing import Any
 import yaml
 
 from sb3_mo2.offline.run import DEFAULT_EVALUATION as OFFLINE_RUN_EVALUATION
+from sb3_mo2.sweeps.checks import (
+    OFFLINE_SWEEP_KEYS,
+    Checker,
+    absolute_options,
+    check_grid,
+    check_linked,
+    check_offline_trial,
+    check_offline_values,
+    check_resources,
+    check_search,
+    check_seeds,
+    check_transfer_trial,
+    check_transfer_values,
+    format_value,
+    offline_base,
+    transfer_base,
+    transfer_setting_names,
+)
 
 __all__ = [
     "KINDS",
@@ -83,30 +101,6 @@ SPEC_KEYS = (
     "report_interval",
     "datasets",
 )
-#: Option-training config keys the sweep sets itself (a sweep file may not).
-OFFLINE_SWEEP_KEYS = {
-    "seed": "set by the sweep (use seeds: [...])",
-    "checkpoint_dir": "set by the sweep (checkpoints go through Tune)",
-    "checkpoint_interval": "set by the sweep (use report_interval: a Tune checkpoint at every report)",
-    "keep_checkpoints": "set by the sweep (Tune keeps the latest checkpoints)",
-    "tensorboard_log": "set by the sweep (each trial logs into its own folder)",
-    "tb_log_name": "set by the sweep",
-    "verbose": "set by the sweep",
-}
-#: ``sb3-mo2 transfer run`` arguments the sweep sets itself.
-TRANSFER_SWEEP_KEYS = {
-    "seed": "set by the sweep (use seeds: [...])",
-    "out": "set by the sweep (each trial runs in its own folder)",
-    "name": "set by the sweep",
-    "zoo_config": "the sweep's base",
-    "threads": "set by the sweep (resources: cpu)",
-    "device": "set by the sweep (resources: gpu)",
-    "verbose": "set by the sweep",
-    "algo": "not for a transfer sweep, which trains MPO over options",
-    "steps": "not for a transfer sweep (its budget is decisions)",
-}
-#: What a transfer trial's settings must name (in settings, grid or linked values).
-TRANSFER_REQUIRED_KEYS = ("env", "decisions", "eval_freq")
 #: The offline metrics a trial reports (the trainer's validation as it trains, evaluate_options at the end).
 OFFLINE_METRICS = (
     "switch_rate",
@@ -162,7 +156,6 @@ EVALUATION_KEYS = (
     "exploration_max_steps",
     "n_stall_resets",
 )
-DISTRIBUTIONS = ("uniform", "loguniform", "randint", "choice")
 #: Where the packaged sweep files live (in a clone: ``zoo_configs/sweeps/``).
 SWEEP_DIR_NAME = "sweeps"
 
@@ -195,17 +188,6 @@ def resolve_sweep_path(path: str | os.PathLike[str]) -> Path:
     raise FileNotFoundError(
         f"sweep file {os.fspath(path)!r} not found (packaged sweeps: {', '.join(available_sweeps()) or 'none'})"
     )
-
-
-def _format_value(value: Any) -> str:
-    """A grid value as it appears in trial names: ``0.2``, ``5000``, ``pretrained-pointmaze_mo2``."""
-    if isinstance(value, bool):
-        return str(value).lower()
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (list, tuple)):
-        return "-".join(_format_value(v) for v in value)
-    return re.sub(r"[^A-Za-z0-9_.+-]+", "-", str(value)).strip("-") or "x"
 
 
 def _short_key(key: str) -> str:
@@ -340,12 +322,12 @@ class SweepSpec:
                 settings[key] = copy.deepcopy(value)
         for key, table in self.linked.items():
             if key in point:
-                settings.update(copy.deepcopy(table.get(_format_value(point[key]), {})))
+                settings.update(copy.deepcopy(table.get(format_value(point[key]), {})))
         return settings
 
     def make_trial(self, point: Mapping[str, Any], seed: int, sample: int | None) -> TrialSpec:
         """The trial of a grid point (with its sampled values), seed and sample index."""
-        parts = [f"{_short_key(k)}={_format_value(v)}" for k, v in point.items() if k in self.grid]
+        parts = [f"{_short_key(k)}={format_value(v)}" for k, v in point.items() if k in self.grid]
         if sample is not None:
             parts.append(f"sample={sample}")
         label = ",".join(parts) or "base"
@@ -435,263 +417,6 @@ class SweepSpec:
         return json.dumps([t.to_dict() for t in self.trials()], sort_keys=True, default=str)
 
 
-# ---------------------------------------------------------------------------------------------------- checks
-class _Checker:
-    """Collects the one-line errors of a sweep file, each prefixed with the file's name."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, message: str) -> None:
-        raise ValueError(f"sweep file {self.source}: {message}")
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(float(value))
-
-
-def _check_resources(check: _Checker, resources: Any) -> dict[str, Any]:
-    if resources is None:
-        resources = {}
-    if not isinstance(resources, Mapping):
-        check.fail(f"resources must be a mapping such as {{cpu: 1, gpu: 0}}, got {resources!r}")
-    unknown = sorted(set(resources) - {"cpu", "gpu"})
-    if unknown:
-        check.fail(f"resources: unknown key(s) {unknown}; allowed: cpu, gpu")
-    cpu = resources.get("cpu", 1)
-    if not _is_number(cpu) or cpu <= 0:
-        check.fail(f"resources: cpu must be a number > 0, got {cpu!r}")
-    gpu = resources.get("gpu", 0)
-    if gpu != "auto" and (not _is_number(gpu) or gpu < 0):
-        check.fail(f"resources: gpu must be a number >= 0 or 'auto', got {gpu!r}")
-    return {"cpu": float(cpu), "gpu": gpu if gpu == "auto" else float(gpu)}
-
-
-def _check_search(check: _Checker, search: Any) -> dict[str, dict[str, Any]]:
-    if search is None:
-        return {}
-    if not isinstance(search, Mapping):
-        check.fail(f"search must be a mapping of key -> distribution, got {search!r}")
-    result = {}
-    for key, distribution in search.items():
-        if not isinstance(distribution, Mapping) or len(distribution) != 1:
-            check.fail(
-                f"search: {key} must be one of {{uniform: [low, high]}}, {{loguniform: [low, high]}}, "
-                f"{{randint: [low, high]}}, {{choice: [values]}}, got {distribution!r}"
-            )
-        ((kind, args),) = distribution.items()
-        if kind not in DISTRIBUTIONS:
-            check.fail(f"search: {key}: unknown distribution {kind!r}; use one of {', '.join(DISTRIBUTIONS)}")
-        if kind == "choice":
-            if not isinstance(args, list) or not args:
-                check.fail(f"search: {key}: choice needs a non-empty list of values, got {args!r}")
-        else:
-            if not (isinstance(args, list) and len(args) == 2 and all(_is_number(a) for a in args) and args[0] < args[1]):
-                check.fail(f"search: {key}: {kind} needs [low, high] with low < high, got {args!r}")
-            if kind == "loguniform" and args[0] <= 0:
-                check.fail(f"search: {key}: loguniform needs low > 0, got {args!r}")
-            if kind == "randint" and not all(isinstance(a, int) for a in args):
-                check.fail(f"search: {key}: randint needs integer bounds, got {args!r}")
-        result[str(key)] = {kind: copy.deepcopy(args)}
-    return result
-
-
-def _check_grid(check: _Checker, grid: Any) -> dict[str, list[Any]]:
-    if grid is None:
-        return {}
-    if not isinstance(grid, Mapping):
-        check.fail(f"grid must be a mapping of key -> list of values, got {grid!r}")
-    result = {}
-    for key, values in grid.items():
-        if not isinstance(values, list) or not values:
-            check.fail(f"grid: {key} must be a non-empty list of values, got {values!r}")
-        labels = [_format_value(v) for v in values]
-        duplicates = sorted({v for v in labels if labels.count(v) > 1})
-        if duplicates:
-            check.fail(f"grid: {key} lists the same value more than once: {', '.join(duplicates)}")
-        result[str(key)] = copy.deepcopy(values)
-    return result
-
-
-def _check_linked(check: _Checker, linked: Any, grid: Mapping[str, list[Any]]) -> dict[str, dict[str, dict[str, Any]]]:
-    if linked is None:
-        return {}
-    if not isinstance(linked, Mapping):
-        check.fail(f"linked must be a mapping of grid key -> grid value -> settings, got {linked!r}")
-    result: dict[str, dict[str, dict[str, Any]]] = {}
-    for key, table in linked.items():
-        if key not in grid:
-            check.fail(f"linked: {key!r} is not a grid key (grid keys: {', '.join(grid) or 'none'})")
-        if not isinstance(table, Mapping):
-            check.fail(f"linked: {key} must map its grid values to settings, got {table!r}")
-        labels = [_format_value(v) for v in grid[key]]
-        result[str(key)] = {}
-        for value, values in table.items():
-            label = _format_value(value)
-            if label not in labels:
-                check.fail(f"linked: {key}: {value!r} is not one of its grid values ({', '.join(labels)})")
-            if not isinstance(values, Mapping) or not values:
-                check.fail(f"linked: {key}: {value} must map to a non-empty mapping of settings, got {values!r}")
-            if key in values or any(k in grid for k in values):
-                check.fail(f"linked: {key}: {value} sets a grid key ({', '.join(k for k in values if k in grid)})")
-            result[str(key)][label] = copy.deepcopy(dict(values))
-    return result
-
-
-def _check_seeds(check: _Checker, seeds: Any) -> list[int]:
-    if seeds is None:
-        return [0]
-    if isinstance(seeds, int) and not isinstance(seeds, bool):
-        check.fail(f"seeds must be a list of integers (e.g. [0, 1, 2]), got {seeds!r}")
-    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
-        check.fail(f"seeds must be a non-empty list of integers, got {seeds!r}")
-    if len(set(seeds)) != len(seeds):
-        check.fail(f"seeds lists a seed more than once: {seeds!r}")
-    return list(seeds)
-
-
-def _offline_base(check: _Checker, base: str) -> tuple[Path, dict[str, Any]]:
-    from sb3_mo2.offline.config import load_trainer_config, resolve_config_path
-
-    try:
-        path = resolve_config_path(base)
-        config = load_trainer_config(path)
-    except FileNotFoundError as exc:
-        check.fail(f"base: unknown base config {base!r}: {exc}")
-    except ValueError as exc:
-        check.fail(f"base {base!r} is not an option-training config: {exc}")
-    return path, config
-
-
-def _check_offline_values(check: _Checker, where: str, values: Mapping[str, Any], keys_only: bool = False) -> None:
-    from sb3_mo2.offline.config import CONFIG_KEYS, validate_trainer_config
-
-    for key in values:
-        if key in OFFLINE_SWEEP_KEYS:
-            check.fail(f"{where}: {key!r} is {OFFLINE_SWEEP_KEYS[key]}")
-        if key not in CONFIG_KEYS:
-            allowed = ", ".join(k for k in CONFIG_KEYS if k not in OFFLINE_SWEEP_KEYS)
-            check.fail(f"{where}: unknown key {key!r}; allowed keys: {allowed}")
-    if keys_only:
-        return
-    try:
-        validate_trainer_config(values, source=where)
-    except ValueError as exc:
-        check.fail(str(exc))
-
-
-def _check_offline_trial(check: _Checker, trial: TrialSpec) -> None:
-    settings = trial.settings
-    method = settings.get("method", "mo2")
-    alpha = settings.get("alpha")
-    where = f"trial {trial.key}"
-    try:
-        from sb3_mo2.offline.config import validate_trainer_config
-
-        validate_trainer_config(settings, source=where)
-    except ValueError as exc:
-        check.fail(str(exc))
-    if method != "mo2" and alpha not in (None, 0, 0.0):
-        check.fail(
-            f"{where}: method {method!r} trains on O_bc only, so alpha must be 0 (got {alpha}); add alpha: 0 to settings"
-        )
-    if method == "ho2" and settings.get("max_switches") is not None:
-        check.fail(f"{where}: method 'ho2' has no switch cap (max_switches={settings['max_switches']}); use method: ho2-lim")
-    if not settings.get("dataset"):
-        check.fail(f"{where}: no dataset (set dataset in the base config or in settings)")
-    steps = settings.get("total_steps")
-    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 1:
-        check.fail(f"{where}: total_steps must be an integer >= 1, got {steps!r}")
-
-
-def transfer_setting_names() -> tuple[str, ...]:
-    """The keys of a transfer sweep's settings: the fields of ``TransferSettings`` (no torch is imported)."""
-    from dataclasses import fields
-
-    from sb3_mo2.experiments.transfer.settings import TransferSettings
-
-    return tuple(f.name for f in fields(TransferSettings))
-
-
-def transfer_trial_settings(
-    trial: TrialSpec, out: str, threads: int, device: str, zoo_config: str, name: str = "run", verbose: int = 1
-) -> Any:
-    """The :class:`~sb3_mo2.experiments.transfer.settings.TransferSettings` of a transfer trial.
-
-    :param trial: the trial (its settings are ``TransferSettings`` fields, ``hyperparams`` a mapping)
-    :param out: the runs' folder
-    :param threads: torch threads
-    :param device: the torch device
-    :param zoo_config: the rl-zoo3 file of the hyperparameters (the sweep's base)
-    :param name: the run group (the run's folder is ``<out>/<name>_seed<seed>``)
-    :param verbose: the run's verbosity
-    :raises ValueError: a bad value (one line naming the setting)
-    """
-    from sb3_mo2.experiments.transfer.settings import TransferSettings
-
-    values = {key: value for key, value in trial.settings.items() if value is not None or key == "hyperparams"}
-    values["hyperparams"] = dict(values.get("hyperparams") or {})
-    return TransferSettings(
-        **values, seed=trial.seed, out=out, name=name, threads=threads, device=device, zoo_config=zoo_config, verbose=verbose
-    )
-
-
-def _transfer_base(check: _Checker, base: str) -> Path:
-    from sb3_mo2.common.configs import config_file
-
-    candidate = Path(base)
-    try:
-        path = candidate if candidate.is_file() else config_file(base)
-    except FileNotFoundError as exc:
-        check.fail(f"base: unknown base config {base!r}: {exc}")
-    try:
-        entries = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        check.fail(f"base {base!r} is not valid YAML: {str(exc).splitlines()[0]}")
-    if not isinstance(entries, Mapping) or not any(isinstance(v, Mapping) for v in entries.values()):
-        check.fail(f"base {base!r} is not an rl-zoo3 hyperparameter file (env id -> entry)")
-    return path
-
-
-def _absolute_options(value: Any) -> Any:
-    """An options file given by a relative path, made absolute (``pretrained:`` / ``scripted:`` names unchanged)."""
-    if isinstance(value, str) and not value.startswith(("pretrained:", "scripted:")) and Path(value).is_file():
-        return os.fspath(Path(value).resolve())
-    return value
-
-
-def _check_transfer_values(check: _Checker, where: str, values: Mapping[str, Any], names: Sequence[str]) -> None:
-    for key, value in values.items():
-        name = key.split(".", 1)[0] if key.startswith("hyperparams.") else key
-        if name in TRANSFER_SWEEP_KEYS:
-            check.fail(f"{where}: {name!r} is {TRANSFER_SWEEP_KEYS[name]}")
-        if key.startswith("hyperparams."):
-            if not key.split(".", 1)[1]:
-                check.fail(f"{where}: {key!r} names no hyperparameter")
-            continue
-        if key == "hyperparams":
-            if value is not None and not isinstance(value, Mapping):
-                check.fail(f"{where}: hyperparams must be a mapping of MPO keyword -> value, got {value!r}")
-            continue
-        if key not in names:
-            allowed = ", ".join(sorted(k for k in names if k not in TRANSFER_SWEEP_KEYS and k != "hyperparams"))
-            check.fail(f"{where}: unknown key {key!r}; allowed keys (sb3-mo2 transfer run flags): {allowed}, hyperparams")
-
-
-def _check_transfer_trial(check: _Checker, trial: TrialSpec, base_path: Path) -> None:
-    where = f"trial {trial.key}"
-    missing = [key for key in TRANSFER_REQUIRED_KEYS if trial.settings.get(key) is None]
-    if missing:
-        check.fail(f"{where}: no {', '.join(missing)} (set it in settings or the grid)")
-    try:
-        settings = transfer_trial_settings(trial, "out", 1, "cpu", os.fspath(base_path))
-    except (ValueError, TypeError) as exc:
-        check.fail(f"{where}: {exc}")
-    entries = yaml.safe_load(base_path.read_text(encoding="utf-8"))
-    if settings.env_id not in entries:
-        check.fail(f"{where}: the base {base_path.name} has no entry for {settings.env_id}")
-
-
 # ------------------------------------------------------------------------------------------------------ loading
 def _coerce_override(text: str) -> tuple[str, Any]:
     key, sep, value = text.partition("=")
@@ -716,7 +441,7 @@ def load_sweep(
     """
     resolved = resolve_sweep_path(path)
     source = os.fspath(path)
-    check = _Checker(source)
+    check = Checker(source)
     try:
         data = yaml.safe_load(resolved.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
@@ -753,9 +478,9 @@ def load_sweep(
             else:
                 settings[key] = value
             override_values[key] = value
-    grid = _check_grid(check, data.get("grid"))
-    linked = _check_linked(check, data.get("linked"), grid)
-    search = _check_search(check, data.get("search"))
+    grid = check_grid(check, data.get("grid"))
+    linked = check_linked(check, data.get("linked"), grid)
+    search = check_search(check, data.get("search"))
     both = sorted(set(grid) & set(search))
     if both:
         check.fail(f"{both} appear in both grid and search")
@@ -767,7 +492,7 @@ def load_sweep(
     search_seed = data.get("search_seed", 0)
     if not isinstance(search_seed, int) or isinstance(search_seed, bool):
         check.fail(f"search_seed must be an integer, got {search_seed!r}")
-    seeds = _check_seeds(check, data.get("seeds"))
+    seeds = check_seeds(check, data.get("seeds"))
     metrics = OFFLINE_METRICS if kind == "offline" else TRANSFER_METRICS
     metric = data.get("metric", "switch_rate" if kind == "offline" else "success_greedy_last5")
     if metric not in metrics:
@@ -775,7 +500,7 @@ def load_sweep(
     mode = data.get("mode", "min" if metric in LOWER_IS_BETTER else "max")
     if mode not in ("min", "max"):
         check.fail(f"mode must be min or max, got {mode!r}")
-    resources = _check_resources(check, data.get("resources"))
+    resources = check_resources(check, data.get("resources"))
     from sb3_mo2.sweeps.datasets import check_recipes
 
     datasets = check_recipes(data.get("datasets"), check.fail)
@@ -794,33 +519,33 @@ def load_sweep(
             not isinstance(report_interval, int) or isinstance(report_interval, bool) or report_interval < 1
         ):
             check.fail(f"report_interval must be an integer >= 1, got {report_interval!r}")
-        base_path, base_config = _offline_base(check, base)
-        _check_offline_values(check, "settings", settings)
+        base_path, base_config = offline_base(check, base)
+        check_offline_values(check, "settings", settings)
         for key, values in grid.items():
             for value in values:
-                _check_offline_values(check, "grid", {key: value})
+                check_offline_values(check, "grid", {key: value})
         for key, table in linked.items():
             for label, values in table.items():
-                _check_offline_values(check, f"linked: {key}: {label}", values)
-        _check_offline_values(check, "search", dict.fromkeys(search), keys_only=True)
+                check_offline_values(check, f"linked: {key}: {label}", values)
+        check_offline_values(check, "search", dict.fromkeys(search), keys_only=True)
     else:
         if evaluation:
             check.fail("evaluation is for offline sweeps (transfer runs evaluate with eval_freq / eval_episodes)")
         if report_interval is not None:
             check.fail("report_interval is for offline sweeps (a transfer trial reports at every evaluation, eval_freq)")
-        base_path, base_config = _transfer_base(check, base), {}
+        base_path, base_config = transfer_base(check, base), {}
         # options files by absolute path: trials may run in another working directory (a cluster node)
         if "options" in settings:
-            settings["options"] = _absolute_options(settings["options"])
+            settings["options"] = absolute_options(settings["options"])
         if "options" in grid:
-            grid["options"] = [_absolute_options(v) for v in grid["options"]]
+            grid["options"] = [absolute_options(v) for v in grid["options"]]
         names = transfer_setting_names()
-        _check_transfer_values(check, "settings", settings, names)
-        _check_transfer_values(check, "grid", dict.fromkeys(grid), names)
+        check_transfer_values(check, "settings", settings, names)
+        check_transfer_values(check, "grid", dict.fromkeys(grid), names)
         for key, table in linked.items():
             for label, values in table.items():
-                _check_transfer_values(check, f"linked: {key}: {label}", values, names)
-        _check_transfer_values(check, "search", dict.fromkeys(search), names)
+                check_transfer_values(check, f"linked: {key}: {label}", values, names)
+        check_transfer_values(check, "search", dict.fromkeys(search), names)
     spec = SweepSpec(
         name=name,
         kind=kind,
@@ -856,7 +581,7 @@ def load_sweep(
         trials = spec.trials()
     for trial in trials:
         if kind == "offline":
-            _check_offline_trial(check, trial)
+            check_offline_trial(check, trial)
         else:
-            _check_transfer_trial(check, trial, Path(base_path))
+            check_transfer_trial(check, trial, Path(base_path))
     return spec

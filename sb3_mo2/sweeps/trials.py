@@ -36,7 +36,8 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from sb3_mo2.sweeps.spec import SweepSpec, TrialSpec, transfer_trial_settings
+from sb3_mo2.sweeps.checks import transfer_trial_settings
+from sb3_mo2.sweeps.spec import SweepSpec, TrialSpec
 
 __all__ = [
     "KEPT_FILES",
