@@ -262,13 +262,18 @@ def _finished_again(directory: Path, trial: TrialSpec, reporter: Reporter, resul
     return dict(result)
 
 
-def _start_trial(kind: str, trial: TrialSpec, out: str | os.PathLike[str], reporter: Reporter) -> tuple[Path, dict | None]:
-    """The trial's folder, made, and its stored result when it finished before (reported again, nothing recomputed);
-    otherwise the modules a trial of ``kind`` uses are imported now, at its start (see :data:`PRELOAD`)."""
+def _start_trial(
+    kind: str, trial: TrialSpec, out: str | os.PathLike[str], reporter: Reporter, results: str | None
+) -> tuple[Path, dict | None]:
+    """The trial's folder, made, and its stored result when it finished before (reported again, nothing recomputed,
+    its small files kept in ``results``); otherwise the modules a trial of ``kind`` uses are imported now, at its start
+    (see :data:`PRELOAD`)."""
     directory = trial_dir(out, trial.key)
     directory.mkdir(parents=True, exist_ok=True)
     done = read_result(directory)
     if done is not None:
+        if results:
+            keep_trial(directory, results, kind)
         return directory, _finished_again(directory, trial, reporter, done)
     _preload(kind)
     return directory, None
@@ -330,10 +335,8 @@ def run_offline_trial(
 
     from sb3_mo2.offline.run import OfflineRun
 
-    directory, finished_before = _start_trial("offline", trial, out, reporter)
+    directory, finished_before = _start_trial("offline", trial, out, reporter, results)
     if finished_before is not None:
-        if results:
-            keep_trial(directory, results, "offline")
         return finished_before
 
     from sb3_mo2.sweeps.datasets import ensure_datasets
@@ -473,10 +476,8 @@ def run_transfer_trial(
     """
     from sb3_mo2.experiments.transfer.run import run_transfer
 
-    directory, finished_before = _start_trial("transfer", trial, out, reporter)
+    directory, finished_before = _start_trial("transfer", trial, out, reporter, results)
     if finished_before is not None:
-        if results:
-            keep_trial(directory, results, "transfer")
         return finished_before
     runs = directory / "run"
     run_dir = runs / f"run_seed{trial.seed}"
