@@ -551,6 +551,10 @@ def test_what_an_env_cannot_serve_is_refused_in_one_line_before_anything_is_writ
             "flip_termination is for ant mazes, not Pendulum-v1",
         ),
         (te.TransferSettings(env="NoSuchEnv-v0", algo="sac", steps=10, **plain), "env 'NoSuchEnv-v0'"),
+        (
+            te.TransferSettings(env="Pendulum-v1", decisions=10, options="pretrained:pointmaze_mo2", **plain),
+            r"options pretrained:pointmaze_mo2 on Pendulum-v1: options produce 2-dim Box actions",
+        ),
     ]
     for settings, message in cases:
         with pytest.raises(te.TransferError, match=message) as error:

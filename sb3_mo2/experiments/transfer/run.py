@@ -354,7 +354,11 @@ def _run_mpo(
         return _finished(run_dir, settings.verbose)
 
     start = time.time()
-    train_env = OptionEnv(make_env(env_id, settings.train_time_limit, settings.flip_termination), **option_env_kwargs)
+    train_env = make_env(env_id, settings.train_time_limit, settings.flip_termination)
+    try:
+        train_env = OptionEnv(train_env, **option_env_kwargs)
+    except (ValueError, TypeError) as error:  # OptionEnv's own one-line refusal of options that do not fit the env
+        raise TransferError(f"options {options} on {env_id}: {error}") from None
     eval_env = OptionEnv(make_env(env_id, None), **option_env_kwargs)
     run_dir.mkdir(parents=True, exist_ok=True)
     kwargs = resolve_hyperparams(hyperparams)
