@@ -197,18 +197,21 @@ class OfflineRun:
 
         from sb3_mo2.offline.callbacks import convert_callback
 
-        total = int(self.total_steps if total_steps is None else total_steps)
+        if total_steps is None and self.total_steps is None:
+            raise ValueError("give the gradient steps to reach (total_steps): the run's config has none")
+        total = int(total_steps if total_steps is not None else self.total_steps)  # type: ignore[arg-type]
         self.total_steps = total
         user = convert_callback(callback)
         callbacks = [] if user is None else [user]
         if report is not None:
+            hook = report
             interval = int(report_interval or self.trainer.eval_interval or max(1, total // 10))
 
             class _Report(BaseCallback):
                 def _on_step(self) -> bool:
                     step = self.num_timesteps
                     if step % interval == 0 and step < total:
-                        report(self.model)
+                        hook(self.model)
                     return True
 
             callbacks.append(_Report())

@@ -525,8 +525,8 @@ def load_sweep(
             for value in values:
                 check_offline_values(check, "grid", {key: value})
         for key, table in linked.items():
-            for label, values in table.items():
-                check_offline_values(check, f"linked: {key}: {label}", values)
+            for label, link in table.items():
+                check_offline_values(check, f"linked: {key}: {label}", link)
         check_offline_values(check, "search", dict.fromkeys(search), keys_only=True)
     else:
         if evaluation:
@@ -543,8 +543,8 @@ def load_sweep(
         check_transfer_values(check, "settings", settings, names)
         check_transfer_values(check, "grid", dict.fromkeys(grid), names)
         for key, table in linked.items():
-            for label, values in table.items():
-                check_transfer_values(check, f"linked: {key}: {label}", values, names)
+            for label, link in table.items():
+                check_transfer_values(check, f"linked: {key}: {label}", link, names)
         check_transfer_values(check, "search", dict.fromkeys(search), names)
     spec = SweepSpec(
         name=name,

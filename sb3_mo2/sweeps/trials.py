@@ -347,7 +347,7 @@ def run_offline_trial(
     total_steps = int(trial.settings["total_steps"])
     device = "cuda" if reporter.gpu_ids else trial.settings.get("device", "auto")
     # what the sweep sets itself (OFFLINE_SWEEP_KEYS): checkpoints go through Tune, logs into the trial's folder
-    overrides = {
+    overrides: dict[str, Any] = {
         "seed": trial.seed,
         "checkpoint_interval": None,
         "checkpoint_dir": None,

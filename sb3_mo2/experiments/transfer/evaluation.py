@@ -137,7 +137,7 @@ def run_episodes(
                 successes.append(succeeded)
                 break
     return {
-        "success": None if any(s is None for s in successes) else float(np.mean(successes)),
+        "success": None if any(s is None for s in successes) else float(np.mean([bool(s) for s in successes])),
         "mean_return": float(np.mean(returns)),
         "mean_steps": float(np.mean(lengths)),
         "observations": observations,

@@ -52,7 +52,8 @@ def route_statistics(
     for i in range(n_episodes):
         obs, _ = env.reset(seed=first_seed + i)
         while True:
-            cell = tuple(int(v) for v in maze.xy_to_cell(obs[:2]))
+            row, col = maze.xy_to_cell(obs[:2])
+            cell = (int(row), int(col))
             start = np.asarray(obs[:2], dtype=float).copy()
             action, _ = model.predict(obs, deterministic=True)
             obs, _, terminated, truncated, info = env.step(action)

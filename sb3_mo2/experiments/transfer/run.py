@@ -163,9 +163,8 @@ def make_env(env_id: str, max_episode_steps: int | None, flip_termination: bool 
     register_envs()
     if env_id not in gym.registry:
         ensure_robotics_registered()  # PointMaze_*, AntMaze_*: made without any project code naming them
-    kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
     try:
-        env = gym.make(env_id, **kwargs)
+        env = gym.make(env_id, max_episode_steps=None if max_episode_steps is None else int(max_episode_steps))
     except gym.error.Error as error:
         raise TransferError(f"env {env_id!r}: {error}") from None
     if flip_termination:
@@ -386,6 +385,7 @@ def _run_flat(
 ) -> TransferResult:
     import gymnasium as gym
 
+    algo_class: type[Any]
     if settings.algo == "sac":
         from stable_baselines3 import SAC as algo_class
     elif settings.algo == "tqc":
