@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -79,7 +80,10 @@ def test_bad_transfer_sweep_values_are_refused(tmp_path):
     settings = {"env": "point", "decisions": 10, "eval_freq": 5}
     cases = [
         ({"settings": {**settings, "desicions": 10}}, r"settings: unknown key 'desicions'; allowed keys \(sb3-mo2 transfer"),
-        ({"settings": {**settings, "env": "maze"}}, r"argument --env: invalid choice: 'maze'"),
+        ({"settings": {**settings, "env": "maze"}}, r"the base mpo.yml has no entry for maze"),  # any env id, with an entry
+        ({"settings": {**settings, "eval_freq": "often"}}, r"trial base_seed0: eval_freq must be an integer, got 'often'"),
+        ({"settings": {**settings, "algo": "sac"}}, r"'algo' is not for a transfer sweep"),
+        ({"settings": {"env": "point", "eval_freq": 5}}, r"trial base_seed0: no decisions \(set it in settings or the grid\)"),
         ({"settings": {**settings, "out": "x"}}, r"'out' is set by the sweep"),
         ({"settings": {**settings, "hyperparams": {"gamma": 0.9}}}, r"use the --gamma flag instead"),
         ({"settings": settings, "base": "options_pointmaze_cpu"}, r"not an rl-zoo3 hyperparameter file"),
@@ -434,3 +438,70 @@ def test_a_results_folder_keeps_finished_trials_and_a_fresh_output_folder_contin
         restore_kept_trials(results, tmp_path / "machine_c", other.trials(), "offline")
     assert not (tmp_path / "machine_c").exists()
     assert keep_trial(trial_dir(fresh, first.key), tmp_path / "copy", "offline").joinpath("options.pt").is_file()
+
+
+def test_a_transfer_trial_reports_each_evaluation_as_it_comes_and_is_not_recomputed(tmp_path, capsys):
+    """A transfer trial is one run_transfer call: its evaluations go to the reporter through the callback (no polling
+    of curve.csv), the last one as the final report with the run's metrics."""
+    from sb3_mo2.sweeps.trials import run_transfer_trial
+
+    spec = load_sweep("smoke_transfer")
+    trial = spec.trials()[1]
+    reporter = LocalReporter(tmp_path / "ckpt")
+    result = run_transfer_trial(trial, spec, tmp_path / "out", reporter)
+    assert [(r["decisions"], r["final"]) for r in reporter.reports] == [(30, False), (60, True)]
+    folder = tmp_path / "out" / "trials" / trial.key
+    summary = json.loads((folder / result["run_dir"] / "summary.json").read_text())
+    assert (
+        summary["config"]["hyperparams"]["data_grad_ratio"] == 5 and summary["config"]["zoo_config"] == "zoo_configs/mpo.yml"
+    )
+    assert summary["command"].startswith("sb3-mo2 transfer run --env point --eval-freq 30")
+    metrics = result["metrics"]
+    assert metrics["decisions"] == 60 and metrics["n_evaluations"] == 2 and metrics["primitive_steps"] > 60
+    assert metrics["success_greedy_last5"] == pytest.approx(np.mean([r["success_greedy"] for r in reporter.reports]))
+    capsys.readouterr()
+    again = LocalReporter(tmp_path / "ckpt_again")
+    assert run_transfer_trial(trial, spec, tmp_path / "out", again)["metrics"] == metrics
+    assert again.reports[-1]["recomputed"] is False and "not recomputed" in capsys.readouterr().out
+
+
+def test_a_sweep_makes_its_missing_datasets_from_their_recipes_and_names_the_others_in_one_line(tmp_path, monkeypatch, capsys):
+    import minari
+
+    from sb3_mo2.data.datasets import DatasetNotFoundError
+    from sb3_mo2.sweeps.datasets import ensure_datasets
+    from sb3_mo2.sweeps.runner import _check_local_datasets, describe_sweep
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "fresh"))  # a machine without any dataset
+    recipe = {"collect": "pointmaze-large", "steps": 1500, "seed": 3, "noise": 0.5}
+    path = write_sweep(tmp_path, settings={"dataset": "sb3_mo2_test/recipe-v0"}, datasets={"sb3_mo2_test/recipe-v0": recipe})
+    spec = load_sweep(path)
+    assert (
+        spec.datasets == {"sb3_mo2_test/recipe-v0": recipe} and type(spec).from_dict(spec.to_dict()).datasets == spec.datasets
+    )
+    command = "sb3-mo2 collect pointmaze-large --steps 1500 --seed 3 --noise 0.5 --dataset-id sb3_mo2_test/recipe-v0"
+    assert f"dataset sb3_mo2_test/recipe-v0: missing here; the sweep makes it: {command}" in describe_sweep(spec, tmp_path)
+    _check_local_datasets(spec)
+    assert "sb3_mo2_test/recipe-v0" in minari.list_local_datasets()
+    dataset = minari.load_dataset("sb3_mo2_test/recipe-v0")
+    assert dataset.total_steps == 1500 and "made sb3_mo2_test/recipe-v0" in capsys.readouterr().out
+    assert ensure_datasets(["sb3_mo2_test/recipe-v0"], spec.datasets) == []  # there now: nothing is made again
+    # datasets without a recipe: all named in one line with the commands that make them, before anything is made
+    with pytest.raises(DatasetNotFoundError) as error:
+        ensure_datasets(["nobody/a-v0", "sb3_mo2/pointmaze-large-v0", "sb3_mo2_test/recipe-v0"])
+    message = str(error.value)
+    assert "\n" not in message and message.startswith("Minari datasets 'nobody/a-v0', 'sb3_mo2/pointmaze-large-v0' are not")
+    assert "sb3-mo2 collect pointmaze-large --steps 1000000 --seed 0 --dataset-id nobody/a-v0" in message
+    for datasets, text in [
+        ({"x/y-v0": {"collect": "nothing"}}, "datasets: x/y-v0: no collector 'nothing'; supported: antmaze-large-diverse"),
+        ({"x/y-v0": {"collect": "pointmaze-large", "stesp": 5}}, r"unknown key\(s\) \['stesp'\]"),
+        ({"x/y-v0": {"collect": "pointmaze-large", "steps": 0}}, "steps must be an integer >= 1, got 0"),
+        ({"x/y-v0": "pointmaze-large"}, "needs a collector"),
+    ]:
+        with pytest.raises(ValueError, match=text):
+            load_sweep(write_sweep(tmp_path, datasets=datasets))
+    with pytest.raises(ValueError, match="datasets is for offline sweeps"):
+        transfer = {"env": "point", "decisions": 10, "eval_freq": 5}
+        load_sweep(
+            write_sweep(tmp_path, kind="transfer", base="mpo", grid=None, settings=transfer, datasets={"x/y-v0": recipe})
+        )

@@ -20,8 +20,9 @@ POINT_MAZE_TRANSFER_ID = "sb3_mo2/PointMazeTransfer-v0"
 ANT_MAZE_TRANSFER_ID = "sb3_mo2/AntMazeTransfer-v0"
 FOUR_ROOMS_ID = "sb3_mo2/FourRooms-v0"
 FOUR_ROOMS_TRANSFER_ID = "sb3_mo2/FourRoomsTransfer-v0"
-#: The transfer mazes by short name (the ``--env`` choices of the transfer and exploration commands).
-TRANSFER_ENV_IDS = {"point": POINT_MAZE_TRANSFER_ID, "ant": ANT_MAZE_TRANSFER_ID}
+#: The transfer tasks by short name, the names of their observation presets (the ``--env`` aliases of the transfer and
+#: exploration commands).
+TRANSFER_ENV_IDS = {"point": POINT_MAZE_TRANSFER_ID, "ant": ANT_MAZE_TRANSFER_ID, "fourrooms": FOUR_ROOMS_TRANSFER_ID}
 
 __all__ = [
     "ANT_MAZE_TRANSFER_ID",

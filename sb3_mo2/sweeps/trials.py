@@ -14,8 +14,9 @@ Every trial keeps its own folder ``<out>/trials/<key>/`` (on a cluster, ``<out>`
 An offline trial reports the trainer's validation metrics every ``report_interval`` gradient steps with a Tune
 checkpoint holding the trainer's exact checkpoint (:meth:`~sb3_mo2.offline.trainer.OfflineOptionTrainer.save`); a
 restarted trial resumes from it (:meth:`~sb3_mo2.offline.trainer.OfflineOptionTrainer.resume`) and ends bitwise where
-an uninterrupted one would. A transfer trial reports each evaluation row of ``curve.csv`` as it is written; MPO has no
-exact mid-run checkpoint here (its replay buffer), so an interrupted transfer trial starts again from its beginning.
+an uninterrupted one would. A transfer trial is one :func:`~sb3_mo2.experiments.transfer.run.run_transfer` call that
+reports each evaluation as it comes; MPO has no exact mid-run checkpoint here (its replay buffer), so an interrupted
+transfer trial starts again from its beginning.
 
 The reporting goes through a :class:`Reporter`: :class:`LocalReporter` runs a trial without Ray (tests, debugging);
 ``sb3_mo2.sweeps.runner`` has Tune's.
@@ -24,20 +25,19 @@ The reporting goes through a :class:`Reporter`: :class:`LocalReporter` runs a tr
 from __future__ import annotations
 
 import contextlib
-import csv
 import hashlib
 import json
 import os
 import shutil
 import socket
 import tempfile
-import threading
 import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from sb3_mo2.sweeps.spec import SweepSpec, TrialSpec, transfer_argv
+from sb3_mo2.sweeps.checks import transfer_trial_settings
+from sb3_mo2.sweeps.spec import SweepSpec, TrialSpec
 
 __all__ = [
     "KEPT_FILES",
@@ -71,10 +71,15 @@ PRELOAD = {
         "sb3_mo2.data.maze",
         "sb3_mo2.common.registration",
     ),
-    "transfer": ("sb3_mo2.experiments.transfer", "sb3_mo2.mpo", "sb3_mo2.envs.option_env", "sb3_mo2.envs.transfer"),
+    "transfer": (
+        "sb3_mo2.experiments.transfer.run",
+        "sb3_mo2.experiments.transfer.evaluation",
+        "sb3_mo2.experiments.transfer.aggregation",
+        "sb3_mo2.mpo",
+        "sb3_mo2.envs.option_env",
+        "sb3_mo2.envs.transfer",
+    ),
 }
-#: seconds between two reads of a transfer run's curve.csv
-POLL_S = 1.0
 #: what a results folder (``sb3-mo2 sweep --results DIR``) keeps of each finished trial: small files, meant to be
 #: committed; a transfer trial also keeps its run's ``curve.csv`` and ``summary.json`` (not ``model.zip``)
 KEPT_FILES = {
@@ -257,13 +262,18 @@ def _finished_again(directory: Path, trial: TrialSpec, reporter: Reporter, resul
     return dict(result)
 
 
-def _start_trial(kind: str, trial: TrialSpec, out: str | os.PathLike[str], reporter: Reporter) -> tuple[Path, dict | None]:
-    """The trial's folder, made, and its stored result when it finished before (reported again, nothing recomputed);
-    otherwise the modules a trial of ``kind`` uses are imported now, at its start (see :data:`PRELOAD`)."""
+def _start_trial(
+    kind: str, trial: TrialSpec, out: str | os.PathLike[str], reporter: Reporter, results: str | None
+) -> tuple[Path, dict | None]:
+    """The trial's folder, made, and its stored result when it finished before (reported again, nothing recomputed,
+    its small files kept in ``results``); otherwise the modules a trial of ``kind`` uses are imported now, at its start
+    (see :data:`PRELOAD`)."""
     directory = trial_dir(out, trial.key)
     directory.mkdir(parents=True, exist_ok=True)
     done = read_result(directory)
     if done is not None:
+        if results:
+            keep_trial(directory, results, kind)
         return directory, _finished_again(directory, trial, reporter, done)
     _preload(kind)
     return directory, None
@@ -309,7 +319,8 @@ def run_offline_trial(
 ) -> dict[str, Any]:
     """Train one method / grid point / seed, report as it trains, then evaluate and save the options.
 
-    The final metrics are those of ``sb3-mo2``'s offline experiment (``sb3_mo2.experiments.offline.run_offline``):
+    The run's lifecycle is :class:`~sb3_mo2.offline.run.OfflineRun`'s, the one of ``sb3-mo2``'s offline experiment
+    (``sb3_mo2.experiments.offline.run_offline``), with the same final metrics:
     :func:`~sb3_mo2.offline.metrics.evaluate_options` on held-out snippets with the sweep's ``evaluation`` arguments
     (default: 16 batches of 64, 4 CE rollouts, seed 0), plus the training minutes.
 
@@ -322,53 +333,48 @@ def run_offline_trial(
     """
     import torch
 
-    from sb3_mo2.common.outputs import atomic_torch_save
-    from sb3_mo2.offline.config import build_trainer
-    from sb3_mo2.offline.metrics import evaluate_options
-    from sb3_mo2.offline.trainer import OfflineOptionTrainer
+    from sb3_mo2.offline.run import OfflineRun
 
-    directory, finished_before = _start_trial("offline", trial, out, reporter)
+    directory, finished_before = _start_trial("offline", trial, out, reporter, results)
     if finished_before is not None:
-        if results:
-            keep_trial(directory, results, "offline")
         return finished_before
 
+    from sb3_mo2.sweeps.datasets import ensure_datasets
+
+    ensure_datasets([str(trial.settings["dataset"])], spec.datasets)  # on a cluster node: made here where missing
     threads = max(1, int(spec.resources.get("cpu", 1)))
     torch.set_num_threads(threads)
-    settings = dict(trial.settings)
-    total_steps = int(settings.pop("total_steps"))
-    device = "cuda" if reporter.gpu_ids else settings.get("device", "auto")
-    tensorboard = str(directory / "tb")
-    state = {"train_seconds": 0.0}
+    total_steps = int(trial.settings["total_steps"])
+    device = "cuda" if reporter.gpu_ids else trial.settings.get("device", "auto")
+    # what the sweep sets itself (OFFLINE_SWEEP_KEYS): checkpoints go through Tune, logs into the trial's folder
+    overrides: dict[str, Any] = {
+        "seed": trial.seed,
+        "checkpoint_interval": None,
+        "checkpoint_dir": None,
+        "keep_checkpoints": None,
+        "tensorboard_log": str(directory / "tb"),
+        "verbose": 0,
+        "device": device,
+    }
     trained = None  # the state of a trainer that finished training in an earlier start (its evaluation failed)
     if (directory / FINAL_CHECKPOINT).is_file() and (directory / FINAL_STATE).is_file():
         saved = json.loads((directory / FINAL_STATE).read_text())
         trained = saved if saved.get("step") == total_steps else None
     with reporter.restored_checkpoint() as checkpoint:
+        state = {"train_seconds": 0.0}
         if trained is not None:
-            trainer = OfflineOptionTrainer.resume(
-                directory / FINAL_CHECKPOINT, verbose=0, device=device, tensorboard_log=tensorboard
-            )
-            state.update(trained)
             checkpoint = os.fspath(directory / FINAL_CHECKPOINT)
+            state.update(trained)
+            resume = directory / FINAL_CHECKPOINT
         elif checkpoint is not None:
-            trainer = OfflineOptionTrainer.resume(
-                Path(checkpoint) / TRAINER_FILE, verbose=0, device=device, tensorboard_log=tensorboard
-            )
+            resume = Path(checkpoint) / TRAINER_FILE
             state_path = Path(checkpoint) / STATE_FILE
             if state_path.is_file():
                 state.update(json.loads(state_path.read_text()))
         else:
-            trainer, _ = build_trainer(
-                settings,
-                seed=trial.seed,
-                checkpoint_interval=None,
-                checkpoint_dir=None,
-                keep_checkpoints=None,
-                tensorboard_log=tensorboard,
-                verbose=0,
-                device=device,
-            )
+            resume = None
+        run = OfflineRun.start(trial.settings, resume=resume, earlier_seconds=float(state["train_seconds"]), **overrides)
+    trainer = run.trainer
     starts = _record_start(directory, reporter, trainer.num_steps, checkpoint is not None)
     interval = spec.report_interval or trainer.eval_interval or max(1, total_steps // 10)
     print(
@@ -381,59 +387,32 @@ def run_offline_trial(
     segment_start = time.time()
     steps_at_start = trainer.num_steps
 
-    def _elapsed() -> float:
-        return float(state["train_seconds"]) + time.time() - segment_start
-
     def _checkpoint_and_report(metrics: Mapping[str, Any], final: bool = False) -> None:
         with tempfile.TemporaryDirectory(prefix="sweep_ckpt_") as folder:
             trainer.save(Path(folder) / TRAINER_FILE)
-            _write_json(Path(folder) / STATE_FILE, {"train_seconds": _elapsed(), "step": trainer.num_steps})
+            _write_json(Path(folder) / STATE_FILE, {"train_seconds": run.train_seconds, "step": trainer.num_steps})
             _report(directory, reporter, {**base, **metrics, "step": trainer.num_steps, "final": final}, folder)
 
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class _ReportCallback(BaseCallback):
-        """Every ``interval`` steps (not the last one, which the final evaluation reports): validation metrics and a
-        Tune checkpoint of the trainer."""
-
-        def _on_step(self) -> bool:
-            step = self.num_timesteps
-            if step % interval or step >= total_steps:
-                return True
-            model: Any = self.model
-            validated = bool(model.eval_interval) and step % model.eval_interval == 0 and model.last_validation
-            metrics = dict(model.last_validation) if validated else model.validate()
-            metrics = _numbers(metrics)
-            per_second = (step - steps_at_start) / max(time.time() - segment_start, 1e-9)
-            metrics["train_minutes"] = _elapsed() / 60
-            _checkpoint_and_report(metrics)
-            print(_offline_progress(trial, step, total_steps, metrics, per_second), flush=True)
-            return True
+    def _report_progress(model: Any) -> None:
+        """Validation metrics and a Tune checkpoint of the trainer (every report interval but the last)."""
+        step = model.num_steps
+        validated = bool(model.eval_interval) and step % model.eval_interval == 0 and model.last_validation
+        metrics = _numbers(dict(model.last_validation) if validated else model.validate())
+        per_second = (step - steps_at_start) / max(time.time() - segment_start, 1e-9)
+        metrics["train_minutes"] = run.train_seconds / 60
+        _checkpoint_and_report(metrics)
+        print(_offline_progress(trial, step, total_steps, metrics, per_second), flush=True)
 
     if trained is None:
-        trainer.learn(total_steps, progress_bar=False, callback=_ReportCallback())
-        train_seconds = _elapsed()
-        trainer.save_options(directory / "options.pt")
-        atomic_torch_save(trainer.transition_model.state_dict(), directory / "transition_model.pt", what="transition model")
-        trainer.save(directory / FINAL_CHECKPOINT)
-        _write_json(directory / FINAL_STATE, {"train_seconds": train_seconds, "step": trainer.num_steps})
+        run.learn(total_steps, report=_report_progress, report_interval=interval)
+        run.save_files(directory)
+        _write_json(directory / FINAL_STATE, {"train_seconds": run.train_seconds, "step": trainer.num_steps})
     else:
-        train_seconds = float(trained["train_seconds"])
         print(f"{trial.key}: trained in an earlier start ({directory / FINAL_CHECKPOINT}); evaluating it", flush=True)
-    metrics = _numbers(evaluate_options(trainer.options, trainer.transition_model, trainer.dataset, **spec.evaluation))
-    metrics.update(
-        train_minutes=train_seconds / 60,
-        steps=int(trainer.num_steps),
-        method=trainer.method,
-        alpha=float(trainer.alpha),
-        max_switches=trainer.max_switches,
-        seed=trial.seed,
-        batch_size=int(trainer.batch_size),
-        seq_len=int(trainer.seq_len),
-        likelihood=trainer.likelihood,
-        clipped_action_fraction=trainer.clipped_action_fraction,
-        options_sha256=parameters_sha256(trainer.options, trainer.transition_model),
-    )
+    train_seconds = run.train_seconds
+    metrics = run.evaluate(spec.evaluation, options_sha256=parameters_sha256(trainer.options, trainer.transition_model))
+    metrics = _numbers(metrics)
+    metrics["train_minutes"] = train_seconds / 60
     result = _result(trial, spec, reporter, directory, metrics)
     _write_json(directory / RESULT_FILE, result)
     if results:
@@ -474,19 +453,6 @@ def _result(trial: TrialSpec, spec: SweepSpec, reporter: Reporter, directory: Pa
 
 
 # -------------------------------------------------------------------------------------------------- transfer
-def _curve_rows(path: Path) -> list[dict[str, Any]]:
-    """The complete rows of a ``curve.csv`` being written (numbers as floats, empty cells None)."""
-    if not path.is_file():
-        return []
-    text = path.read_text()
-    if not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]
-    rows = []
-    for row in csv.DictReader(text.splitlines()):
-        rows.append({k: (float(v) if v not in ("", None) else None) for k, v in row.items()})
-    return rows
-
-
 def _last_mean(rows: list[dict[str, Any]], column: str, n: int = 5) -> float | None:
     values = [r[column] for r in rows[-n:] if r.get(column) is not None]
     return sum(values) / len(values) if values else None
@@ -495,7 +461,8 @@ def _last_mean(rows: list[dict[str, Any]], column: str, n: int = 5) -> float | N
 def run_transfer_trial(
     trial: TrialSpec, spec: SweepSpec, out: str | os.PathLike[str], reporter: Reporter, results: str | None = None
 ) -> dict[str, Any]:
-    """One ``sb3-mo2 transfer run`` (MPO over frozen options), each evaluation reported as it is written.
+    """One transfer run (MPO over frozen options, :func:`~sb3_mo2.experiments.transfer.run.run_transfer`), each
+    evaluation reported as it comes.
 
     Final metrics: the last evaluation's ``success_greedy`` / ``success_stochastic`` / returns, their means over the
     last 5 evaluations (``success_greedy_last5``), and the run summary's training counts and wall time.
@@ -507,60 +474,34 @@ def run_transfer_trial(
     :param results: a results folder that keeps the finished trial's small files (:func:`keep_trial`)
     :return: the trial's result (also ``<out>/trials/<key>/result.json``)
     """
-    from sb3_mo2.experiments.transfer import main as transfer_main
+    from sb3_mo2.experiments.transfer.run import run_transfer
 
-    directory, finished_before = _start_trial("transfer", trial, out, reporter)
+    directory, finished_before = _start_trial("transfer", trial, out, reporter, results)
     if finished_before is not None:
-        if results:
-            keep_trial(directory, results, "transfer")
         return finished_before
     runs = directory / "run"
     run_dir = runs / f"run_seed{trial.seed}"
-    finished = (run_dir / "summary.json").is_file()
-    if not finished and run_dir.exists():  # an interrupted run: MPO starts again from its beginning
+    if not (run_dir / "summary.json").is_file() and run_dir.exists():  # interrupted: MPO starts again from its beginning
         shutil.rmtree(run_dir)
     threads = max(1, int(spec.resources.get("cpu", 1)))
     device = "cuda" if reporter.gpu_ids else "cpu"
-    argv = transfer_argv(trial.settings, trial.seed, os.fspath(runs), "run", threads, device, spec.base_path)
+    settings = transfer_trial_settings(trial, os.fspath(runs), threads, device, spec.base_path)
     starts = _record_start(directory, reporter, 0, False)
-    print(
-        f"{trial.key}: started on node {reporter.node_id[:12]} (start {starts}): sb3-mo2 transfer {' '.join(argv)}", flush=True
-    )
+    print(f"{trial.key}: started on node {reporter.node_id[:12]} (start {starts}): {settings.command_line()}", flush=True)
     base = {"trial": trial.key, "node_id": reporter.node_id}
-    errors: list[BaseException] = []
+    total = settings.total_steps
 
-    def _target() -> None:
-        try:
-            transfer_main(argv, prog=("sb3-mo2", "transfer"))
-        except BaseException as exc:  # SystemExit from its parser too
-            errors.append(exc)
-
-    worker = threading.Thread(target=_target, name=f"transfer-{trial.key}", daemon=True)
-    if not finished:
-        worker.start()
-    reported = 0
-    total = int(trial.settings["decisions"])
-    curve = run_dir / "curve.csv"
-    while worker.is_alive():
-        worker.join(POLL_S)
-        if not worker.is_alive():
-            break
-        rows = [r for r in _curve_rows(curve) if (r.get("decisions") or 0) < total]  # the last one: the final report
-        for row in rows[reported:]:
+    def _report_evaluation(row: dict[str, Any]) -> None:
+        if (row.get("decisions") or 0) < total:  # the last one goes out as the final report
             _report(directory, reporter, {**base, **_numbers(row), "final": False})
-        reported = max(reported, len(rows))
-    if errors:
-        error = errors[0]
-        if isinstance(error, SystemExit) and error.code in (0, None):
-            pass
-        else:
-            raise RuntimeError(f"{trial.key}: sb3-mo2 transfer {' '.join(argv)} failed: {error!r}") from error
-    rows = _curve_rows(curve)
-    for row in rows[reported:-1]:
-        _report(directory, reporter, {**base, **_numbers(row), "final": False})
-    summary = json.loads((run_dir / "summary.json").read_text())
-    last = rows[-1] if rows else {}
-    metrics = _numbers(last)
+
+    result = run_transfer(settings, callback=_report_evaluation)
+    rows = result.rows
+    if result.skipped:  # finished before result.json was written: its evaluations were never reported
+        for row in rows[:-1]:
+            _report_evaluation(row)
+    summary = result.summary
+    metrics = _numbers(rows[-1] if rows else {})
     metrics.update(
         success_greedy_last5=_last_mean(rows, "success_greedy"),
         success_stochastic_last5=_last_mean(rows, "success_stochastic"),
@@ -573,9 +514,9 @@ def run_transfer_trial(
         n_evaluations=len(rows),
         seed=trial.seed,
     )
-    result = _result(trial, spec, reporter, directory, metrics)
-    result["run_dir"] = os.fspath(run_dir.relative_to(directory))
-    _write_json(directory / RESULT_FILE, result)
+    trial_result = _result(trial, spec, reporter, directory, metrics)
+    trial_result["run_dir"] = os.fspath(result.run_dir.relative_to(directory))
+    _write_json(directory / RESULT_FILE, trial_result)
     if results:
         keep_trial(directory, results, "transfer")
     _report(directory, reporter, {**base, **metrics, "final": True})
@@ -584,7 +525,7 @@ def run_transfer_trial(
         f"{metrics['success_greedy_last5']}), {metrics.get('wall_s')} s",
         flush=True,
     )
-    return result
+    return trial_result
 
 
 def run_trial(

@@ -21,3 +21,5 @@ metric: bc
 report_interval: 2000
 evaluation: {n_exploration_episodes: 0}
 resources: {cpu: 1, gpu: 0}
+datasets:
+  sb3_mo2/antmaze-large-diverse-v0: {collect: antmaze-large-diverse, steps: 1000000, seed: 0}

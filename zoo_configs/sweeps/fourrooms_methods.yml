@@ -18,3 +18,5 @@ metric: doorway_lift
 mode: max
 report_interval: 1000
 resources: {cpu: 1, gpu: 0}
+datasets:
+  sb3_mo2/fourrooms-v0: {collect: fourrooms, steps: 200000, seed: 0}
