@@ -3,6 +3,7 @@ seed, call-and-return acting, the snippet replay buffer (masks, save / load) and
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 
@@ -12,8 +13,8 @@ import pytest
 import torch as th
 
 from sb3_mo2 import HO2Online
-from sb3_mo2.ho2_online import OptionStateObservation, SnippetReplayBuffer
-from sb3_mo2.ho2_online.policies import NO_OPTION
+from sb3_mo2.ho2_online import OptionStateObservation, SnippetReplayBuffer, policies
+from sb3_mo2.ho2_online.policies import NO_OPTION, paper_option_heads
 
 TINY = {
     "learning_starts": 50,
@@ -190,21 +191,23 @@ def test_numpy_acting_equals_the_torch_networks():
     )
     obs = np.stack([gym.make("Pendulum-v1").reset(seed=i)[0] for i in range(6)])
     current = np.array([0, 1, 2, 0, NO_OPTION, 1])
-    torch_out = model.policy.act(th.as_tensor(obs), current, deterministic=True)
-    numpy_out = model.policy.act_numpy(obs, current, deterministic=True)
-    np.testing.assert_allclose(numpy_out[0], torch_out[0], atol=1e-5)
-    for a, b in zip(numpy_out[1:], torch_out[1:], strict=True):
-        np.testing.assert_array_equal(a, b)
+    for _ in range(2):  # the initial weights, then after updates (the optimisers write the weights in place)
+        torch_out = model.policy.act(th.as_tensor(obs), current, deterministic=True)
+        numpy_out = model.policy.act_numpy(obs, current, deterministic=True)
+        np.testing.assert_allclose(numpy_out[0], torch_out[0], atol=1e-5)
+        for a, b in zip(numpy_out[1:], torch_out[1:], strict=True):
+            np.testing.assert_array_equal(a, b)
+        model.learn(60)
     # the sampled actions of one option: pi^L's mean and std
     _set_termination_bias(model, -40.0)
     many = np.repeat(obs[:1], 20_000, axis=0)
     actions, options, _ = model.policy.act_numpy(many, np.zeros(20_000, dtype=np.int64))
     _, _, mean, log_std = model.policy.heads(model.policy.options, th.as_tensor(obs[:1]))
     assert (options == 0).all()
-    assert (
-        abs(actions.mean() - float(mean[0, 0, 0].detach())) < 0.01
-        and abs(actions.std() / float(log_std[0, 0, 0].detach().exp()) - 1) < 0.03
-    )
+    std = float(log_std[0, 0, 0].detach().exp())
+    # within 4 standard errors of the sample mean (std / sqrt(n)) and of the sample std (~ std / sqrt(2 n))
+    assert abs(actions.mean() - float(mean[0, 0, 0].detach())) < 4 * std / np.sqrt(20_000)
+    assert abs(actions.std() / std - 1) < 4 / np.sqrt(2 * 20_000)
 
 
 def test_n_step_targets_match_a_direct_sum_and_the_initial_std_is_set():
@@ -221,3 +224,44 @@ def test_n_step_targets_match_a_direct_sum_and_the_initial_std_is_set():
     obs = th.as_tensor(np.stack([gym.make("Pendulum-v1").reset(seed=i)[0] for i in range(8)]))
     _, _, _, log_std = model.policy.heads(model.policy.options, obs)
     np.testing.assert_allclose(log_std.detach().exp().numpy(), 0.3 * 2.0, rtol=0.1)  # Pendulum's half-width is 2
+
+
+def test_batched_networks_are_the_modules_function(monkeypatch):
+    """The update's batched forward of the options and of the critic over sampled actions equals the modules' forward
+    (float64, so that the comparison sees the math rather than float32 rounding), values and gradients."""
+    model = tiny_model(policy_kwargs={**TINY["policy_kwargs"], "state_mean": [0.1, 0.2, 0.3], "state_std": [1.0, 2.0, 3.0]})
+    options = copy.deepcopy(model.policy.options).double()
+    g = th.Generator().manual_seed(0)
+    states = th.randn(2, 5, 3, generator=g, dtype=th.float64)
+    x = options.normalizer(states)
+    reference = (options.controller(x), options.termination(x), *options.low_level(x))
+    batched = paper_option_heads(options, states)
+    weights = [th.randn(r.shape, generator=g, dtype=th.float64) for r in reference]
+    grads = []
+    for outputs in (reference, batched):
+        options.zero_grad()
+        sum((w * out).sum() for w, out in zip(weights, outputs, strict=True)).backward()
+        grads.append([p.grad.clone() for p in options.parameters()])
+    for a, b in zip(reference, batched, strict=True):
+        th.testing.assert_close(b, a, rtol=1e-12, atol=1e-12)
+    for a, b in zip(*grads, strict=True):
+        th.testing.assert_close(b, a, rtol=1e-10, atol=1e-12)
+    # the critic over K sampled actions per option, in chunks of 7 rows (3 options x 2 samples: one state per chunk)
+    critic = copy.deepcopy(model.policy.critic).double()
+    monkeypatch.setattr(policies, "CRITIC_CHUNK_ROWS", 7)
+    actions = th.randn(2, 5, 3, 2, 1, generator=g, dtype=th.float64)  # [B, T, M, K, A]
+    values = critic.option_values(states, actions)
+    expanded = states.unsqueeze(-2).unsqueeze(-2).expand(2, 5, 3, 2, 3)
+    direct = critic(expanded, actions)  # [B, T, M, K, M]: Q(s, a_{o,k}, .)
+    for o in range(3):
+        th.testing.assert_close(values[:, :, o], direct[:, :, o, :, o], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("alias", ["MultiInputPolicy", "CnnPolicy"])
+def test_policy_aliases(alias):
+    model = HO2Online(
+        "MlpPolicy", "Pendulum-v1", learning_starts=10, **{k: v for k, v in TINY.items() if k != "learning_starts"}
+    )
+    assert isinstance(model.policy, policies.HO2Policy)
+    with pytest.raises(ValueError, match=r"OptionStateObservation|flat Box"):
+        HO2Online(alias, "Pendulum-v1")

@@ -36,12 +36,13 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update, safe_mean
+from torch.profiler import record_function
 
 from sb3_mo2.common.checks import check_float, check_int
 from sb3_mo2.common.defaults import DEFAULT_GAMMA
 from sb3_mo2.ho2_online.buffers import SnippetReplayBuffer, SnippetSamples
 from sb3_mo2.ho2_online.losses import e_step, ho2_policy_loss, masked_mean, next_option_log_prior, sample_option_actions
-from sb3_mo2.ho2_online.policies import NO_OPTION, HO2Policy
+from sb3_mo2.ho2_online.policies import NO_OPTION, HO2Policy, adam_kwargs
 from sb3_mo2.mpo.losses import MIN_LOG_DUAL, dual_value, inverse_dual_value
 from sb3_mo2.options.inference import hindsight_option_posterior
 
@@ -220,6 +221,15 @@ class HO2Online(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------ setup
 
+    def _get_policy_from_name(self, policy_name: str) -> type[BasePolicy]:
+        if policy_name in ("MultiInputPolicy", "CnnPolicy"):
+            raise ValueError(
+                f"HO2Online has no {policy_name}: its options and critic take a flat Box state ('MlpPolicy'). For dict "
+                "observations flatten them (gymnasium.wrappers.FlattenObservation), or on the goal-conditioned mazes use "
+                "the option state, sb3_mo2.ho2_online.OptionStateObservation (as the transfer harness does)"
+            )
+        return super()._get_policy_from_name(policy_name)
+
     def _setup_model(self) -> None:
         if not isinstance(self.observation_space, spaces.Box) or len(self.observation_space.shape) != 1:
             raise ValueError(
@@ -240,7 +250,7 @@ class HO2Online(OffPolicyAlgorithm):
         self.log_alpha_options = dual(self.init_alpha_options, 1)
         self.log_alpha_mean = dual(self.init_alpha_mean, num_dims)
         self.log_alpha_stddev = dual(self.init_alpha_stddev, num_dims)
-        self.dual_optimizer = th.optim.Adam(self._duals, lr=self.dual_learning_rate)
+        self.dual_optimizer = th.optim.Adam(self._duals, lr=self.dual_learning_rate, **adam_kwargs())
         self._current_options = np.full(self.n_envs, NO_OPTION, dtype=np.int64)
         self._segment_steps = np.zeros(self.n_envs, dtype=np.int64)
         self._option_durations: list[int] = []
@@ -376,7 +386,8 @@ class HO2Online(OffPolicyAlgorithm):
         self._update_learning_rate([self.policy.optimizer, self.policy.critic_optimizer])
         stats = []
         for _ in range(gradient_steps):
-            data = self.replay_buffer.sample_snippets(batch_size, self.trajectory_length, env=self._vec_normalize_env)
+            with record_function("ho2/sample_snippets"):
+                data = self.replay_buffer.sample_snippets(batch_size, self.trajectory_length, env=self._vec_normalize_env)
             stats.append(self._update(data))
             self._n_updates += 1
             if self._n_updates % self.target_update_interval == 0:
@@ -411,83 +422,108 @@ class HO2Online(OffPolicyAlgorithm):
         return targets
 
     def _update(self, data: SnippetSamples) -> th.Tensor:
-        """One gradient step of critic, options and duals on a snippet batch; returns the ``_STAT_NAMES`` values."""
+        """One gradient step of critic, options and duals on a snippet batch; returns the ``_STAT_NAMES`` values.
+
+        Every network runs once per update on all rows it needs (B T snippet states, plus B next states for the
+        targets), batched over options and action samples; the posterior's sequential loop runs in the compiled
+        kernels of :mod:`sb3_mo2.options.recursion_loops` on CPU tensors. The phases are ``record_function`` ranges
+        (``ho2/...``) for ``torch.profiler`` (``benchmarks/bench_ho2_online.py profile``).
+        """
         policy = self.policy
         mask = data.mask
-        obs, actions, next_obs = data.observations, data.actions, data.next_observations
-        batch = mask.shape[0]
-        k = self.action_samples
-        with th.no_grad():
-            controller, termination, target_mean, target_log_std = policy.heads(policy.options_target, obs)
-            target_lp = policy.options_target.low_level.log_prob_from_params(
-                actions.unsqueeze(-2), target_mean, target_log_std
-            )
-            target_log_prior = hindsight_option_posterior(target_lp, controller, termination).log_prior
-            # The E-step's K samples per option at s_t, and the option-marginal value V'(h_t) they give. Within a
-            # snippet's episode s_{t+1} is the next row, whose pi^H'(. | h_{t+1}) the posterior already holds, so the
-            # bootstrap of step t is the next row's value; only the last valid step of each snippet (the mask is a
-            # prefix) needs the recursion's next step and samples at its own next state (the terminal one at an end).
-            sampled = sample_option_actions(target_mean, target_log_std, k)
-            q_sampled = policy.critic_target.option_values(obs, policy.clip_actions(sampled))
-            values = (target_log_prior.exp() * q_sampled.mean(-1)).sum(-1)  # [B, T]: V'(h_t)
-            rows = th.arange(batch, device=mask.device)
-            last = mask.sum(-1) - 1
-            next_controller, next_termination, next_mean, next_log_std = policy.heads(
-                policy.options_target, next_obs[rows, last]
-            )
-            last_prior = next_option_log_prior(
-                target_log_prior[rows, last], target_lp[rows, last], next_termination, next_controller
-            )
-            next_actions = sample_option_actions(next_mean, next_log_std, k)
-            q_last = policy.critic_target.option_values(next_obs[rows, last], policy.clip_actions(next_actions))
-            next_value = th.cat([values[:, 1:], values.new_zeros(batch, 1)], dim=1)
-            next_value[rows, last] = (last_prior.exp() * q_last.mean(-1)).sum(-1)
-            td_target = self._n_step_targets(data.rewards + self.gamma * (1.0 - data.dones) * next_value, data.rewards, last)
+        obs, actions = data.observations, data.actions
+        batch, steps = mask.shape
+        rows = th.arange(batch, device=mask.device)
+        last = mask.sum(-1) - 1  # the last valid step of each snippet (the mask is a prefix)
+        snippet_rows = batch * steps
 
-        temperature = dual_value(self.log_temperature).squeeze()
-        weights, loss_temperature, kl_q = e_step(q_sampled, target_log_prior, temperature, self.epsilon, mask)
-
-        q_taken = policy.critic(obs, policy.clip_actions(actions)).gather(-1, data.options.unsqueeze(-1)).squeeze(-1)
-        critic_loss = 0.5 * masked_mean((q_taken - td_target) ** 2, mask)
-
-        controller_logits, termination_logits, mean, log_std = policy.heads(policy.options, obs)
-        log_pi_low = policy.options.low_level.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
-        posterior = hindsight_option_posterior(log_pi_low, controller_logits, termination_logits)
-        log_prior = posterior.log_prior
-        alpha_options = dual_value(self.log_alpha_options).squeeze()
-        m_step = ho2_policy_loss(
-            log_prior,
-            mean,
-            log_std,
-            target_log_prior,
-            target_mean,
-            target_log_std,
-            sampled,
-            weights,
-            mask,
-            alpha_options,
-            dual_value(self.log_alpha_mean),
-            dual_value(self.log_alpha_stddev),
-            self.epsilon_options,
-            self.epsilon_mean,
-            self.epsilon_stddev,
-        )
-
-        policy.optimizer.zero_grad(set_to_none=True)
-        policy.critic_optimizer.zero_grad(set_to_none=True)
-        self.dual_optimizer.zero_grad(set_to_none=True)
-        # the four parts share no parameters: one backward pass gives each its own gradient
-        (critic_loss + m_step.loss + m_step.loss_duals + loss_temperature).backward()
-        th.nn.utils.clip_grad_norm_(policy.options.parameters(), self.max_grad_norm)
-        th.nn.utils.clip_grad_norm_(policy.critic.parameters(), self.max_grad_norm)
-        policy.optimizer.step()
-        policy.critic_optimizer.step()
-        self.dual_optimizer.step()
-        with th.no_grad():
-            for raw in self._duals:
-                raw.clamp_(min=MIN_LOG_DUAL)
+        def snippet(x: th.Tensor) -> th.Tensor:
+            return x[:snippet_rows].unflatten(0, (batch, steps))
 
         with th.no_grad():
+            with record_function("ho2/target_networks"):
+                # One target pass over the B T states s_t and the B states reached by each snippet's last valid step
+                # (the terminal one at an episode's end): the networks, the E-step's K samples per option (one draw)
+                # and their target values Q'(s, a_{o,k}, o).
+                states = th.cat([obs.reshape(snippet_rows, -1), data.next_observations[rows, last]])
+                controller_all, termination_all, mean_all, log_std_all = policy.heads(policy.options_target, states)
+                sampled_all = sample_option_actions(mean_all, log_std_all, self.action_samples)  # [B T + B, M, K, A]
+                q_all = policy.critic_target.option_values(states, policy.clip_actions(sampled_all))  # [B T + B, M, K]
+            with record_function("ho2/target_posterior_and_td"):
+                target_mean, target_log_std, sampled, q_sampled = map(snippet, (mean_all, log_std_all, sampled_all, q_all))
+                target_lp = policy.options_target.low_level.log_prob_from_params(
+                    actions.unsqueeze(-2), target_mean, target_log_std
+                )
+                target_log_prior = hindsight_option_posterior(
+                    target_lp, snippet(controller_all), snippet(termination_all)
+                ).log_prior
+                # Within a snippet's episode s_{t+1} is the next row, whose pi^H'(. | h_{t+1}) the posterior already
+                # holds, so the bootstrap of step t is the next row's V'(h_{t+1}); only the last valid step needs the
+                # recursion's next step, at its own next state.
+                values = (target_log_prior.exp() * q_sampled.mean(-1)).sum(-1)  # [B, T]: V'(h_t)
+                last_prior = next_option_log_prior(
+                    target_log_prior[rows, last],
+                    target_lp[rows, last],
+                    termination_all[snippet_rows:],
+                    controller_all[snippet_rows:],
+                )
+                next_value = th.cat([values[:, 1:], values.new_zeros(batch, 1)], dim=1)
+                next_value[rows, last] = (last_prior.exp() * q_all[snippet_rows:].mean(-1)).sum(-1)
+                one_step = data.rewards + self.gamma * (1.0 - data.dones) * next_value
+                td_target = self._n_step_targets(one_step, data.rewards, last)
+
+        with record_function("ho2/e_step"):
+            temperature = dual_value(self.log_temperature).squeeze()
+            weights, loss_temperature, kl_q = e_step(q_sampled, target_log_prior, temperature, self.epsilon, mask)
+
+        with record_function("ho2/critic"):
+            q_all_taken = policy.critic(obs, policy.clip_actions(actions))
+            q_taken = q_all_taken.gather(-1, data.options.unsqueeze(-1)).squeeze(-1)
+            critic_loss = 0.5 * masked_mean((q_taken - td_target) ** 2, mask)
+
+        with record_function("ho2/online_networks"):
+            controller_logits, termination_logits, mean, log_std = policy.heads(policy.options, obs)
+        with record_function("ho2/online_posterior"):
+            log_pi_low = policy.options.low_level.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
+            posterior = hindsight_option_posterior(log_pi_low, controller_logits, termination_logits)
+        with record_function("ho2/m_step"):
+            alpha_options = dual_value(self.log_alpha_options).squeeze()
+            m_step = ho2_policy_loss(
+                posterior.log_prior,
+                mean,
+                log_std,
+                target_log_prior,
+                target_mean,
+                target_log_std,
+                sampled,
+                weights,
+                mask,
+                alpha_options,
+                dual_value(self.log_alpha_mean),
+                dual_value(self.log_alpha_stddev),
+                self.epsilon_options,
+                self.epsilon_mean,
+                self.epsilon_stddev,
+            )
+
+        with record_function("ho2/backward"):
+            policy.optimizer.zero_grad(set_to_none=True)
+            policy.critic_optimizer.zero_grad(set_to_none=True)
+            self.dual_optimizer.zero_grad(set_to_none=True)
+            # the four parts share no parameters: one backward pass gives each its own gradient
+            (critic_loss + m_step.loss + m_step.loss_duals + loss_temperature).backward()
+        with record_function("ho2/optimizer_steps"):
+            th.nn.utils.clip_grad_norm_(policy.options.parameters(), self.max_grad_norm)
+            th.nn.utils.clip_grad_norm_(policy.critic.parameters(), self.max_grad_norm)
+            policy.optimizer.step()
+            policy.critic_optimizer.step()
+            self.dual_optimizer.step()
+            policy.mark_weights_changed()
+            with th.no_grad():
+                for raw in self._duals:
+                    raw.clamp_(min=MIN_LOG_DUAL)
+
+        with th.no_grad(), record_function("ho2/statistics"):
             controller_log_probs = th.log_softmax(controller_logits, dim=-1)
             return th.stack(
                 [

@@ -13,11 +13,13 @@ is pi^C's most probable and the action is pi^L's mean. Actions are returned as s
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch as th
+import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
@@ -26,14 +28,84 @@ from torch import nn
 from sb3_mo2.options.networks import mlp
 from sb3_mo2.options.policy import OptionPolicy
 
-__all__ = ["HO2Policy", "OptionCritic"]
+__all__ = ["HO2Policy", "OptionCritic", "paper_option_heads"]
 
 #: the executing-option value of an env whose next step starts an episode (a new option is chosen there)
 NO_OPTION = -1
 
 
+#: the most (state, sampled action) rows :meth:`OptionCritic.option_values` sends through the network at once
+CRITIC_CHUNK_ROWS = 8192
+
+
+@functools.cache
+def adam_kwargs() -> dict[str, bool]:
+    """Adam's fastest implementation here: ``fused`` (one kernel per tensor; on CPUs since torch 2.4), else ``foreach``
+    (one multi-tensor call for the many small tensors of the options)."""
+    try:
+        th.optim.Adam([nn.Parameter(th.zeros(1))], fused=True)
+    except (RuntimeError, ValueError):
+        return {"foreach": True}
+    return {"fused": True}
+
+
+def _mlp_forward(linears: Sequence[nn.Linear], x: th.Tensor, final_linear: bool) -> th.Tensor:
+    """The option networks' ``mlp`` (Linear + ELU per hidden layer) on rows ``[N, in]``, for the update's large batches.
+
+    Each layer is ``addmm(b, x, W^T)``: the same values as ``nn.Linear``, but autograd then forms the weight gradient as
+    ``x^T g``, which MKL computes many times faster than ``nn.Linear``'s ``g^T x`` when the input has a few columns (a
+    state). ELU runs in place on the layer's fresh output (autograd keeps ELU's output, not its input).
+
+    :param linears: the layers in order
+    :param x: ``[N, in]``
+    :param final_linear: the last layer is a linear output (no ELU after it)
+    """
+    for i, layer in enumerate(linears):
+        x = th.addmm(layer.bias, x, layer.weight.t())
+        if not (final_linear and i == len(linears) - 1):
+            x = F.elu(x, inplace=True)
+    return x
+
+
 def _elu(x: np.ndarray) -> np.ndarray:
     return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
+
+
+def paper_option_heads(options: OptionPolicy, states: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+    """pi^C, beta and pi^L of the paper's option networks at ``states`` ``[..., D]``: the modules' function, batched.
+
+    Equal to the modules' forward (:class:`~sb3_mo2.options.networks.ControllerNetwork`, ``TerminationNetwork`` and
+    ``LowLevelNetwork`` with ``torso="separate"``, ``std_mode="learned"``) up to float rounding, computed with
+    :func:`_mlp_forward`'s layers and pi^L's M torsos as batched matmuls from the first layer on (its ``[M H, D]``
+    weight read as M ``[D, H]`` blocks), so that every pi^L activation is a contiguous ``[M, N, H]`` block.
+
+    :return: pi^C logits, beta logits ``[..., M]``, pi^L mean and log-std ``[..., M, A]``
+    """
+    lead = states.shape[:-1]
+    x = options.normalizer(states).reshape(-1, states.shape[-1])
+    controller, low = options.controller, options.low_level
+    num_options, action_dim = low.num_options, low.action_dim
+    h = _mlp_forward([m for m in controller.torso if isinstance(m, nn.Linear)], x, final_linear=False)
+    components = F.elu(th.addmm(controller.components.bias, h, controller.components.weight.t()), inplace=True)
+    components = components.unflatten(-1, (num_options, controller.component_size))
+    controller_logits = (components * controller.head_weight).sum(-1) + controller.head_bias
+    termination = [m for m in options.termination.net if isinstance(m, nn.Linear)]
+    termination_logits = _mlp_forward(termination, x, final_linear=True)
+    width = low.first.weight.shape[0] // num_options
+    first_weight = low.first.weight.view(num_options, width, -1).transpose(1, 2)  # [M, D, H]
+    h = th.baddbmm(low.first.bias.view(num_options, 1, width), x.expand(num_options, *x.shape), first_weight)
+    h = F.elu(h, inplace=True)  # [M, N, H]
+    for layer in low.hidden:
+        h = F.elu(th.baddbmm(layer.bias, h, layer.weight), inplace=True)
+    out = th.baddbmm(low.out.bias, h, low.out.weight).transpose(0, 1)  # [N, M, 2 A]
+    mean = th.tanh(out[..., :action_dim]) * (low.mean_range * low.action_scale) + low.action_bias
+    log_std = low.log_std_min + (low.log_std_max - low.log_std_min) * th.sigmoid(out[..., action_dim:])
+    return (
+        controller_logits.reshape(*lead, num_options),
+        termination_logits.reshape(*lead, num_options),
+        mean.reshape(*lead, num_options, action_dim),
+        log_std.reshape(*lead, num_options, action_dim),
+    )
 
 
 class OptionCritic(nn.Module):
@@ -48,20 +120,42 @@ class OptionCritic(nn.Module):
     def __init__(self, state_dim: int, action_dim: int, num_options: int, net_arch: Sequence[int]) -> None:
         super().__init__()
         self.num_options = num_options
+        self.state_dim = state_dim
         self.net = mlp(state_dim + action_dim, list(net_arch), num_options)
+
+    def _linears(self) -> list[nn.Linear]:
+        return [m for m in self.net if isinstance(m, nn.Linear)]
 
     def forward(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """``Q(s, a, .)``: states ``[..., D]``, actions ``[..., A]`` -> ``[..., M]``."""
-        return self.net(th.cat([states, actions], dim=-1))
+        x = th.cat([states, actions], dim=-1)
+        return _mlp_forward(self._linears(), x.reshape(-1, x.shape[-1]), final_linear=True).reshape(*x.shape[:-1], -1)
 
     def option_values(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """``Q(s, a_{o,k}, o)``, K actions per option: states ``[..., D]``, actions ``[..., M, K, A]`` -> ``[..., M, K]``."""
+        """``Q(s, a_{o,k}, o)``, K actions per option: states ``[..., D]``, actions ``[..., M, K, A]`` -> ``[..., M, K]``.
+
+        The same function as :meth:`forward` on ``concat(s, a_{o,k})``, evaluated for the M K actions of a state at once:
+        the first layer is split by input, ``W [s; a] + b = (W_s s + b) + W_a a``, so its state part is computed once
+        per state instead of once per action, and the rows go through in chunks of at most :data:`CRITIC_CHUNK_ROWS`
+        (the target critic's M K rows per state are the update's largest activations; in chunks they stay in cache).
+        """
         lead = states.shape[:-1]
-        num_options, num_samples = actions.shape[-3], actions.shape[-2]
-        expanded = states.unsqueeze(-2).unsqueeze(-2).expand(*lead, num_options, num_samples, states.shape[-1])
-        q_all = self(expanded, actions)  # [..., M, K, M]
-        # the value under the option that drew the action: entry [o, k, o]
-        return q_all.diagonal(dim1=-3, dim2=-1).transpose(-1, -2)
+        num_options, num_samples, action_dim = actions.shape[-3:]
+        flat_states = states.reshape(-1, self.state_dim)
+        flat_actions = actions.reshape(flat_states.shape[0], num_options * num_samples, action_dim)
+        first, *rest = self._linears()
+        w_state, w_action = first.weight[:, : self.state_dim], first.weight[:, self.state_dim :]
+        chunk = max(1, CRITIC_CHUNK_ROWS // (num_options * num_samples))
+        pieces = []
+        for start in range(0, flat_states.shape[0], chunk):
+            state_part = th.addmm(first.bias, flat_states[start : start + chunk], w_state.t())  # [n, H]
+            h = th.matmul(flat_actions[start : start + chunk], w_action.t()).add_(state_part.unsqueeze(1))  # [n, M K, H]
+            q_all = _mlp_forward(rest, F.elu(h, inplace=True).flatten(0, 1), final_linear=True)  # [n M K, M]
+            # the value under the option that drew the action: entry [o, k, o]
+            q_all = q_all.view(-1, num_options, num_samples, num_options)
+            pieces.append(q_all.diagonal(dim1=-3, dim2=-1).transpose(-1, -2))
+        values = pieces[0] if len(pieces) == 1 else th.cat(pieces)
+        return values.reshape(*lead, num_options, num_samples)
 
 
 class HO2Policy(BasePolicy):
@@ -109,7 +203,7 @@ class HO2Policy(BasePolicy):
         if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
             raise ValueError("HO2Policy needs finite action bounds (pi^L's mean is scaled into them)")
         if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
-            optimizer_kwargs = {"foreach": True}  # one multi-tensor step for the many small tensors of the options
+            optimizer_kwargs = adam_kwargs()
         super().__init__(
             observation_space,
             action_space,
@@ -128,6 +222,7 @@ class HO2Policy(BasePolicy):
         self.state_std = None if state_std is None else [float(x) for x in state_std]
         self.state_dim = int(observation_space.shape[0])
         self.action_dim = int(action_space.shape[0])
+        self._weights_generation = 0
         self._build(lr_schedule)
 
     def _make_options(self) -> OptionPolicy:
@@ -204,9 +299,17 @@ class HO2Policy(BasePolicy):
 
     @staticmethod
     def heads(options: OptionPolicy, states: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        """pi^C logits, beta logits ``[..., M]`` and pi^L mean, log-std ``[..., M, A]`` of ``options`` at ``states``."""
+        """pi^C logits, beta logits ``[..., M]`` and pi^L mean, log-std ``[..., M, A]`` of ``options`` at ``states``.
+
+        The paper's networks (the ones HO2Policy builds: pi^L with one torso per option and a learned std) are
+        evaluated by :func:`paper_option_heads`, the same function as the modules' forward in layouts that suit the
+        CPU's matmul kernels; other option networks through their modules.
+        """
+        low = options.low_level
+        if low.torso == "separate" and low.std_mode == "learned" and low.input_dims is None:
+            return paper_option_heads(options, states)
         x = options.normalizer(states)
-        mean, log_std = options.low_level(states if options.low_level.sees_raw_states else x)
+        mean, log_std = low(states if low.sees_raw_states else x)
         return options.controller(x), options.termination(x), mean, log_std
 
     def clip_actions(self, actions: th.Tensor) -> th.Tensor:
@@ -252,9 +355,9 @@ class HO2Policy(BasePolicy):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`act` in numpy, for the acting loops (a fraction of torch's per-call cost at one state per env).
 
-        The weights are float32 numpy copies, rebuilt whenever a parameter changes (optimiser steps and
-        ``load_state_dict`` bump the tensors' version counters); the draws come from numpy's global generator, which
-        SB3's ``set_random_seed`` seeds.
+        The weights are float32 numpy copies, rebuilt whenever a parameter changes (:meth:`mark_weights_changed`,
+        which ``HO2Online`` calls after each update, or a bumped version counter, as ``load_state_dict`` does); the
+        draws come from numpy's global generator, which SB3's ``set_random_seed`` seeds.
 
         :param states: ``[n, D]``
         :param current_options: int ``[n]``, the executing options (``NO_OPTION`` at an episode's first step)
@@ -306,9 +409,14 @@ class HO2Policy(BasePolicy):
             actions = mean + np.exp(log_std) * np.random.standard_normal((n, a_dim))
         return actions.astype(np.float32), options, terminate
 
+    def mark_weights_changed(self) -> None:
+        """Rebuild :meth:`act_numpy`'s weight copies at its next call: to be called after every optimiser step (fused
+        optimisers write the parameters without bumping the tensors' version counters)."""
+        self._weights_generation += 1
+
     def _numpy_weights(self) -> dict[str, Any]:
         tensors = [*self.options.parameters(), *self.options.buffers()]
-        key = [t._version for t in tensors] + [id(t) for t in tensors]
+        key = [self._weights_generation] + [t._version for t in tensors] + [id(t) for t in tensors]
         cache = getattr(self, "_np_cache", None)
         if cache is not None and cache[0] == key:
             return cache[1]
