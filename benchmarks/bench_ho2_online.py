@@ -6,19 +6,22 @@ Modes (one thread unless ``--threads``; results go to ``benchmarks/RESULTS.md``,
   default, HO2Online's ``net_arch``) on the same number of state rows per update: SAC's batch is HO2Online's batch B
   times its trajectory length T. Both train on a replay filled by acting in the env, and their updates are timed
   interleaved in one process (HO2, SAC, HO2, SAC, ...), so a machine shared with other jobs slows both alike and the
-  ratio per round stays meaningful; the median ratio over the rounds is reported. Envs: ``pendulum`` (Pendulum-v1) and
-  ``ant`` (:class:`AntShapedEnv`: the shapes of AntMaze's option state, 29 dims, and the ant's 8-dim Box actions, with
-  cheap synthetic dynamics; an update's cost depends only on those shapes and on the replay's episode lengths, not on
-  the physics, so no MuJoCo is needed).
+  ratio per round stays meaningful; the median ratio over the rounds is reported, with the median process CPU time
+  per update of each (closer to a free core's time than the wall time on a loaded machine). Envs: ``pendulum`` (Pendulum-v1),
+  ``ant`` and ``point`` (:class:`ShapedEnv`: the shapes of AntMaze's option state, 29 dims, and the ant's 8-dim
+  actions, or PointMaze's 4 and 2, with cheap synthetic dynamics; an update's cost depends only on those shapes and
+  on the replay's episode lengths, not on the physics, so no MuJoCo is needed).
 - ``profile``: ``torch.profiler`` over a few HO2Online updates: the time per phase of the update (the
   ``record_function`` ranges of ``HO2Online._update``) and the most expensive operators.
 - ``pendulum``: ``HO2Online("MlpPolicy", "Pendulum-v1", seed=S).learn(steps)`` at the defaults (``--hyperparams`` to
   override), evaluating every ``--eval-freq`` steps with SB3's ``evaluate_policy`` (greedy and sampled); the result
-  says whether the best greedy mean return exceeds ``--target`` and how long the run took. A benchmark, not a test.
+  says whether the best greedy mean return exceeds ``--target`` and how long the run took (wall time, and the
+  process's CPU time, which a machine shared with other jobs inflates less). A benchmark, not a test.
 
 ::
 
     python benchmarks/bench_ho2_online.py sac --envs pendulum ant --json benchmarks/results/ho2_online_sac_ratio.json
+    python benchmarks/bench_ho2_online.py sac --envs pendulum ant --batch-size 256 --hyperparams action_samples=5
     python benchmarks/bench_ho2_online.py profile --env ant
     python benchmarks/bench_ho2_online.py pendulum --steps 20000 --seed 0 \\
         --json benchmarks/results/ho2_online_pendulum_defaults_seed0.json
@@ -39,36 +42,40 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-#: the ant option state (xy and the 27-dim proprioception) and the ant's action dimension
-ANT_STATE_DIM, ANT_ACTION_DIM = 29, 8
+#: the synthetic envs' (state, action) dims: AntMaze's option state (xy and the 27-dim proprioception) and the ant's
+#: actions; PointMaze's option state (x, y, vx, vy) and the point's actions
+SHAPES = {"ant": (29, 8), "point": (4, 2)}
+ENVS = ("pendulum", *SHAPES)
 
 
-class AntShapedEnv(gym.Env):
-    """A cheap env with AntMaze's shapes for update timing: 29-dim Box states, 8-dim Box actions in [-1, 1].
+class ShapedEnv(gym.Env):
+    """A cheap env with a maze's shapes for update timing: Box states, Box actions in [-1, 1].
 
-    Linear-Gaussian dynamics (``s' = 0.95 s + 0.1 A a + 0.05 noise``), reward ``-|s_xy|``, episodes truncated at
-    ``episode_steps`` (the ant's training episodes on AntMazeTransfer last ~90 steps before a flip ends them).
+    Linear-Gaussian dynamics (``s' = 0.95 s + 0.1 W a + 0.05 noise``, W fixed), reward ``-|s_xy|``, episodes truncated
+    at ``episode_steps`` (the ant's training episodes on AntMazeTransfer last ~90 steps before a flip ends them).
 
+    :param state_dim: D
+    :param action_dim: A
     :param episode_steps: time limit
-    :param seed: seed of the fixed action-to-state matrix
+    :param seed: seed of the fixed action-to-state matrix W
     """
 
-    def __init__(self, episode_steps: int = 100, seed: int = 0) -> None:
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (ANT_STATE_DIM,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (ANT_ACTION_DIM,), np.float32)
+    def __init__(self, state_dim: int, action_dim: int, episode_steps: int = 100, seed: int = 0) -> None:
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (state_dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (action_dim,), np.float32)
         self.episode_steps = episode_steps
-        self._mixing = np.random.default_rng(seed).standard_normal((ANT_STATE_DIM, ANT_ACTION_DIM)).astype(np.float32)
-        self._state = np.zeros(ANT_STATE_DIM, dtype=np.float32)
+        self._mixing = np.random.default_rng(seed).standard_normal((state_dim, action_dim)).astype(np.float32)
+        self._state = np.zeros(state_dim, dtype=np.float32)
         self._t = 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        self._state = self.np_random.standard_normal(ANT_STATE_DIM).astype(np.float32)
+        self._state = self.np_random.standard_normal(self._state.shape).astype(np.float32)
         self._t = 0
         return self._state.copy(), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        noise = self.np_random.standard_normal(ANT_STATE_DIM).astype(np.float32)
+        noise = self.np_random.standard_normal(self._state.shape).astype(np.float32)
         self._state = 0.95 * self._state + 0.1 * self._mixing @ np.asarray(action, dtype=np.float32) + 0.05 * noise
         self._t += 1
         reward = -float(np.linalg.norm(self._state[:2]))
@@ -76,12 +83,12 @@ class AntShapedEnv(gym.Env):
 
 
 def make_env(name: str) -> gym.Env:
-    """``pendulum``: Pendulum-v1; ``ant``: :class:`AntShapedEnv`."""
+    """``pendulum``: Pendulum-v1; ``ant`` / ``point``: a :class:`ShapedEnv` with that maze's option state and actions."""
     if name == "pendulum":
         return gym.make("Pendulum-v1")
-    if name == "ant":
-        return AntShapedEnv()
-    raise ValueError(f"unknown env {name!r} (pendulum or ant)")
+    if name in SHAPES:
+        return ShapedEnv(*SHAPES[name])
+    raise ValueError(f"unknown env {name!r} (one of {ENVS})")
 
 
 def _threads(n: int) -> None:
@@ -114,8 +121,9 @@ def _hyperparams(pairs: list[str]) -> dict[str, Any]:
 def _ho2_model(env_name: str, args: argparse.Namespace, **overrides: Any) -> Any:
     from sb3_mo2 import HO2Online
 
-    kwargs = {"batch_size": args.batch_size, "trajectory_length": args.trajectory_length, **_hyperparams(args.hyperparams)}
-    kwargs.update(overrides)
+    kwargs = {"batch_size": args.batch_size, "trajectory_length": args.trajectory_length}
+    kwargs = {key: value for key, value in kwargs.items() if value is not None}
+    kwargs.update(_hyperparams(args.hyperparams), **overrides)
     model = HO2Online("MlpPolicy", make_env(env_name), learning_starts=args.fill, seed=args.seed, **kwargs)
     model.learn(args.fill)  # fills the replay; no update yet
     return model
@@ -139,14 +147,16 @@ def sac_ratio(args: argparse.Namespace) -> dict[str, Any]:
         first_update_s = time.perf_counter() - start
         ho2.train(2, batch)
         sac.train(3, batch * steps)
-        ho2_rates, sac_rates = [], []
+        ho2_rates, sac_rates, ho2_cpu, sac_cpu = [], [], [], []
         for _ in range(args.rounds):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             ho2.train(args.updates, batch)
             ho2_rates.append(args.updates / (time.perf_counter() - start))
-            start = time.perf_counter()
+            ho2_cpu.append((time.process_time() - cpu) / args.updates)
+            start, cpu = time.perf_counter(), time.process_time()
             sac.train(args.updates, batch * steps)
             sac_rates.append(args.updates / (time.perf_counter() - start))
+            sac_cpu.append((time.process_time() - cpu) / args.updates)
         ratios = [h / s for h, s in zip(ho2_rates, sac_rates, strict=True)]
         row = {
             "env": env_name,
@@ -160,11 +170,13 @@ def sac_ratio(args: argparse.Namespace) -> dict[str, Any]:
                 "net_arch": net_arch,
                 "first_update_s": round(first_update_s, 2),
                 "updates_per_s": round(statistics.median(ho2_rates), 3),
+                "cpu_ms_per_update": round(1e3 * statistics.median(ho2_cpu), 1),
             },
             "sac": {
                 "batch_size": batch * steps,
                 "net_arch": net_arch,
                 "updates_per_s": round(statistics.median(sac_rates), 3),
+                "cpu_ms_per_update": round(1e3 * statistics.median(sac_cpu), 1),
             },
             "ratio_median": round(statistics.median(ratios), 3),
             "ratio_min": round(min(ratios), 3),
@@ -176,7 +188,8 @@ def sac_ratio(args: argparse.Namespace) -> dict[str, Any]:
         print(
             f"{env_name}: HO2Online B={batch} T={steps} K={ho2.action_samples} {row['ho2']['updates_per_s']:.2f} updates/s, "
             f"SAC batch {batch * steps} {row['sac']['updates_per_s']:.2f} updates/s: ratio {row['ratio_median']:.3f} "
-            f"(rounds {row['ratio_min']:.3f}-{row['ratio_max']:.3f}); first update {first_update_s:.1f} s",
+            f"(rounds {row['ratio_min']:.3f}-{row['ratio_max']:.3f}); CPU per update {row['ho2']['cpu_ms_per_update']:.0f} / "
+            f"{row['sac']['cpu_ms_per_update']:.0f} ms",
             flush=True,
         )
     return {"benchmark": "ho2_online_sac_ratio", "threads": args.threads, "machine": _machine(), "results": results}
@@ -233,14 +246,18 @@ def pendulum(args: argparse.Namespace) -> dict[str, Any]:
     curve: list[dict[str, Any]] = []
     eval_s = 0.0
     load_start = os.getloadavg()[0]
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
 
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:
             nonlocal eval_s
             if self.num_timesteps % args.eval_freq == 0:
                 eval_start = time.perf_counter()
-                row: dict[str, Any] = {"steps": int(self.num_timesteps), "wall_s": round(eval_start - start, 1)}
+                row: dict[str, Any] = {
+                    "steps": int(self.num_timesteps),
+                    "wall_s": round(eval_start - start, 1),
+                    "cpu_s": round(time.process_time() - cpu_start, 1),
+                }
                 for mode, deterministic in (("greedy", True), ("stochastic", False)):
                     mean, std = evaluate_policy(
                         self.model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=deterministic
@@ -257,7 +274,7 @@ def pendulum(args: argparse.Namespace) -> dict[str, Any]:
     model = HO2Online("MlpPolicy", "Pendulum-v1", seed=args.seed, verbose=0, **kwargs)
     eval_env.reset(seed=10_000 + args.seed)
     model.learn(args.steps, callback=Evaluate())
-    wall_s = time.perf_counter() - start
+    wall_s, cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
     best = max(row["return_greedy"] for row in curve)
     first = next((row["steps"] for row in curve if row["return_greedy"] > args.target), None)
     settings = {
@@ -279,6 +296,8 @@ def pendulum(args: argparse.Namespace) -> dict[str, Any]:
         "reached": first is not None,
         "wall_s": round(wall_s, 1),
         "wall_s_without_evaluations": round(wall_s - eval_s, 1),
+        # the process's CPU time: on a core shared with other jobs the wall time overstates what one core needs
+        "cpu_s": round(cpu_s, 1),
         "load_average_1min_start": round(load_start, 2),
         "curve": curve,
         "threads": args.threads,
@@ -290,17 +309,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     s = sub.add_parser("sac", help="HO2Online's update rate against SAC's at the same rows per update")
-    s.add_argument("--envs", nargs="+", default=["pendulum", "ant"], choices=["pendulum", "ant"])
+    s.add_argument("--envs", nargs="+", default=["pendulum", "ant"], choices=ENVS)
     s.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds (the median ratio is reported)")
     s.add_argument("--updates", type=int, default=10, help="updates per round, each")
     p = sub.add_parser("profile", help="torch.profiler over a few HO2Online updates")
-    p.add_argument("--env", default="ant", choices=["pendulum", "ant"])
+    p.add_argument("--env", default="ant", choices=ENVS)
     p.add_argument("--updates", type=int, default=5)
     p.add_argument("--top", type=int, default=25, help="operators listed")
     p.add_argument("--shapes", action="store_true", help="list the operators by input shapes")
     for q in (s, p):
-        q.add_argument("--batch-size", dest="batch_size", type=int, default=256, help="HO2Online's B (SAC: B T)")
-        q.add_argument("--trajectory-length", dest="trajectory_length", type=int, default=10, help="HO2Online's T")
+        q.add_argument("--batch-size", dest="batch_size", type=int, help="HO2Online's B (SAC: B T; default: HO2Online's)")
+        q.add_argument("--trajectory-length", dest="trajectory_length", type=int, help="HO2Online's T (default: its)")
         q.add_argument("--fill", type=int, default=2000, help="env steps in the replay before the timed updates")
         q.add_argument("--seed", type=int, default=0)
     e = sub.add_parser("pendulum", help="learning benchmark on Pendulum-v1 at HO2Online's defaults")
@@ -322,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "pendulum":
         print(
             f"best greedy return {result['best_return_greedy']:.1f}; target {args.target} reached: {result['reached']}; "
-            f"{result['wall_s']:.0f} s"
+            f"{result['wall_s']:.0f} s wall, {result['cpu_s']:.0f} s CPU"
         )
     return 0
 

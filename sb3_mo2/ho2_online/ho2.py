@@ -75,23 +75,39 @@ class HO2Online(OffPolicyAlgorithm):
 
     Sources of the defaults: the MO2 paper (Salter et al. 2022) appendix A for the networks (``policy_kwargs``:
     (256, 256) ELU torsos, pi^C's 128-unit component layers, 4 options, the same module for Q) and its online table
-    (appendix B.2: batch 256, sequence length 10); acme's MPO (``GaussianPolicyLossConfig`` /
-    ``CategoricalPolicyLossConfig``, ``MPOConfig``) for MPO's bounds, initial duals, the 20 action samples per state
-    (here 5 per option for 4 options), the 5-step critic targets, the dual learning rate, the gradient clip and the
-    periodic target copy (every 25 steps instead of acme's 100, measured), and its networks' initial std (0.7 of the
-    unit box, ``policy_kwargs["init_std"]``). HO2's own table was not at hand when these were set;
-    ``docs/ho2_online.md`` lists each value and its source.
+    for the snippet length (appendix B.2: sequence length 10); acme's MPO (``GaussianPolicyLossConfig`` /
+    ``CategoricalPolicyLossConfig``, ``MPOConfig``) for MPO's bounds, initial duals, the 5-step critic targets, the
+    dual learning rate, the gradient clip and the periodic target copy (every 25 steps instead of acme's 100,
+    measured), and its networks' initial std (0.7 of the unit box, ``policy_kwargs["init_std"]``). HO2's own table was
+    not at hand when these were set; ``docs/ho2_online.md`` lists each value and its source.
+
+    The amount of work per env step is set for a first run on one CPU core: ``HO2Online("MlpPolicy",
+    "Pendulum-v1").learn(20_000)`` takes minutes (benchmarks/RESULTS.md, "HO2 from scratch at SAC's speed"). It is
+    B = 32 snippets of T = 10 steps per gradient step (320 states, SAC's default batch of 256 in rows), K = 2 actions
+    per option in the E-step (8 per state) and one gradient step every 2 env steps. The MO2 paper's online batch is
+    B = 256 and acme's MPO draws 20 actions per state (``action_samples=5`` here, for 4 options).
+
+    How the cost scales: a gradient step runs the option networks without gradient on the B T snippet states and the
+    B states after each snippet's last step (the targets), and with backward (about three forward passes) on the B T
+    states; the target critic on B (T + 1) M K (state, action) pairs, the critic with backward on B T. So a step is
+    linear in B T, in K only through the target critic (with the paper's networks and M = 4 its pairs are ~20% of the
+    step at K = 2, ~40% at K = 5), and below B ~ 32 the per-call overhead of the ~1000 tensor operations of a step
+    starts to show. ``learn(n)`` runs ``(n - learning_starts) * gradient_steps / train_freq`` steps beside the n env
+    steps (acting runs in numpy, a small part). Measured on one core (benchmarks/RESULTS.md): a step at the defaults
+    takes STEP_MS_32 ms on Pendulum, one at B = 256 STEP_MS_256 ms, SAC_RATIO_TEXT.
 
     :param policy: ``"MlpPolicy"`` or an :class:`~sb3_mo2.ho2_online.policies.HO2Policy` subclass
     :param env: the environment (a Box observation, a bounded Box action space)
     :param learning_rate: Adam learning rate of the options and the critic (the MO2 paper's option rate, 3e-4)
     :param buffer_size: replay capacity in steps
     :param learning_starts: steps collected (acting with the initial options) before the first gradient step
-    :param batch_size: snippets per gradient step, B (the MO2 paper's online table: 256)
+    :param batch_size: snippets per gradient step, B (the MO2 paper's online table: 256; the default 32 is sized for one
+        CPU core, see above)
     :param trajectory_length: steps per snippet, T (the MO2 paper's online table: 10)
     :param tau: target update coefficient at every ``target_update_interval`` steps (1.0: acme's periodic copy)
     :param gamma: discount
-    :param train_freq: update every ``train_freq`` steps (int or (int, "step" | "episode"))
+    :param train_freq: update every ``train_freq`` steps (int or (int, "step" | "episode")); the default 2 with one
+        gradient step is 16 snippets per env step, half acme's ``samples_per_insert`` of 32
     :param gradient_steps: gradient steps per update (-1: as many as env steps collected)
     :param replay_buffer_class: must be :class:`~sb3_mo2.ho2_online.buffers.SnippetReplayBuffer` or a subclass (None: it)
     :param replay_buffer_kwargs: its keyword arguments
@@ -99,7 +115,8 @@ class HO2Online(OffPolicyAlgorithm):
         faster, greedy return -125 against -618 after 10k steps, benchmarks/RESULTS.md "HO2 from scratch")
     :param n_step: steps per critic target within a snippet (acme's MPO: 5-step transitions; 1: TD(0)): uncorrected
         n-step returns, cut at the snippet's end and at episode ends
-    :param action_samples: K, the actions drawn per option and state in the E-step and for V' (4 x 5 = acme's 20)
+    :param action_samples: K, the actions drawn per option and state in the E-step and for V' (4 x 2 = 8; acme's 20
+        per state is 5 here)
     :param epsilon: E-step bound on ``KL(q || pi')`` (acme / MPO: 0.1)
     :param epsilon_options: bound on ``KL(pi^H' || pi^H)`` per history (acme's categorical ``epsilon_policy``: 2.5e-3)
     :param epsilon_mean: bound on the mean part of pi^L's KL, per action dimension (acme: 2.5e-3)
@@ -131,17 +148,17 @@ class HO2Online(OffPolicyAlgorithm):
         learning_rate: float | Schedule = 3e-4,
         buffer_size: int = 1_000_000,
         learning_starts: int = 1000,
-        batch_size: int = 256,
+        batch_size: int = 32,
         trajectory_length: int = 10,
         tau: float = 1.0,
         gamma: float = DEFAULT_GAMMA,
-        train_freq: int | tuple[int, str] = 1,
+        train_freq: int | tuple[int, str] = 2,
         gradient_steps: int = 1,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         target_update_interval: int = 25,
         n_step: int = 5,
-        action_samples: int = 5,
+        action_samples: int = 2,
         epsilon: float = 0.1,
         epsilon_options: float = 2.5e-3,
         epsilon_mean: float = 2.5e-3,
