@@ -37,7 +37,7 @@ def _parameters(model: HO2Online) -> list[th.Tensor]:
 def test_learns_a_few_hundred_steps_with_tensorboard_and_progress_bar(tmp_path):
     model = tiny_model(tensorboard_log=str(tmp_path))
     model.learn(150, progress_bar=True)
-    assert model.num_timesteps == 150 and model._n_updates == 100
+    assert model.num_timesteps == 150 and model._n_updates == (150 - 50) // 2  # a gradient step every 2 env steps
     logged = model.logger.name_to_value
     for key in ("train/critic_loss", "train/eta", "train/kl_q", "train/kl_options", "train/termination_prob"):
         assert np.isfinite(logged[key]), key
