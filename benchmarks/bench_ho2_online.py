@@ -11,6 +11,8 @@ Modes (one thread unless ``--threads``; results go to ``benchmarks/RESULTS.md``,
   ``ant`` and ``point`` (:class:`ShapedEnv`: the shapes of AntMaze's option state, 29 dims, and the ant's 8-dim
   actions, or PointMaze's 4 and 2, with cheap synthetic dynamics; an update's cost depends only on those shapes and
   on the replay's episode lengths, not on the physics, so no MuJoCo is needed).
+- ``compile``: CPU time per update eagerly and with ``torch.compile`` of the update's networks (interleaved), and the
+  compile time (HO2Online runs eagerly: this measures whether compiling would pay).
 - ``profile``: ``torch.profiler`` over a few HO2Online updates: the time per phase of the update (the
   ``record_function`` ranges of ``HO2Online._update``) and the most expensive operators.
 - ``pendulum``: ``HO2Online("MlpPolicy", "Pendulum-v1", seed=S).learn(steps)`` at the defaults (``--hyperparams`` to
@@ -232,6 +234,57 @@ def profile(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def compiled(args: argparse.Namespace) -> dict[str, Any]:
+    """Eager against ``torch.compile`` of the update's networks (the batched option networks, the critic's forward and
+    its pass over sampled actions), interleaved in one process; the first compiled update's time is the compile."""
+    import torch
+
+    from sb3_mo2.ho2_online import policies
+
+    _threads(args.threads)
+    ho2 = _ho2_model(args.env, args)
+    ho2.train(2, ho2.batch_size)
+    critics = (ho2.policy.critic, ho2.policy.critic_target)
+    eager = {"heads": policies.paper_option_heads, **{id(c): (c.forward, c.option_values) for c in critics}}
+    fast = {
+        "heads": torch.compile(policies.paper_option_heads, dynamic=False),
+        **{id(c): (torch.compile(c.forward, dynamic=False), torch.compile(c.option_values, dynamic=False)) for c in critics},
+    }
+
+    def use(functions: dict[Any, Any]) -> None:
+        policies.paper_option_heads = functions["heads"]
+        for critic in critics:
+            critic.forward, critic.option_values = functions[id(critic)]
+
+    use(fast)
+    start = time.perf_counter()
+    ho2.train(1, ho2.batch_size)
+    compile_s = time.perf_counter() - start
+    times: dict[str, list[float]] = {"eager": [], "compiled": []}
+    for _ in range(args.rounds):
+        for name, functions in (("eager", eager), ("compiled", fast)):
+            use(functions)
+            cpu = time.process_time()
+            ho2.train(args.updates, ho2.batch_size)
+            times[name].append(1e3 * (time.process_time() - cpu) / args.updates)
+    use(eager)
+    result = {
+        "benchmark": "ho2_online_compile",
+        "env": args.env,
+        "batch_size": ho2.batch_size,
+        "trajectory_length": ho2.trajectory_length,
+        "action_samples": ho2.action_samples,
+        "first_compiled_update_s": round(compile_s, 1),
+        "cpu_ms_per_update": {name: round(statistics.median(v), 1) for name, v in times.items()},
+        "speedup": round(statistics.median(times["eager"]) / statistics.median(times["compiled"]), 3),
+        "rounds": args.rounds,
+        "threads": args.threads,
+        "machine": _machine(),
+    }
+    print(json.dumps(result))
+    return result
+
+
 def pendulum(args: argparse.Namespace) -> dict[str, Any]:
     """Train on Pendulum-v1 (defaults unless ``--hyperparams``) and evaluate periodically; wall time included."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -312,12 +365,16 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--envs", nargs="+", default=["pendulum", "ant"], choices=ENVS)
     s.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds (the median ratio is reported)")
     s.add_argument("--updates", type=int, default=10, help="updates per round, each")
+    c = sub.add_parser("compile", help="eager against torch.compile of the update's networks")
+    c.add_argument("--env", default="ant", choices=ENVS)
+    c.add_argument("--rounds", type=int, default=6)
+    c.add_argument("--updates", type=int, default=5, help="updates per round, each")
     p = sub.add_parser("profile", help="torch.profiler over a few HO2Online updates")
     p.add_argument("--env", default="ant", choices=ENVS)
     p.add_argument("--updates", type=int, default=5)
     p.add_argument("--top", type=int, default=25, help="operators listed")
     p.add_argument("--shapes", action="store_true", help="list the operators by input shapes")
-    for q in (s, p):
+    for q in (s, c, p):
         q.add_argument("--batch-size", dest="batch_size", type=int, help="HO2Online's B (SAC: B T; default: HO2Online's)")
         q.add_argument("--trajectory-length", dest="trajectory_length", type=int, help="HO2Online's T (default: its)")
         q.add_argument("--fill", type=int, default=2000, help="env steps in the replay before the timed updates")
@@ -328,12 +385,12 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--eval-freq", dest="eval_freq", type=int, default=2000)
     e.add_argument("--eval-episodes", dest="eval_episodes", type=int, default=10)
     e.add_argument("--target", type=float, default=-400.0, help="greedy mean return to exceed")
-    for q in (s, p, e):
+    for q in (s, c, p, e):
         q.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="HO2Online keyword overrides")
         q.add_argument("--threads", type=int, default=1)
         q.add_argument("--json", help="write the result here")
     args = parser.parse_args(argv)
-    result = {"sac": sac_ratio, "profile": profile, "pendulum": pendulum}[args.command](args)
+    result = {"sac": sac_ratio, "compile": compiled, "profile": profile, "pendulum": pendulum}[args.command](args)
     result["command"] = " ".join(["python", "benchmarks/bench_ho2_online.py", *sys.argv[1:]])
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

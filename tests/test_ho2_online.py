@@ -265,3 +265,45 @@ def test_policy_aliases(alias):
     assert isinstance(model.policy, policies.HO2Policy)
     with pytest.raises(ValueError, match=r"OptionStateObservation|flat Box"):
         HO2Online(alias, "Pendulum-v1")
+
+
+def test_compiled_update_is_the_eager_update_and_saves_plain_weights(tmp_path):
+    # one update each, from identical replays and weights (constructing a model seeds the global generators)
+    eager = tiny_model(seed=3)
+    eager.learn(52)
+    fast = tiny_model(seed=3, torch_compile=True)
+    fast.learn(52)
+    assert fast.compile_seconds is not None and fast.compile_seconds > 0 and eager.compile_seconds is None
+    # that update's losses, statistics and gradients (Adam's steps would amplify rounding in near-zero gradients)
+    for key in ("train/critic_loss", "train/actor_loss", "train/kl_q", "train/kl_options", "train/termination_prob"):
+        assert fast.logger.name_to_value[key] == pytest.approx(eager.logger.name_to_value[key], rel=1e-4, abs=1e-6), key
+    for net in ("options", "critic"):
+        params = [(a, b) for a, b in zip(getattr(eager.policy, net).parameters(), getattr(fast.policy, net).parameters())]
+        assert len(params) > 3
+        for a, b in params:
+            th.testing.assert_close(b.grad, a.grad, rtol=1e-4, atol=1e-6)
+    fast.save(tmp_path / "compiled.zip")
+    loaded = HO2Online.load(tmp_path / "compiled.zip", env=gym.make("Pendulum-v1"))
+    assert loaded.torch_compile and loaded._compile_pending
+    for a, b in zip(_parameters(fast), _parameters(loaded), strict=True):
+        th.testing.assert_close(b, a, rtol=0, atol=0)
+
+
+def test_a_compiler_failure_falls_back_to_the_eager_update(monkeypatch):
+    eager = tiny_model(seed=4)
+    eager.learn(56)
+
+    def broken_compile(fn, **kwargs):
+        def fail(*args, **kwargs):
+            raise RuntimeError("no C++ compiler on this machine")
+
+        return fail
+
+    monkeypatch.setattr(policies.th, "compile", broken_compile)
+    model = tiny_model(seed=4, torch_compile=True)
+    with pytest.warns(UserWarning, match=r"first compiled update failed .*no C\+\+ compiler.*training eagerly"):
+        model.learn(56)
+    assert model.compile_seconds is None and model.policy._compiled is None
+    # the retried update drew what the failed one drew: the run is the eager run
+    for a, b in zip(_parameters(eager), _parameters(model), strict=True):
+        th.testing.assert_close(b, a, rtol=0, atol=0)

@@ -25,6 +25,8 @@ and they drive ``OptionEnv`` like the offline options.
 from __future__ import annotations
 
 import sys
+import time
+import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -128,6 +130,11 @@ class HO2Online(OffPolicyAlgorithm):
     :param init_alpha_stddev: initial covariance duals (acme: softplus(1000))
     :param dual_learning_rate: Adam learning rate of the duals (acme: 1e-2)
     :param max_grad_norm: gradient norm clip of the options and of the critic, each (acme: 40)
+    :param torch_compile: compile the update's network passes with ``torch.compile`` (:meth:`HO2Policy.compile_networks
+        <sb3_mo2.ho2_online.policies.HO2Policy.compile_networks>`; the first update compiles, about a minute on a CPU
+        core, and falls back to eager with a warning where compiling fails). Measured 1.06x faster updates at the
+        defaults and 1.2x at B = 256 (benchmarks/RESULTS.md), so it pays for long runs only. A compiled run is
+        reproducible by seed, but not bit for bit the eager run
     :param stats_window_size: window of the rollout logging averages
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: keyword arguments of the policy (``num_options``, ``net_arch``, ``critic_net_arch``, ...)
@@ -170,6 +177,7 @@ class HO2Online(OffPolicyAlgorithm):
         init_alpha_stddev: float = 1000.0,
         dual_learning_rate: float = 1e-2,
         max_grad_norm: float = 40.0,
+        torch_compile: bool = False,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -233,6 +241,12 @@ class HO2Online(OffPolicyAlgorithm):
         self.init_alpha_stddev = float(init_alpha_stddev)
         self.dual_learning_rate = float(dual_learning_rate)
         self.max_grad_norm = float(max_grad_norm)
+        if not isinstance(torch_compile, (bool, np.bool_)):
+            raise ValueError(f"HO2Online: torch_compile must be True or False, got {torch_compile!r}")
+        self.torch_compile = bool(torch_compile)
+        #: seconds the first compiled update took (mostly the compile); None before it, without torch_compile or after a
+        #: failed compile
+        self.compile_seconds: float | None = None
         if _init_setup_model:
             self._setup_model()
 
@@ -273,6 +287,9 @@ class HO2Online(OffPolicyAlgorithm):
         self._option_durations: list[int] = []
         self._pending_options: np.ndarray | None = None
         self._predict_options: np.ndarray | None = None
+        self._compile_pending = self.torch_compile
+        if self.torch_compile:
+            self.policy.compile_networks()
 
     @property
     def _duals(self) -> list[th.Tensor]:
@@ -405,7 +422,7 @@ class HO2Online(OffPolicyAlgorithm):
         for _ in range(gradient_steps):
             with record_function("ho2/sample_snippets"):
                 data = self.replay_buffer.sample_snippets(batch_size, self.trajectory_length, env=self._vec_normalize_env)
-            stats.append(self._update(data))
+            stats.append(self._first_compiled_update(data) if self._compile_pending else self._update(data))
             self._n_updates += 1
             if self._n_updates % self.target_update_interval == 0:
                 polyak_update(self.policy.options.parameters(), self.policy.options_target.parameters(), self.tau)
@@ -415,6 +432,32 @@ class HO2Online(OffPolicyAlgorithm):
         if stats:
             for name, value in zip(_STAT_NAMES, th.stack(stats).mean(0).tolist(), strict=True):
                 self.logger.record(f"train/{name}", value)
+
+    def _first_compiled_update(self, data: SnippetSamples) -> th.Tensor:
+        """The first update with ``torch_compile`` (it compiles); where compiling fails, warn and run it eagerly with the
+        random draws the failed attempt made (every compiled pass runs before the optimiser steps)."""
+        device_rng = th.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None
+        cpu_rng = th.get_rng_state()
+        start = time.perf_counter()
+        try:
+            stats = self._update(data)
+        except Exception as exc:  # whatever the compiler raises, the update can run eagerly
+            self.policy.uncompile_networks()
+            warnings.warn(
+                f"HO2Online torch_compile: the first compiled update failed ({type(exc).__name__}: {str(exc)[:200]}); "
+                "training eagerly",
+                stacklevel=3,
+            )
+            th.set_rng_state(cpu_rng)
+            if device_rng is not None:
+                th.cuda.set_rng_state(device_rng, self.device)
+            stats = self._update(data)
+        else:
+            self.compile_seconds = time.perf_counter() - start
+            if self.verbose >= 1:
+                print(f"HO2Online torch_compile: the first update (compiling the networks) took {self.compile_seconds:.1f} s")
+        self._compile_pending = False
+        return stats
 
     def _n_step_targets(self, one_step: th.Tensor, rewards: th.Tensor, last: th.Tensor) -> th.Tensor:
         """n-step targets within each snippet's valid prefix: ``y_t = sum_{i < h - 1} gamma^i r_{t+i} + gamma^(h-1)
@@ -463,9 +506,9 @@ class HO2Online(OffPolicyAlgorithm):
                 # (the terminal one at an episode's end): the networks, the E-step's K samples per option (one draw)
                 # and their target values Q'(s, a_{o,k}, o).
                 states = th.cat([obs.reshape(snippet_rows, -1), data.next_observations[rows, last]])
-                controller_all, termination_all, mean_all, log_std_all = policy.heads(policy.options_target, states)
+                controller_all, termination_all, mean_all, log_std_all = policy.update_heads(policy.options_target, states)
                 sampled_all = sample_option_actions(mean_all, log_std_all, self.action_samples)  # [B T + B, M, K, A]
-                q_all = policy.critic_target.option_values(states, policy.clip_actions(sampled_all))  # [B T + B, M, K]
+                q_all = policy.update_target_values(states, policy.clip_actions(sampled_all))  # [B T + B, M, K]
             with record_function("ho2/target_posterior_and_td"):
                 target_mean, target_log_std, sampled, q_sampled = map(snippet, (mean_all, log_std_all, sampled_all, q_all))
                 target_lp = policy.options_target.low_level.log_prob_from_params(
@@ -494,12 +537,12 @@ class HO2Online(OffPolicyAlgorithm):
             weights, loss_temperature, kl_q = e_step(q_sampled, target_log_prior, temperature, self.epsilon, mask)
 
         with record_function("ho2/critic"):
-            q_all_taken = policy.critic(obs, policy.clip_actions(actions))
+            q_all_taken = policy.update_q_values(obs, policy.clip_actions(actions))
             q_taken = q_all_taken.gather(-1, data.options.unsqueeze(-1)).squeeze(-1)
             critic_loss = 0.5 * masked_mean((q_taken - td_target) ** 2, mask)
 
         with record_function("ho2/online_networks"):
-            controller_logits, termination_logits, mean, log_std = policy.heads(policy.options, obs)
+            controller_logits, termination_logits, mean, log_std = policy.update_heads(policy.options, obs)
         with record_function("ho2/online_posterior"):
             log_pi_low = policy.options.low_level.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
             posterior = hindsight_option_posterior(log_pi_low, controller_logits, termination_logits)
@@ -590,7 +633,8 @@ class HO2Online(OffPolicyAlgorithm):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "dual_optimizer", "_pending_options", "_predict_options"]
+        excluded = ["dual_optimizer", "_pending_options", "_predict_options", "_compile_pending"]
+        return [*super()._excluded_save_params(), *excluded]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "policy.optimizer", "policy.critic_optimizer", "dual_optimizer"]

@@ -223,6 +223,7 @@ class HO2Policy(BasePolicy):
         self.state_dim = int(observation_space.shape[0])
         self.action_dim = int(action_space.shape[0])
         self._weights_generation = 0
+        self._compiled: dict[str, Any] | None = None
         self._build(lr_schedule)
 
     def _make_options(self) -> OptionPolicy:
@@ -311,6 +312,38 @@ class HO2Policy(BasePolicy):
         x = options.normalizer(states)
         mean, log_std = low(states if low.sees_raw_states else x)
         return options.controller(x), options.termination(x), mean, log_std
+
+    # ------------------------------------------------------------------ the update's network passes
+
+    def compile_networks(self) -> None:
+        """Compile the update's network passes with ``torch.compile`` (each compiles at its first call): the batched
+        option networks (:func:`paper_option_heads`, online and target), the critic's forward and the target critic's
+        pass over sampled actions. Acting and :meth:`heads` stay eager; parameters and ``state_dict`` are untouched."""
+        self._compiled = {
+            "heads": th.compile(paper_option_heads, dynamic=False),
+            "critic": th.compile(self.critic.forward, dynamic=False),
+            "target_values": th.compile(self.critic_target.option_values, dynamic=False),
+        }
+
+    def uncompile_networks(self) -> None:
+        """Run the update's network passes eagerly again."""
+        self._compiled = None
+
+    def update_heads(self, options: OptionPolicy, states: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """:meth:`heads` for the update (compiled after :meth:`compile_networks`)."""
+        if self._compiled is None or options.low_level.torso != "separate":
+            return self.heads(options, states)
+        return self._compiled["heads"](options, states)
+
+    def update_q_values(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """The online critic's ``Q(s, a, .)`` for the update (compiled after :meth:`compile_networks`)."""
+        return self.critic(states, actions) if self._compiled is None else self._compiled["critic"](states, actions)
+
+    def update_target_values(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """The target critic's ``Q'(s, a_{o,k}, o)`` for the update (compiled after :meth:`compile_networks`)."""
+        if self._compiled is None:
+            return self.critic_target.option_values(states, actions)
+        return self._compiled["target_values"](states, actions)
 
     def clip_actions(self, actions: th.Tensor) -> th.Tensor:
         """Actions clipped to the action space's bounds (what the env executes)."""
