@@ -95,8 +95,10 @@ class HO2Online(OffPolicyAlgorithm):
     linear in B T, in K only through the target critic (with the paper's networks and M = 4 its pairs are ~20% of the
     step at K = 2, ~40% at K = 5), and below B ~ 32 the per-call overhead of the ~1000 tensor operations of a step
     starts to show. ``learn(n)`` runs ``(n - learning_starts) * gradient_steps / train_freq`` steps beside the n env
-    steps (acting runs in numpy, a small part). Measured on one core (benchmarks/RESULTS.md): a step at the defaults
-    takes STEP_MS_32 ms on Pendulum, one at B = 256 STEP_MS_256 ms, SAC_RATIO_TEXT.
+    steps (acting runs in numpy, a small part). Measured on one core of a shared 2-core machine (benchmarks/RESULTS.md):
+    a step at the defaults takes ~60 ms of CPU on Pendulum and at the ant's shapes, 0.37-0.40 of SAC's update rate on
+    the same 320 rows; at B = 256 330-380 ms (K = 2, 0.36-0.38 of SAC's) and 440-460 ms (K = 5, 0.26-0.28);
+    ``torch_compile=True`` saves 6% at the defaults and 20% at B = 256, after a compile of about a minute.
 
     :param policy: ``"MlpPolicy"`` or an :class:`~sb3_mo2.ho2_online.policies.HO2Policy` subclass
     :param env: the environment (a Box observation, a bounded Box action space)
