@@ -197,6 +197,10 @@ def test_numpy_acting_equals_the_torch_networks():
         np.testing.assert_allclose(numpy_out[0], torch_out[0], atol=1e-5)
         for a, b in zip(numpy_out[1:], torch_out[1:], strict=True):
             np.testing.assert_array_equal(a, b)
+        # the options' numpy protocol (OptionEnv's) follows the updates too
+        _, _, mean, _ = model.policy.heads(model.policy.options, th.as_tensor(obs[:1]))
+        option_action = model.policy.options.act(obs[0], 1, deterministic=True)
+        np.testing.assert_allclose(option_action, mean[0, 1].detach().numpy(), atol=1e-5)
         model.learn(60)
     # the sampled actions of one option: pi^L's mean and std
     _set_termination_bias(model, -40.0)

@@ -93,14 +93,15 @@ class HO2Online(OffPolicyAlgorithm):
     B states after each snippet's last step (the targets), and with backward (about three forward passes) on the B T
     states; the target critic on B (T + 1) M K (state, action) pairs, the critic with backward on B T. So a step is
     linear in B T, in K only through the target critic (with the paper's networks and M = 4 its pairs are ~20% of the
-    step at K = 2, ~40% at K = 5), and below B ~ 32 the per-call overhead of the ~1000 tensor operations of a step
+    step at K = 2, ~40% at K = 5), and below B ~ 32 the per-call overhead of the step's many small tensor operations
     starts to show. ``learn(n)`` runs ``(n - learning_starts) * gradient_steps / train_freq`` steps beside the n env
     steps (acting runs in numpy, a small part). Measured on one core of a shared 2-core machine (benchmarks/RESULTS.md):
     a step at the defaults takes ~60 ms of CPU on Pendulum and at the ant's shapes, 0.37-0.40 of SAC's update rate on
     the same 320 rows; at B = 256 330-380 ms (K = 2, 0.36-0.38 of SAC's) and 440-460 ms (K = 5, 0.26-0.28);
     ``torch_compile=True`` saves 6% at the defaults and 20% at B = 256, after a compile of about a minute.
 
-    :param policy: ``"MlpPolicy"`` or an :class:`~sb3_mo2.ho2_online.policies.HO2Policy` subclass
+    :param policy: ``"MlpPolicy"`` or an :class:`~sb3_mo2.ho2_online.policies.HO2Policy` subclass (``"MultiInputPolicy"``
+        and ``"CnnPolicy"`` are refused with a hint: the networks take a flat Box state)
     :param env: the environment (a Box observation, a bounded Box action space)
     :param learning_rate: Adam learning rate of the options and the critic (the MO2 paper's option rate, 3e-4)
     :param buffer_size: replay capacity in steps

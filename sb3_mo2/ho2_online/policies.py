@@ -71,6 +71,13 @@ def _elu(x: np.ndarray) -> np.ndarray:
     return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
 
 
+def _is_paper_structure(options: OptionPolicy) -> bool:
+    """Whether ``options`` has the paper's pi^L (one torso per option, a learned std, all state dims), as HO2Policy
+    builds it: the structure :func:`paper_option_heads` computes."""
+    low = options.low_level
+    return low.torso == "separate" and low.std_mode == "learned" and low.input_dims is None
+
+
 def paper_option_heads(options: OptionPolicy, states: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
     """pi^C, beta and pi^L of the paper's option networks at ``states`` ``[..., D]``: the modules' function, batched.
 
@@ -306,9 +313,9 @@ class HO2Policy(BasePolicy):
         evaluated by :func:`paper_option_heads`, the same function as the modules' forward in layouts that suit the
         CPU's matmul kernels; other option networks through their modules.
         """
-        low = options.low_level
-        if low.torso == "separate" and low.std_mode == "learned" and low.input_dims is None:
+        if _is_paper_structure(options):
             return paper_option_heads(options, states)
+        low = options.low_level
         x = options.normalizer(states)
         mean, log_std = low(states if low.sees_raw_states else x)
         return options.controller(x), options.termination(x), mean, log_std
@@ -331,7 +338,7 @@ class HO2Policy(BasePolicy):
 
     def update_heads(self, options: OptionPolicy, states: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         """:meth:`heads` for the update (compiled after :meth:`compile_networks`)."""
-        if self._compiled is None or options.low_level.torso != "separate":
+        if self._compiled is None or not _is_paper_structure(options):
             return self.heads(options, states)
         return self._compiled["heads"](options, states)
 
@@ -446,6 +453,9 @@ class HO2Policy(BasePolicy):
         """Rebuild :meth:`act_numpy`'s weight copies at its next call: to be called after every optimiser step (fused
         optimisers write the parameters without bumping the tensors' version counters)."""
         self._weights_generation += 1
+        # the options' own numpy copies (OptionEnv's protocol, sb3_mo2.options.numpy_forward) are keyed on the version
+        # counters too: drop them
+        self.options._np_cache = None
 
     def _numpy_weights(self) -> dict[str, Any]:
         tensors = [*self.options.parameters(), *self.options.buffers()]
