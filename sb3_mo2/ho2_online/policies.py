@@ -183,7 +183,7 @@ class HO2Policy(BasePolicy):
     :param state_mean: per-dimension state mean for the option networks' input normalisation (None: none)
     :param state_std: per-dimension state std for it
     :param optimizer_class: the optimizer of options and critic
-    :param optimizer_kwargs: its keyword arguments
+    :param optimizer_kwargs: its keyword arguments (None with Adam: :func:`adam_kwargs`, fused where torch has it)
     """
 
     def __init__(
