@@ -25,6 +25,8 @@ and they drive ``OptionEnv`` like the offline options.
 from __future__ import annotations
 
 import sys
+import time
+import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -36,12 +38,13 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update, safe_mean
+from torch.profiler import record_function
 
 from sb3_mo2.common.checks import check_float, check_int
 from sb3_mo2.common.defaults import DEFAULT_GAMMA
 from sb3_mo2.ho2_online.buffers import SnippetReplayBuffer, SnippetSamples
 from sb3_mo2.ho2_online.losses import e_step, ho2_policy_loss, masked_mean, next_option_log_prior, sample_option_actions
-from sb3_mo2.ho2_online.policies import NO_OPTION, HO2Policy
+from sb3_mo2.ho2_online.policies import NO_OPTION, HO2Policy, adam_kwargs
 from sb3_mo2.mpo.losses import MIN_LOG_DUAL, dual_value, inverse_dual_value
 from sb3_mo2.options.inference import hindsight_option_posterior
 
@@ -74,23 +77,42 @@ class HO2Online(OffPolicyAlgorithm):
 
     Sources of the defaults: the MO2 paper (Salter et al. 2022) appendix A for the networks (``policy_kwargs``:
     (256, 256) ELU torsos, pi^C's 128-unit component layers, 4 options, the same module for Q) and its online table
-    (appendix B.2: batch 256, sequence length 10); acme's MPO (``GaussianPolicyLossConfig`` /
-    ``CategoricalPolicyLossConfig``, ``MPOConfig``) for MPO's bounds, initial duals, the 20 action samples per state
-    (here 5 per option for 4 options), the 5-step critic targets, the dual learning rate, the gradient clip and the
-    periodic target copy (every 25 steps instead of acme's 100, measured), and its networks' initial std (0.7 of the
-    unit box, ``policy_kwargs["init_std"]``). HO2's own table was not at hand when these were set;
-    ``docs/ho2_online.md`` lists each value and its source.
+    for the snippet length (appendix B.2: sequence length 10); acme's MPO (``GaussianPolicyLossConfig`` /
+    ``CategoricalPolicyLossConfig``, ``MPOConfig``) for MPO's bounds, initial duals, the 5-step critic targets, the
+    dual learning rate, the gradient clip and the periodic target copy (every 25 steps instead of acme's 100,
+    measured), and its networks' initial std (0.7 of the unit box, ``policy_kwargs["init_std"]``). HO2's own table was
+    not at hand when these were set; ``docs/ho2_online.md`` lists each value and its source.
 
-    :param policy: ``"MlpPolicy"`` or an :class:`~sb3_mo2.ho2_online.policies.HO2Policy` subclass
+    The amount of work per env step is set for a first run on one CPU core: ``HO2Online("MlpPolicy",
+    "Pendulum-v1").learn(20_000)`` takes minutes (benchmarks/RESULTS.md, "HO2 from scratch at SAC's speed"). It is
+    B = 32 snippets of T = 10 steps per gradient step (320 states, SAC's default batch of 256 in rows), K = 2 actions
+    per option in the E-step (8 per state) and one gradient step every 2 env steps. The MO2 paper's online batch is
+    B = 256 and acme's MPO draws 20 actions per state (``action_samples=5`` here, for 4 options).
+
+    How the cost scales: a gradient step runs the option networks without gradient on the B T snippet states and the
+    B states after each snippet's last step (the targets), and with backward (about three forward passes) on the B T
+    states; the target critic on B (T + 1) M K (state, action) pairs, the critic with backward on B T. So a step is
+    linear in B T, in K only through the target critic (with the paper's networks and M = 4 its pairs are ~20% of the
+    step at K = 2, ~40% at K = 5), and below B ~ 32 the per-call overhead of the step's many small tensor operations
+    starts to show. ``learn(n)`` runs ``(n - learning_starts) * gradient_steps / train_freq`` steps beside the n env
+    steps (acting runs in numpy, a small part). Measured on one core of a shared 2-core machine (benchmarks/RESULTS.md):
+    a step at the defaults takes ~60 ms of CPU on Pendulum and at the ant's shapes, 0.37-0.40 of SAC's update rate on
+    the same 320 rows; at B = 256 330-380 ms (K = 2, 0.36-0.38 of SAC's) and 440-460 ms (K = 5, 0.26-0.28);
+    ``torch_compile=True`` saves 6% at the defaults and 20% at B = 256, after a compile of about a minute.
+
+    :param policy: ``"MlpPolicy"`` or an :class:`~sb3_mo2.ho2_online.policies.HO2Policy` subclass (``"MultiInputPolicy"``
+        and ``"CnnPolicy"`` are refused with a hint: the networks take a flat Box state)
     :param env: the environment (a Box observation, a bounded Box action space)
     :param learning_rate: Adam learning rate of the options and the critic (the MO2 paper's option rate, 3e-4)
     :param buffer_size: replay capacity in steps
     :param learning_starts: steps collected (acting with the initial options) before the first gradient step
-    :param batch_size: snippets per gradient step, B (the MO2 paper's online table: 256)
+    :param batch_size: snippets per gradient step, B (the MO2 paper's online table: 256; the default 32 is sized for one
+        CPU core, see above)
     :param trajectory_length: steps per snippet, T (the MO2 paper's online table: 10)
     :param tau: target update coefficient at every ``target_update_interval`` steps (1.0: acme's periodic copy)
     :param gamma: discount
-    :param train_freq: update every ``train_freq`` steps (int or (int, "step" | "episode"))
+    :param train_freq: update every ``train_freq`` steps (int or (int, "step" | "episode")); the default 2 with one
+        gradient step is 16 snippets per env step, half acme's ``samples_per_insert`` of 32
     :param gradient_steps: gradient steps per update (-1: as many as env steps collected)
     :param replay_buffer_class: must be :class:`~sb3_mo2.ho2_online.buffers.SnippetReplayBuffer` or a subclass (None: it)
     :param replay_buffer_kwargs: its keyword arguments
@@ -98,7 +120,8 @@ class HO2Online(OffPolicyAlgorithm):
         faster, greedy return -125 against -618 after 10k steps, benchmarks/RESULTS.md "HO2 from scratch")
     :param n_step: steps per critic target within a snippet (acme's MPO: 5-step transitions; 1: TD(0)): uncorrected
         n-step returns, cut at the snippet's end and at episode ends
-    :param action_samples: K, the actions drawn per option and state in the E-step and for V' (4 x 5 = acme's 20)
+    :param action_samples: K, the actions drawn per option and state in the E-step and for V' (4 x 2 = 8; acme's 20
+        per state is 5 here)
     :param epsilon: E-step bound on ``KL(q || pi')`` (acme / MPO: 0.1)
     :param epsilon_options: bound on ``KL(pi^H' || pi^H)`` per history (acme's categorical ``epsilon_policy``: 2.5e-3)
     :param epsilon_mean: bound on the mean part of pi^L's KL, per action dimension (acme: 2.5e-3)
@@ -110,6 +133,11 @@ class HO2Online(OffPolicyAlgorithm):
     :param init_alpha_stddev: initial covariance duals (acme: softplus(1000))
     :param dual_learning_rate: Adam learning rate of the duals (acme: 1e-2)
     :param max_grad_norm: gradient norm clip of the options and of the critic, each (acme: 40)
+    :param torch_compile: compile the update's network passes with ``torch.compile`` (:meth:`HO2Policy.compile_networks
+        <sb3_mo2.ho2_online.policies.HO2Policy.compile_networks>`; the first update compiles, about a minute on a CPU
+        core, and falls back to eager with a warning where compiling fails). Measured 1.06x faster updates at the
+        defaults and 1.2x at B = 256 (benchmarks/RESULTS.md), so it pays for long runs only. A compiled run is
+        reproducible by seed, but not bit for bit the eager run
     :param stats_window_size: window of the rollout logging averages
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: keyword arguments of the policy (``num_options``, ``net_arch``, ``critic_net_arch``, ...)
@@ -130,17 +158,17 @@ class HO2Online(OffPolicyAlgorithm):
         learning_rate: float | Schedule = 3e-4,
         buffer_size: int = 1_000_000,
         learning_starts: int = 1000,
-        batch_size: int = 256,
+        batch_size: int = 32,
         trajectory_length: int = 10,
         tau: float = 1.0,
         gamma: float = DEFAULT_GAMMA,
-        train_freq: int | tuple[int, str] = 1,
+        train_freq: int | tuple[int, str] = 2,
         gradient_steps: int = 1,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         target_update_interval: int = 25,
         n_step: int = 5,
-        action_samples: int = 5,
+        action_samples: int = 2,
         epsilon: float = 0.1,
         epsilon_options: float = 2.5e-3,
         epsilon_mean: float = 2.5e-3,
@@ -152,6 +180,7 @@ class HO2Online(OffPolicyAlgorithm):
         init_alpha_stddev: float = 1000.0,
         dual_learning_rate: float = 1e-2,
         max_grad_norm: float = 40.0,
+        torch_compile: bool = False,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -215,10 +244,25 @@ class HO2Online(OffPolicyAlgorithm):
         self.init_alpha_stddev = float(init_alpha_stddev)
         self.dual_learning_rate = float(dual_learning_rate)
         self.max_grad_norm = float(max_grad_norm)
+        if not isinstance(torch_compile, (bool, np.bool_)):
+            raise ValueError(f"HO2Online: torch_compile must be True or False, got {torch_compile!r}")
+        self.torch_compile = bool(torch_compile)
+        #: seconds the first compiled update took (mostly the compile); None before it, without torch_compile or after a
+        #: failed compile
+        self.compile_seconds: float | None = None
         if _init_setup_model:
             self._setup_model()
 
     # ------------------------------------------------------------------ setup
+
+    def _get_policy_from_name(self, policy_name: str) -> type[BasePolicy]:
+        if policy_name in ("MultiInputPolicy", "CnnPolicy"):
+            raise ValueError(
+                f"HO2Online has no {policy_name}: its options and critic take a flat Box state ('MlpPolicy'). For dict "
+                "observations flatten them (gymnasium.wrappers.FlattenObservation), or on the goal-conditioned mazes use "
+                "the option state, sb3_mo2.ho2_online.OptionStateObservation (as the transfer harness does)"
+            )
+        return super()._get_policy_from_name(policy_name)
 
     def _setup_model(self) -> None:
         if not isinstance(self.observation_space, spaces.Box) or len(self.observation_space.shape) != 1:
@@ -240,12 +284,15 @@ class HO2Online(OffPolicyAlgorithm):
         self.log_alpha_options = dual(self.init_alpha_options, 1)
         self.log_alpha_mean = dual(self.init_alpha_mean, num_dims)
         self.log_alpha_stddev = dual(self.init_alpha_stddev, num_dims)
-        self.dual_optimizer = th.optim.Adam(self._duals, lr=self.dual_learning_rate)
+        self.dual_optimizer = th.optim.Adam(self._duals, lr=self.dual_learning_rate, **adam_kwargs())
         self._current_options = np.full(self.n_envs, NO_OPTION, dtype=np.int64)
         self._segment_steps = np.zeros(self.n_envs, dtype=np.int64)
         self._option_durations: list[int] = []
         self._pending_options: np.ndarray | None = None
         self._predict_options: np.ndarray | None = None
+        self._compile_pending = self.torch_compile
+        if self.torch_compile:
+            self.policy.compile_networks()
 
     @property
     def _duals(self) -> list[th.Tensor]:
@@ -376,8 +423,9 @@ class HO2Online(OffPolicyAlgorithm):
         self._update_learning_rate([self.policy.optimizer, self.policy.critic_optimizer])
         stats = []
         for _ in range(gradient_steps):
-            data = self.replay_buffer.sample_snippets(batch_size, self.trajectory_length, env=self._vec_normalize_env)
-            stats.append(self._update(data))
+            with record_function("ho2/sample_snippets"):
+                data = self.replay_buffer.sample_snippets(batch_size, self.trajectory_length, env=self._vec_normalize_env)
+            stats.append(self._first_compiled_update(data) if self._compile_pending else self._update(data))
             self._n_updates += 1
             if self._n_updates % self.target_update_interval == 0:
                 polyak_update(self.policy.options.parameters(), self.policy.options_target.parameters(), self.tau)
@@ -387,6 +435,32 @@ class HO2Online(OffPolicyAlgorithm):
         if stats:
             for name, value in zip(_STAT_NAMES, th.stack(stats).mean(0).tolist(), strict=True):
                 self.logger.record(f"train/{name}", value)
+
+    def _first_compiled_update(self, data: SnippetSamples) -> th.Tensor:
+        """The first update with ``torch_compile`` (it compiles); where compiling fails, warn and run it eagerly with the
+        random draws the failed attempt made (every compiled pass runs before the optimiser steps)."""
+        device_rng = th.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None
+        cpu_rng = th.get_rng_state()
+        start = time.perf_counter()
+        try:
+            stats = self._update(data)
+        except Exception as exc:  # whatever the compiler raises, the update can run eagerly
+            self.policy.uncompile_networks()
+            warnings.warn(
+                f"HO2Online torch_compile: the first compiled update failed ({type(exc).__name__}: {str(exc)[:200]}); "
+                "training eagerly",
+                stacklevel=3,
+            )
+            th.set_rng_state(cpu_rng)
+            if device_rng is not None:
+                th.cuda.set_rng_state(device_rng, self.device)
+            stats = self._update(data)
+        else:
+            self.compile_seconds = time.perf_counter() - start
+            if self.verbose >= 1:
+                print(f"HO2Online torch_compile: the first update (compiling the networks) took {self.compile_seconds:.1f} s")
+        self._compile_pending = False
+        return stats
 
     def _n_step_targets(self, one_step: th.Tensor, rewards: th.Tensor, last: th.Tensor) -> th.Tensor:
         """n-step targets within each snippet's valid prefix: ``y_t = sum_{i < h - 1} gamma^i r_{t+i} + gamma^(h-1)
@@ -411,83 +485,108 @@ class HO2Online(OffPolicyAlgorithm):
         return targets
 
     def _update(self, data: SnippetSamples) -> th.Tensor:
-        """One gradient step of critic, options and duals on a snippet batch; returns the ``_STAT_NAMES`` values."""
+        """One gradient step of critic, options and duals on a snippet batch; returns the ``_STAT_NAMES`` values.
+
+        Every network runs once per update on all rows it needs (B T snippet states, plus B next states for the
+        targets), batched over options and action samples; the posterior's sequential loop runs in the compiled
+        kernels of :mod:`sb3_mo2.options.recursion_loops` on CPU tensors. The phases are ``record_function`` ranges
+        (``ho2/...``) for ``torch.profiler`` (``benchmarks/bench_ho2_online.py profile``).
+        """
         policy = self.policy
         mask = data.mask
-        obs, actions, next_obs = data.observations, data.actions, data.next_observations
-        batch = mask.shape[0]
-        k = self.action_samples
-        with th.no_grad():
-            controller, termination, target_mean, target_log_std = policy.heads(policy.options_target, obs)
-            target_lp = policy.options_target.low_level.log_prob_from_params(
-                actions.unsqueeze(-2), target_mean, target_log_std
-            )
-            target_log_prior = hindsight_option_posterior(target_lp, controller, termination).log_prior
-            # The E-step's K samples per option at s_t, and the option-marginal value V'(h_t) they give. Within a
-            # snippet's episode s_{t+1} is the next row, whose pi^H'(. | h_{t+1}) the posterior already holds, so the
-            # bootstrap of step t is the next row's value; only the last valid step of each snippet (the mask is a
-            # prefix) needs the recursion's next step and samples at its own next state (the terminal one at an end).
-            sampled = sample_option_actions(target_mean, target_log_std, k)
-            q_sampled = policy.critic_target.option_values(obs, policy.clip_actions(sampled))
-            values = (target_log_prior.exp() * q_sampled.mean(-1)).sum(-1)  # [B, T]: V'(h_t)
-            rows = th.arange(batch, device=mask.device)
-            last = mask.sum(-1) - 1
-            next_controller, next_termination, next_mean, next_log_std = policy.heads(
-                policy.options_target, next_obs[rows, last]
-            )
-            last_prior = next_option_log_prior(
-                target_log_prior[rows, last], target_lp[rows, last], next_termination, next_controller
-            )
-            next_actions = sample_option_actions(next_mean, next_log_std, k)
-            q_last = policy.critic_target.option_values(next_obs[rows, last], policy.clip_actions(next_actions))
-            next_value = th.cat([values[:, 1:], values.new_zeros(batch, 1)], dim=1)
-            next_value[rows, last] = (last_prior.exp() * q_last.mean(-1)).sum(-1)
-            td_target = self._n_step_targets(data.rewards + self.gamma * (1.0 - data.dones) * next_value, data.rewards, last)
+        obs, actions = data.observations, data.actions
+        batch, steps = mask.shape
+        rows = th.arange(batch, device=mask.device)
+        last = mask.sum(-1) - 1  # the last valid step of each snippet (the mask is a prefix)
+        snippet_rows = batch * steps
 
-        temperature = dual_value(self.log_temperature).squeeze()
-        weights, loss_temperature, kl_q = e_step(q_sampled, target_log_prior, temperature, self.epsilon, mask)
-
-        q_taken = policy.critic(obs, policy.clip_actions(actions)).gather(-1, data.options.unsqueeze(-1)).squeeze(-1)
-        critic_loss = 0.5 * masked_mean((q_taken - td_target) ** 2, mask)
-
-        controller_logits, termination_logits, mean, log_std = policy.heads(policy.options, obs)
-        log_pi_low = policy.options.low_level.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
-        posterior = hindsight_option_posterior(log_pi_low, controller_logits, termination_logits)
-        log_prior = posterior.log_prior
-        alpha_options = dual_value(self.log_alpha_options).squeeze()
-        m_step = ho2_policy_loss(
-            log_prior,
-            mean,
-            log_std,
-            target_log_prior,
-            target_mean,
-            target_log_std,
-            sampled,
-            weights,
-            mask,
-            alpha_options,
-            dual_value(self.log_alpha_mean),
-            dual_value(self.log_alpha_stddev),
-            self.epsilon_options,
-            self.epsilon_mean,
-            self.epsilon_stddev,
-        )
-
-        policy.optimizer.zero_grad(set_to_none=True)
-        policy.critic_optimizer.zero_grad(set_to_none=True)
-        self.dual_optimizer.zero_grad(set_to_none=True)
-        # the four parts share no parameters: one backward pass gives each its own gradient
-        (critic_loss + m_step.loss + m_step.loss_duals + loss_temperature).backward()
-        th.nn.utils.clip_grad_norm_(policy.options.parameters(), self.max_grad_norm)
-        th.nn.utils.clip_grad_norm_(policy.critic.parameters(), self.max_grad_norm)
-        policy.optimizer.step()
-        policy.critic_optimizer.step()
-        self.dual_optimizer.step()
-        with th.no_grad():
-            for raw in self._duals:
-                raw.clamp_(min=MIN_LOG_DUAL)
+        def snippet(x: th.Tensor) -> th.Tensor:
+            return x[:snippet_rows].unflatten(0, (batch, steps))
 
         with th.no_grad():
+            with record_function("ho2/target_networks"):
+                # One target pass over the B T states s_t and the B states reached by each snippet's last valid step
+                # (the terminal one at an episode's end): the networks, the E-step's K samples per option (one draw)
+                # and their target values Q'(s, a_{o,k}, o).
+                states = th.cat([obs.reshape(snippet_rows, -1), data.next_observations[rows, last]])
+                controller_all, termination_all, mean_all, log_std_all = policy.update_heads(policy.options_target, states)
+                sampled_all = sample_option_actions(mean_all, log_std_all, self.action_samples)  # [B T + B, M, K, A]
+                q_all = policy.update_target_values(states, policy.clip_actions(sampled_all))  # [B T + B, M, K]
+            with record_function("ho2/target_posterior_and_td"):
+                target_mean, target_log_std, sampled, q_sampled = map(snippet, (mean_all, log_std_all, sampled_all, q_all))
+                target_lp = policy.options_target.low_level.log_prob_from_params(
+                    actions.unsqueeze(-2), target_mean, target_log_std
+                )
+                target_log_prior = hindsight_option_posterior(
+                    target_lp, snippet(controller_all), snippet(termination_all)
+                ).log_prior
+                # Within a snippet's episode s_{t+1} is the next row, whose pi^H'(. | h_{t+1}) the posterior already
+                # holds, so the bootstrap of step t is the next row's V'(h_{t+1}); only the last valid step needs the
+                # recursion's next step, at its own next state.
+                values = (target_log_prior.exp() * q_sampled.mean(-1)).sum(-1)  # [B, T]: V'(h_t)
+                last_prior = next_option_log_prior(
+                    target_log_prior[rows, last],
+                    target_lp[rows, last],
+                    termination_all[snippet_rows:],
+                    controller_all[snippet_rows:],
+                )
+                next_value = th.cat([values[:, 1:], values.new_zeros(batch, 1)], dim=1)
+                next_value[rows, last] = (last_prior.exp() * q_all[snippet_rows:].mean(-1)).sum(-1)
+                one_step = data.rewards + self.gamma * (1.0 - data.dones) * next_value
+                td_target = self._n_step_targets(one_step, data.rewards, last)
+
+        with record_function("ho2/e_step"):
+            temperature = dual_value(self.log_temperature).squeeze()
+            weights, loss_temperature, kl_q = e_step(q_sampled, target_log_prior, temperature, self.epsilon, mask)
+
+        with record_function("ho2/critic"):
+            q_all_taken = policy.update_q_values(obs, policy.clip_actions(actions))
+            q_taken = q_all_taken.gather(-1, data.options.unsqueeze(-1)).squeeze(-1)
+            critic_loss = 0.5 * masked_mean((q_taken - td_target) ** 2, mask)
+
+        with record_function("ho2/online_networks"):
+            controller_logits, termination_logits, mean, log_std = policy.update_heads(policy.options, obs)
+        with record_function("ho2/online_posterior"):
+            log_pi_low = policy.options.low_level.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
+            posterior = hindsight_option_posterior(log_pi_low, controller_logits, termination_logits)
+        with record_function("ho2/m_step"):
+            alpha_options = dual_value(self.log_alpha_options).squeeze()
+            m_step = ho2_policy_loss(
+                posterior.log_prior,
+                mean,
+                log_std,
+                target_log_prior,
+                target_mean,
+                target_log_std,
+                sampled,
+                weights,
+                mask,
+                alpha_options,
+                dual_value(self.log_alpha_mean),
+                dual_value(self.log_alpha_stddev),
+                self.epsilon_options,
+                self.epsilon_mean,
+                self.epsilon_stddev,
+            )
+
+        with record_function("ho2/backward"):
+            policy.optimizer.zero_grad(set_to_none=True)
+            policy.critic_optimizer.zero_grad(set_to_none=True)
+            self.dual_optimizer.zero_grad(set_to_none=True)
+            # the four parts share no parameters: one backward pass gives each its own gradient
+            (critic_loss + m_step.loss + m_step.loss_duals + loss_temperature).backward()
+        with record_function("ho2/optimizer_steps"):
+            th.nn.utils.clip_grad_norm_(policy.options.parameters(), self.max_grad_norm)
+            th.nn.utils.clip_grad_norm_(policy.critic.parameters(), self.max_grad_norm)
+            policy.optimizer.step()
+            policy.critic_optimizer.step()
+            self.dual_optimizer.step()
+            policy.mark_weights_changed()
+            with th.no_grad():
+                for raw in self._duals:
+                    raw.clamp_(min=MIN_LOG_DUAL)
+
+        with th.no_grad(), record_function("ho2/statistics"):
             controller_log_probs = th.log_softmax(controller_logits, dim=-1)
             return th.stack(
                 [
@@ -537,7 +636,8 @@ class HO2Online(OffPolicyAlgorithm):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "dual_optimizer", "_pending_options", "_predict_options"]
+        excluded = ["dual_optimizer", "_pending_options", "_predict_options", "_compile_pending"]
+        return [*super()._excluded_save_params(), *excluded]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "policy.optimizer", "policy.critic_optimizer", "dual_optimizer"]
