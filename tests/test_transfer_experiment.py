@@ -451,7 +451,7 @@ def test_the_package_exports_the_api():
         ({"eval_freq": 0}, r"^eval_freq must be >= 1, got 0$"),
         ({"decisions": None}, r"^decisions is needed"),
         ({"steps": 10}, r"^steps is for flat runs"),
-        ({"algo": "ppo"}, r"^algo must be one of mpo, sac, tqc, ho2, got 'ppo'$"),
+        ({"algo": "ppo"}, r"^algo must be one of mpo, sac, tqc, ho2, dqn, flat_mpo, got 'ppo'$"),
         ({"gamma": 1.5}, r"^gamma must be in \(0, 1\], got 1.5$"),
         ({"value_learning": "td"}, r"^value_learning must be one of smdp, mdp"),
         ({"success": "maybe"}, r"^success must be one of auto, positive_return"),

@@ -17,6 +17,7 @@ net_arch: [64, 64]
 controller_component_size: 32
 transition_net_arch: [64, 64]
 n_components: 4
+pred_fraction: 0.25  # O_pred on a quarter of the (b, t) of a batch: unbiased, and its exact sum over the 3 actions costs 3 p~T passes
 sigma_min: 0.001
 censored_targets: drop
 eval_interval: 1000

@@ -365,7 +365,8 @@ def _run_mpo(
     try:
         train_env = OptionEnv(train_env, **option_env_kwargs)
     except (ValueError, TypeError) as error:  # OptionEnv's own one-line refusal of options that do not fit the env
-        raise TransferError(f"options {options} on {env_id}: {error}") from None
+        reason = str(error).removeprefix("OptionEnv: ")  # the message names the options and the env already
+        raise TransferError(f"options {options} on {env_id}: {reason}") from None
     eval_env = OptionEnv(make_env(env_id, None), **option_env_kwargs)
     run_dir.mkdir(parents=True, exist_ok=True)
     kwargs = resolve_hyperparams(hyperparams)
