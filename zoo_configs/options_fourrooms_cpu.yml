@@ -1,4 +1,4 @@
-# Four rooms (sb3_mo2/FourRooms-v0), the CPU setting: MO2 over a categorical pi^L (3 actions), the option state
+# Four rooms (sb3_mo2/FourRooms-v0), the CPU setting: MO2 (alpha 0.03) over a categorical pi^L (3 actions), the option state
 # x, y and the direction one-hot (observation: fourrooms), 4 options, B = 32 snippets of T = 100, (64, 64) networks.
 #   sb3-mo2 collect fourrooms --steps 200000 --seed 0
 #   sb3-mo2 train-options --config options_fourrooms_cpu --save-path fourrooms_mo2.pt
@@ -6,7 +6,7 @@ dataset: sb3_mo2/fourrooms-v0
 observation: fourrooms
 method: mo2
 total_steps: 5000
-alpha: 0.2
+alpha: 0.03  # at 0.2 (the maze setting) MO2 stops switching here: switch rate 0.000 at 2000 steps
 m: auto
 num_options: 4
 batch_size: 32
