@@ -22,6 +22,7 @@ EXPECTED_FIGURES = {
     "00_quickstart.ipynb": 4,  # dataset, metrics bars, option rollout, MPO controller rollout
     "01_offline_options.ipynb": 3,  # Figure 3 (termination dots), the alpha sweep, the N sweep
     "02_transfer.ipynb": 4,  # Figure 4, the smdp-vs-mdp ablation, other settings, the controller rollouts
+    "03_fourrooms.ipynb": 4,  # the grid, the switch heat maps, the option executions, the transfer curves
 }
 
 
