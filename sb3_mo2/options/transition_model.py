@@ -230,7 +230,7 @@ class TransitionModel(nn.Module):
     def reference_params(
         self, states: torch.Tensor, options_onehot: torch.Tensor, actions: torch.Tensor, detach_params: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """:meth:`_params` the plain way (before session 14, commit 40f6913): one first layer on the concatenated
+        """:meth:`_params` the plain way (the offline step's until 2026-12-21): one first layer on the concatenated
         ``[s, o, a]``, the inputs broadcast to a common shape first. The same function; kept as the reference for the
         tests and for ``benchmarks/bench_offline.py --baseline``."""
         shape = torch.broadcast_shapes(states.shape[:-1], options_onehot.shape[:-1], actions.shape[:-1])
@@ -258,8 +258,8 @@ class TransitionModel(nn.Module):
         generator: torch.Generator | None = None,
         detach_params: bool = False,
     ) -> torch.Tensor:
-        """:meth:`expected_log_prob` through :meth:`reference_params` and ``MixtureSameFamily`` (before session 14,
-        commit 40f6913): the same estimate from the same random draws; the reference for tests and benchmarks."""
+        """:meth:`expected_log_prob` through :meth:`reference_params` and ``MixtureSameFamily`` (the offline step's
+        until 2026-12-21): the same estimate from the same random draws; the reference for tests and benchmarks."""
         logits, means, sigmas = self.reference_params(states, options_onehot, actions, detach_params)
         noise = torch.randn(means.shape, generator=generator, dtype=means.dtype, device=means.device)
         draws = means + sigmas * noise
