@@ -1,6 +1,6 @@
 # MO2 on AntMaze large-diverse at CPU scale, with the low-level settings beyond the paper that give options which walk
-# and hold a heading (docs/antmaze_options.md; measurements in benchmarks/RESULTS.md, "AntMaze options that walk and
-# hold a heading"):
+# and hold a heading (docs/antmaze_options.md; measurements in benchmarks/RESULTS.md, "AntMaze: options that walk, hold
+# a heading and stay off the walls"):
 # - pi^L: one (128, 128) network in each option's heading frame (the ant walker's own observation: yaw-free
 #   proprioception and option k's compass direction 2 pi k / 4 in the ant's frame; it never sees x, y), fixed std 0.1
 #   (the collector's action noise), executed with its mean action;

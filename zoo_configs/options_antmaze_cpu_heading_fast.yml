@@ -1,7 +1,7 @@
 # options_antmaze_cpu_heading.yml with smaller networks and the option networks compiled: a step 4.06-4.11x cheaper
-# than the earlier paper-pi^L ant CPU step (options_antmaze_cpu before session 14) on one core, where
-# options_antmaze_cpu_heading is about 2.4x (benchmarks/RESULTS.md, "AntMaze: the posterior's loops compiled", three
-# bench runs; 3.7-3.8x in session 17, before the posterior's numba loops and p~T's compiled pass):
+# than the earlier paper-pi^L ant CPU step (options_antmaze_cpu as it was until 2026-12-21) on one core, where
+# options_antmaze_cpu_heading is about 2.4x (benchmarks/RESULTS.md, "Speed of the offline step", three bench runs of
+# 2026-12-24; 3.7-3.8x on 2026-12-22, before the posterior's numba loops and p~T's compiled pass):
 # - pi^L: the same heading-frame network (yaw-free proprioception and option k's compass direction in the ant's frame,
 #   fixed std 0.1, mean execution) at (64, 64) instead of (128, 128);
 # - pi^C, beta and p~T at (32, 32) instead of (64, 64);
@@ -9,7 +9,8 @@
 #   fallback).
 # Measured on AntMaze large-diverse, 20k steps, offline seeds 0 and 1: MI(option; heading) 0.82 / 0.88 nats; with the
 # "support+controller:0.1" availability and terminate_unavailable the random controller flips the ant in 0.10 / 0.13 of
-# 30 episodes of 1000 steps, depth 7.8 / 8.7 cells; MPO over them on AntMazeTransfer: see RESULTS.
+# 30 episodes of 1000 steps, depth 7.8 / 8.7 cells; MPO over them on AntMazeTransfer: benchmarks/RESULTS.md,
+# "AntMaze transfer".
 #   sb3-mo2 train-options --config options_antmaze_cpu_heading_fast --save-path ant_options.pt
 dataset: sb3_mo2/antmaze-large-diverse-v0
 observation: ant  # the D4RL AntMaze state: achieved_goal (x, y) + observation[0:27] (proprioception)

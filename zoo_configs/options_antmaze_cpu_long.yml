@@ -2,8 +2,8 @@
 # steps (20,000 at B = 32, T = 100, hidden (128, 128)): HO2 54 min, MO2 79 min on one core of the 2-core reference
 # machine. Why 5x: plain Gaussian BC of the same size, given the walker's own heading command, keeps the ant upright
 # (flip rate 0.05, as the walker) and reaches 0.60 of the goals only at 24k steps of 3,200 states; at 2-8k, the CPU
-# setting's compute, it flips the ant in 65-80% of trips (benchmarks/ant_bc_gait.py, benchmarks/RESULTS.md session 10).
-# Still ~2% of the paper's 1e6 steps at B = 128.
+# setting's compute, it flips the ant in 65-80% of trips (benchmarks/ant_bc_gait.py; benchmarks/RESULTS.md, "AntMaze
+# with the paper's pi^L"). Still ~2% of the paper's 1e6 steps at B = 128.
 dataset: sb3_mo2/antmaze-large-diverse-v0
 observation: ant  # the D4RL AntMaze state: achieved_goal (x, y) + observation[0:27] (proprioception)
 method: mo2

@@ -1,7 +1,8 @@
 # MO2 on Maze2D-large at CPU scale (calibration runs, benchmarks/RESULTS.md): B = 32, T = 100, hidden (128, 128), 4000 steps.
 # alpha = 1.0 over-compresses at this compute (switch rate ~0.01, lower BC); alpha = 0.2 reaches the paper's rate.
 # Measured with this file (likelihood auto -> censored) on the 1M-step dataset (noise 0.5, seed 0), one shared CPU core,
-# held-out snippets, mean over seeds (benchmarks/RESULTS.md, "Options that travel"):
+# held-out snippets, mean over seeds (2026-12-17; benchmarks/RESULTS_HISTORY.md, "Options that travel"; all three
+# methods at 3 seeds: benchmarks/RESULTS.md, "Maze2D: switch rates and imitation of MO2 / HO2 / HO2-lim"):
 #   HO2 (method: ho2, seeds 0-1):      switch rate 0.265, turn lift 0.80   (24 min)
 #   HO2-lim (ho2-lim, N 1, seeds 0-1): switch rate 0.018, turn lift 1.24   (27 min)
 #   MO2 (alpha 0.2, seeds 0-2):        switch rate 0.029, turn lift 0.73   (38 min)

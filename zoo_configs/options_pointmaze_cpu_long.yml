@@ -1,7 +1,7 @@
 # MO2 on Maze2D-large, CPU-long setting: the CPU setting (options_pointmaze_cpu.yml) with 3x the gradient steps
 # (12,000 at B = 32, T = 100, hidden (128, 128)), about 45-60 CPU-minutes a run on one core of this project's 2-core
 # reference machine (4.5 steps/s alone, benchmarks/bench_offline.py --settings cpu). Still ~0.15% of the paper's
-# 1e6 steps at B = 256. Measured: benchmarks/RESULTS.md, "CPU-long offline runs".
+# 1e6 steps at B = 256. Measured: benchmarks/RESULTS.md, "Junction lift: the terminations are not at the junctions".
 dataset: sb3_mo2/pointmaze-large-v0
 observation: point  # the paper's Maze2D state: obs["observation"] = (x, y, vx, vy)
 method: mo2

@@ -1,5 +1,6 @@
 # HO2-lim's switch cap N over {1, 5, 10} (the paper's sweep; its best N is 1) on Maze2D-large at the CPU setting,
-# 3 seeds: 9 trials (compare: benchmarks/RESULTS.md, ho2-lim_N<N> rows).
+# 3 seeds: 9 trials (compare: benchmarks/RESULTS.md, "Sweeps: the alpha and N grids", and the
+# ho2-lim_N<N> rows of benchmarks/RESULTS_HISTORY.md).
 #   sb3-mo2 sweep pointmaze_ho2lim_n_cpu --max-concurrent 2
 name: pointmaze_ho2lim_n_cpu
 kind: offline
