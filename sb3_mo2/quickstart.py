@@ -43,7 +43,7 @@ MIN_TRANSFER_SUCCESS = 0.8
 #: The transfer stage: MPO's defaults (its trust region 0.1 / 0.01, learning rate 1e-4, batch 256) with gamma 0.999 per
 #: primitive step, a 5000-step training time limit and 1000 uniformly random decisions first (zoo_configs/mpo.yml
 #: waits 5000). Measured: greedy success 10 of 10 after 3000 decisions for seeds 0-4, 0 of 10 after 2000 for 3 of 4
-#: seeds (benchmarks/RESULTS.md, "The quickstart's checks"); the quickstart trains 4000.
+#: seeds (benchmarks/RESULTS.md, "The quickstart"); the quickstart trains 4000.
 TRANSFER_GAMMA = 0.999
 TRANSFER_TRAINING_TIME_LIMIT = 5000
 TRANSFER_LEARNING_STARTS = 1000

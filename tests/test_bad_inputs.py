@@ -1,4 +1,4 @@
-"""Bad inputs get one clear line that names the problem, and nothing already written is lost (issue #12)."""
+"""Bad inputs get one clear line that names the problem, and nothing already written is lost."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Nothing lost, nothing silent (issue #12): failing saves, --overwrite, --steps, clashing runs, re-collected
+"""Nothing lost, nothing silent: failing saves, --overwrite, --steps, clashing runs, re-collected
 datasets, Ctrl-C. (Packaging: test_packaging.py; the README: test_readme.py; pictures: test_figures.py.)"""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The README is a user guide whose commands and snippets work as written (issue #24).
+"""The README is a user guide whose commands and snippets work as written.
 
 ``tests/test_data_safety.py`` runs the posterior snippet verbatim and the trainer snippet at 2 gradient steps; here
 the transfer snippet runs verbatim, every ``sb3-mo2`` command of the README parses with the real parser, and the

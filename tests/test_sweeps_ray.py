@@ -1,4 +1,4 @@
-"""Sweeps on Ray Tune (issue #26): the smoke sweep killed mid-run and resumed, and a sweep over a two-node cluster.
+"""Sweeps on Ray Tune: the smoke sweep killed mid-run and resumed, and a sweep over a two-node cluster.
 
 Both run ``sb3-mo2 sweep`` as a subprocess, as a user would. They need the ``sweep`` extra (``pip install -e
 ".[sweep]"``, which the README's test command installs) and are skipped without Ray.

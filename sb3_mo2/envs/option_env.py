@@ -139,7 +139,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         pushing into a wall) pay for each decision, where the discount alone charges it only ``(1 - gamma^k) V``. The
         inner env's rewards, and so ``Monitor``'s episode returns and success, are unchanged. An execution-time
         addition, not part of the paper; with the packaged point-maze options it made no measurable difference
-        (benchmarks/RESULTS.md, "A decision cost for learnt options"). 0 (default): off
+        (benchmarks/RESULTS.md, "What makes MPO learn on the transfer mazes"). 0 (default): off
     """
 
     def __init__(

@@ -17,7 +17,7 @@ Option availability (initiation sets): on an ``OptionEnv`` whose options define 
 sb3-contrib's ``action_masks()`` method), the unavailable options are masked out exactly, with probability 0, in
 acting (``predict`` and exploration, the warm-up's uniform draws included), in the E-step and the M-step at s and in
 the bootstrap value V'(s'). Without the mask an MPO controller over scripted corridor options collapses onto options
-that cannot move (benchmarks/RESULTS.md, "Transfer").
+that cannot move (benchmarks/RESULTS.md, "What makes MPO learn on the transfer mazes").
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ class MPO(OffPolicyAlgorithm):
     :param n_step: decisions per critic target (``"smdp"`` only): the target of a decision sums the option returns
         of the next n decisions of its episode, discounted by their gamma^k, and bootstraps V' at the state the
         n-th one reached (uncorrected n-step returns, as acme's and SB3's; 1: TD(0)). On PointMazeTransfer 3-step
-        targets learnt worse than 1-step ones (benchmarks/RESULTS.md, session 8)
+        targets learnt worse than 1-step ones (benchmarks/RESULTS.md, "What makes MPO learn on the transfer mazes")
     :param stats_window_size: window for the rollout logging averages
     :param tensorboard_log: tensorboard log folder
     :param policy_kwargs: keyword arguments for the policy (``net_arch``, ``activation_fn``, ...)

@@ -10,7 +10,8 @@ split by input, the MLP, the mixture heads' softplus), compiled with dynamic sha
 different number of rows at each step (``pred_fraction`` of the counted (b, t)). The posterior's recursion (a custom
 autograd function whose loops are numba kernels, :mod:`sb3_mo2.options.recursion_loops`), p~T's mixture log-density
 and the losses stay eager. Measured on the ant CPU
-settings (benchmarks/RESULTS.md, "AntMaze: a cheaper step, what is left"): the heading setting's step 1.12-1.15x
+settings (benchmarks/RESULTS_HISTORY.md, 2026-12-22, "AntMaze: a cheaper step, what is left"): the heading setting's
+step 1.12-1.15x
 faster, 2-50 s to compile on a 2-core machine.
 
 Compiled and eager outputs agree to float32 rounding (tests: losses and gradients to 1e-5), not bit for bit, so a

@@ -12,7 +12,7 @@ them one rule, chosen to be computable from the options alone:
 - ``"continuation"`` (the option would run on): option o is available at s where its termination probability
   beta(s, o) is below ``max_beta`` (the option with the lowest beta always is). An option whose termination fires at
   once from s ends after one primitive step: a no-op, whose semi-MDP target gamma^k V(s') with k = 1 and s' ~ s lets
-  critic noise compound in a self-loop (issue #9 of the project's tracker; ``benchmarks/RESULTS.md``). Only
+  critic noise compound in a self-loop (``benchmarks/RESULTS.md``, "What makes MPO learn on the transfer mazes"). Only
   ``termination_prob`` is needed, so it fits any options that follow the protocol.
 
 - ``"support"`` (the data went there; :mod:`sb3_mo2.options.support`): for options that walk a heading (heading-frame
@@ -28,8 +28,9 @@ unchanged, so executions are identical to those of the unwrapped options.
 
 ``with_unavailable_termination(options)`` (``OptionEnv(terminate_unavailable=True)``) also ends an execution where
 its option stops being available: the option has left its initiation set. Learnt ant options whose beta never fires
-walk into the wall at a corridor's end, where pi^C would not start them (benchmarks/RESULTS.md, "AntMaze options that
-walk and hold a heading"); an option that may not start at a state does not continue through it either.
+walk into the wall at a corridor's end, where pi^C would not start them (benchmarks/RESULTS.md, "AntMaze: options that
+walk, hold a heading and stay off the walls"); an option that may not start at a state does not continue through it
+either.
 """
 
 from __future__ import annotations

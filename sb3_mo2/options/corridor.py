@@ -12,7 +12,8 @@ options object has them (see :class:`sb3_mo2.envs.option_env.OptionSet`):
   depends on where the execution started, so it is fixed there, not inferred from the order of calls.
 - ``available(state) -> bool[num_options]``: the options framework's initiation sets. Option k is available where the
   neighbouring cell in direction k is free: elsewhere it cannot move and would end after a step or two, which is what
-  an MPO controller collapses onto without the mask (benchmarks/RESULTS.md, "Transfer").
+  an MPO controller collapses onto without the mask (benchmarks/RESULTS.md, "What makes MPO learn on
+  the transfer mazes").
 
 Point mazes (``state = obs["observation"] = (x, y, vx, vy)``): the D4RL waypoint PD law
 ``a = clip(p_gain (target - xy) - d_gain v, -1, 1)`` towards the target cell's centre. Ant mazes (``state =

@@ -67,7 +67,7 @@ ACTION_TYPES = ("box", "discrete")
 #: pi^L's likelihood models (see the module docstring)
 LIKELIHOODS = ("gaussian", "censored")
 #: default ``mean_range`` per likelihood: the censored model's mean may lie beyond the bounds (measured best at 5,
-#: benchmarks/RESULTS.md "A likelihood that fits clipped actions")
+#: benchmarks/RESULTS_HISTORY.md, 2026-12-17, "Options that travel")
 DEFAULT_MEAN_RANGE = {"gaussian": 1.0, "censored": 5.0}
 #: pi^L torsos: one per option (the paper's), one shared by all options with a head per option, or one shared network
 #: fed the ant's proprioception in the frame of each option's compass heading (ant states only)

@@ -2,12 +2,12 @@
 
 Options learnt offline meet states at transfer that the data barely has; at the dead-end spawn of the transfer mazes
 (the agent at rest facing walls) some of them keep pushing into a wall and their termination never fires, so one
-execution burns up to ``max_option_steps`` primitive steps standing still (benchmarks/RESULTS.md, "Options that do
-not get stuck"). The paper's objective has no term for this (the data never stands still against a wall), and this
-module does not change it: :func:`with_stall_termination` wraps frozen options so that ``termination_prob`` returns
-1 once the agent's position has moved less than ``min_distance`` over the last ``window`` steps of the running
-execution. The history restarts at every execution (``OptionEnv`` calls ``start(state, option)``, which the wrapper
-defines and forwards).
+execution burns up to ``max_option_steps`` primitive steps standing still (benchmarks/RESULTS.md, "Exploration depth:
+how far the options carry a random controller"). The paper's objective has no term for this (the data never stands
+still against a wall), and this module does not change it: :func:`with_stall_termination` wraps frozen options so that
+``termination_prob`` returns 1 once the agent's position has moved less than ``min_distance`` over the last ``window``
+steps of the running execution. The history restarts at every execution (``OptionEnv`` calls ``start(state, option)``,
+which the wrapper defines and forwards).
 
 Use it through ``OptionEnv(env, options, stall_termination=(50, 0.05))`` or wrap the options yourself; everything
 but ``termination_prob`` / ``termination_prob_and_act`` / ``start`` is the wrapped object's.

@@ -2,7 +2,8 @@
 
 Learnt AntMaze options in the heading frame (``low_level_torso="heading_frame"``) walk a compass direction and never
 see x, y, so run long enough they walk into a wall, and a wall is what flips the ant: the data's walker never touches
-one (benchmarks/RESULTS.md, "AntMaze options that walk and hold a heading"). The data say where walking is safe,
+one (benchmarks/RESULTS.md, "AntMaze: options that walk, hold a heading and stay off the walls"). The data say where
+walking is safe,
 though: the x, y the dataset visited. :class:`PositionSupport` is a 2-D visit-count grid of the training data's
 positions, and the ``"support"`` availability rule (:func:`heading_support`) makes option k available at s only where
 the point ``lookahead`` ahead of the agent along k's heading lies in a cell the data visited at least ``min_share``
