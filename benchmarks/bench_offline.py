@@ -13,14 +13,14 @@ action 8), 4 options:
 
 ``--configs NAME ...`` adds the network settings of option-training configs (``zoo_configs/*.yml``, by name: batch,
 snippet length, widths, pi^L's torso / inputs / std, ``pred_fraction``) as further settings, and ``--baseline`` adds,
-before each setting, the same setting run with the step of commit 40f6913 (before session 14: p~T's first layer on
+before each setting, the same setting run with the step as it was until 2026-12-21 (p~T's first layer on
 the concatenated input, ``MixtureSameFamily`` as in :meth:`TransitionModel.reference_expected_log_prob`, the posterior's
 torch loops): with the paper's pi^L and ``pred_fraction`` 1 that is the earlier code's step. All steps of one run are
 timed interleaved, so the machine's load falls on them alike, and ``x base`` is each step's speed-up over the first row.
 ``--compile`` adds each setting once more with its networks compiled as the trainer's ``torch_compile=True`` compiles
 them (:mod:`sb3_mo2.offline.compiled`: pi^L, pi^C, beta and p~T's network pass) and prints the compile time;
 ``--numpy-loops`` adds each setting (compiled, with ``--compile``) with the posterior's sequential loops in numpy instead
-of the numba kernels of :mod:`sb3_mo2.options.recursion_loops` (the step of session 17)::
+of the numba kernels of :mod:`sb3_mo2.options.recursion_loops` (the step as it was on 2026-12-22)::
 
     python benchmarks/bench_offline.py                 # both settings, MO2 and HO2, 1 thread
     python benchmarks/bench_offline.py --settings cpu --methods mo2 --repeats 20
@@ -119,7 +119,7 @@ def make_options(setting: str | dict[str, Any], dims: str = "point") -> OptionPo
 
 @contextmanager
 def reference_step() -> Any:
-    """Inside the block, p~T and the posterior run the step of commit 40f6913, before session 14 (p~T's reference methods, the
+    """Inside the block, p~T and the posterior run the step as it was until 2026-12-21 (p~T's reference methods, the
     posterior's torch loops)."""
     fast = TransitionModel._params, TransitionModel.expected_log_prob
     TransitionModel._params = TransitionModel.reference_params  # type: ignore[method-assign]
@@ -296,7 +296,7 @@ def main() -> None:
     parser.add_argument(
         "--numpy-loops",
         action="store_true",
-        help="also time each setting (compiled with --compile) with the posterior's loops in numpy, not numba (session 17)",
+        help="also time each setting (compiled with --compile) with the posterior's loops in numpy, not numba (the step of 2026-12-22)",
     )
     parser.add_argument("--repeats", type=int, default=None, help="timed repeats (default: 5 paper, 20 otherwise)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
