@@ -296,7 +296,7 @@ def main() -> None:
     parser.add_argument(
         "--numpy-loops",
         action="store_true",
-        help="also time each setting (compiled with --compile) with the posterior's loops in numpy, not numba (the step of 2026-12-22)",
+        help="also time each setting (compiled with --compile) with the posterior's loops in numpy (as before 2026-12-24)",
     )
     parser.add_argument("--repeats", type=int, default=None, help="timed repeats (default: 5 paper, 20 otherwise)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
