@@ -284,7 +284,7 @@ def main() -> None:
     parser.add_argument("--configs", nargs="*", default=[], help="option-training configs whose step settings to add")
     parser.add_argument("--dims", default="point", choices=sorted(DIMS), help="tensor shapes: the point or the ant maze's")
     parser.add_argument("--methods", nargs="+", default=["mo2", "ho2", "ho2-lim"], choices=["mo2", "ho2", "ho2-lim"])
-    parser.add_argument("--baseline", action="store_true", help="also time each setting with commit 40f6913's step")
+    parser.add_argument("--baseline", action="store_true", help="also time each setting with the step used until 2026-12-21")
     parser.add_argument(
         "--low-level-widths",
         nargs="*",
