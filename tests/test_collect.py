@@ -109,7 +109,7 @@ def test_collectors_are_a_registry_of_entry_points(monkeypatch):
 
     from sb3_mo2.common import collectors
 
-    assert list(collectors.COLLECTORS) == ["pointmaze-large", "antmaze-large-diverse"]
+    assert list(collectors.COLLECTORS) == ["pointmaze-large", "antmaze-large-diverse", "fourrooms"]
     assert collectors.collector("antmaze-large-diverse").load().__module__ == "sb3_mo2.ant.collect"
     monkeypatch.setitem(collectors.COLLECTORS, "dummy", collectors.COLLECTORS["pointmaze-large"])  # restored after
     spec = collectors.register_collector("dummy", "json:dumps", env_id="none", dataset_id="x/y-v0", noise=0.0)

@@ -85,16 +85,16 @@ register_collector(
     noise=0.5,
 )
 register_collector(
-    "fourrooms",
-    "sb3_mo2.fourrooms.collect:collect_fourrooms_dataset",
-    env_id="sb3_mo2/FourRooms-v0",
-    dataset_id="sb3_mo2/fourrooms-v0",
-    noise=0.1,
-)
-register_collector(
     "antmaze-large-diverse",
     "sb3_mo2.ant.collect:collect_antmaze_dataset",
     env_id="AntMaze_Large_Diverse_GR-v5",
     dataset_id="sb3_mo2/antmaze-large-diverse-v0",
+    noise=0.1,
+)
+register_collector(
+    "fourrooms",
+    "sb3_mo2.fourrooms.collect:collect_fourrooms_dataset",
+    env_id="sb3_mo2/FourRooms-v0",
+    dataset_id="sb3_mo2/fourrooms-v0",
     noise=0.1,
 )
