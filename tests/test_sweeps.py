@@ -505,3 +505,20 @@ def test_a_sweep_makes_its_missing_datasets_from_their_recipes_and_names_the_oth
         load_sweep(
             write_sweep(tmp_path, kind="transfer", base="mpo", grid=None, settings=transfer, datasets={"x/y-v0": recipe})
         )
+
+
+def test_a_grid_key_of_linked_values_only_names_its_points(tmp_path):
+    """A grid key that is no setting (``offline``) names points whose settings come from ``linked`` (e.g. one options
+    file per offline seed): it is in the trials' keys, not in their settings; an unlinked value is refused."""
+    path = write_sweep(
+        tmp_path,
+        grid={"variant": ["small", "wide"]},
+        linked={"variant": {"small": {"net_arch": [16]}, "wide": {"net_arch": [64, 64]}}},
+    )
+    spec = load_sweep(path)
+    assert [t.key for t in spec.trials()] == ["variant=small_seed0", "variant=wide_seed0"]
+    assert spec.trials()[1].settings["net_arch"] == [64, 64] and "variant" not in spec.trials()[1].settings
+    assert type(spec).from_dict(spec.to_dict()).trials()[0].settings["net_arch"] == [16]
+    bad = write_sweep(tmp_path, grid={"variant": ["small", "wide"]}, linked={"variant": {"small": {"net_arch": [16]}}})
+    with pytest.raises(ValueError, match="'variant' is no setting, so each of its values needs its settings in linked; wide"):
+        load_sweep(bad)

@@ -238,6 +238,8 @@ class SweepSpec:
     :param base_config: offline: the base option-training config (a mapping); transfer: empty
     :param settings: fixed values over the base config
     :param grid: key -> the list of its values
+    :param label_keys: grid keys that only name points (every value linked, the key no setting of its own): they are
+        in the trials' keys and labels but not in their settings
     :param linked: grid key -> grid value (as formatted in trial keys) -> settings applied with that value, e.g.
         ``{"method": {"ho2": {"alpha": 0}}}``: the settings that change together with a grid value
     :param search: key -> its distribution (``{"uniform": [low, high]}``, ...)
@@ -278,6 +280,7 @@ class SweepSpec:
     overrides: dict[str, Any] = field(default_factory=dict)
     only: list[str] = field(default_factory=list)
     linked: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
+    label_keys: list[str] = field(default_factory=list)
     datasets: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     # -------------------------------------------------------------------------------------------------- trials
@@ -317,6 +320,8 @@ class SweepSpec:
         if self.kind == "transfer":
             settings["hyperparams"] = dict(settings.get("hyperparams") or {})
         for key, value in point.items():
+            if key in self.label_keys:
+                continue
             if key.startswith("hyperparams."):
                 settings["hyperparams"][key.split(".", 1)[1]] = copy.deepcopy(value)
             else:
@@ -404,6 +409,7 @@ class SweepSpec:
                 "overrides": self.overrides,
                 "only": self.only,
                 "linked": self.linked,
+                "label_keys": self.label_keys,
                 "datasets": self.datasets,
             }
         )
@@ -424,6 +430,24 @@ def _coerce_override(text: str) -> tuple[str, Any]:
     if not sep or not key.strip():
         raise ValueError(f"--set expects KEY=VALUE, got {text!r}")
     return key.strip(), yaml.safe_load(value)
+
+
+def _label_keys(
+    check: Any, grid: Mapping[str, list[Any]], linked: Mapping[str, Mapping[str, Any]], names: Sequence[str]
+) -> list[str]:
+    """The grid keys that only name points: no setting of that name, and every value linked to settings."""
+    labels = []
+    for key, values in grid.items():
+        if key in names or key.startswith("hyperparams.") or key not in linked:
+            continue
+        missing = [format_value(v) for v in values if format_value(v) not in linked[key]]
+        if missing:
+            check.fail(
+                f"grid: {key!r} is no setting, so each of its values needs its settings in linked; "
+                f"{', '.join(missing)} have none"
+            )
+        labels.append(str(key))
+    return labels
 
 
 def load_sweep(
@@ -524,9 +548,13 @@ def load_sweep(
             check.fail(f"report_interval must be an integer >= 1, got {report_interval!r}")
         base_path, base_config = offline_base(check, base)
         check_offline_values(check, "settings", settings)
+        from sb3_mo2.offline.config import CONFIG_KEYS
+
+        label_keys = _label_keys(check, grid, linked, CONFIG_KEYS)
         for key, values in grid.items():
             for value in values:
-                check_offline_values(check, "grid", {key: value})
+                if key not in label_keys:
+                    check_offline_values(check, "grid", {key: value})
         for key, table in linked.items():
             for label, link in table.items():
                 check_offline_values(check, f"linked: {key}: {label}", link)
@@ -544,7 +572,8 @@ def load_sweep(
             grid["options"] = [absolute_options(v) for v in grid["options"]]
         names = transfer_setting_names()
         check_transfer_values(check, "settings", settings, names)
-        check_transfer_values(check, "grid", dict.fromkeys(grid), names)
+        label_keys = _label_keys(check, grid, linked, names)
+        check_transfer_values(check, "grid", dict.fromkeys(k for k in grid if k not in label_keys), names)
         for key, table in linked.items():
             for label, link in table.items():
                 check_transfer_values(check, f"linked: {key}: {label}", link, names)
@@ -570,6 +599,7 @@ def load_sweep(
         source=os.fspath(resolved),
         overrides=override_values,
         linked=linked,
+        label_keys=label_keys,
         datasets=datasets,
     )
     trials = spec.all_trials()
