@@ -67,6 +67,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--episodes", type=int, default=10, help="evaluation episodes of each row")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workdir", default=None, help="the fresh directory (default: a new temporary one)")
+    parser.add_argument(
+        "--reuse",
+        action="store_true",
+        help="keep the data agent and the dataset a previous run left in --workdir (the options and MPO are redone)",
+    )
     parser.add_argument("--json", default=None, help="write the results here")
     args = parser.parse_args(argv)
 
@@ -91,21 +96,28 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     probe = gym.make(args.env)
     discrete = isinstance(probe.action_space, gym.spaces.Discrete)
     algo = PPO if discrete else SAC
-    agent = algo("MlpPolicy", args.env, seed=args.seed, verbose=0)
-    agent.learn(args.agent_steps, progress_bar=False)
     agent_path = work / f"{algo.__name__.lower()}_{name}.zip"
-    agent.save(agent_path)
-    timing["agent_s"] = time.time() - start
+    if args.reuse and agent_path.is_file():
+        agent = algo.load(agent_path)
+    else:
+        agent = algo("MlpPolicy", args.env, seed=args.seed, verbose=0)
+        agent.learn(args.agent_steps, progress_bar=False)
+        agent.save(agent_path)
+        timing["agent_s"] = time.time() - start
     rows["agent"] = {"algo": algo.__name__, "steps": args.agent_steps}
     rows["agent"].update(_returns(probe, lambda o: agent.predict(o, deterministic=True)[0], args.episodes, 1000))
 
     # 2. the dataset, 3. the options, 4. their metrics: the command line in the fresh directory, ids only
-    timing["record_s"] = _cli(
-        ["record", args.env, "--policy", str(agent_path), "--steps", str(args.record_steps), "--noise", str(args.noise),
-         "--dataset-id", dataset_id, "--seed", str(args.seed), "--no-progress"],
-        work,
-    )  # fmt: skip
-    timing["train_options_s"] = _cli(["train-options", "--dataset", dataset_id, "--no-progress", "--no-eval"], work)
+    import minari
+
+    if not (args.reuse and dataset_id in minari.list_local_datasets()):
+        timing["record_s"] = _cli(
+            ["record", args.env, "--policy", str(agent_path), "--steps", str(args.record_steps), "--noise", str(args.noise),
+             "--dataset-id", dataset_id, "--seed", str(args.seed), "--no-progress"],
+            work,
+        )  # fmt: skip
+    train = ["train-options", "--dataset", dataset_id, "--no-progress", "--no-eval", "--overwrite"]
+    timing["train_options_s"] = _cli(train, work)
     timing["evaluate_options_s"] = _cli(["evaluate-options", "options_mo2.pt"], work)
     options_path = work / "options_mo2.pt"
 

@@ -11,8 +11,11 @@ from its episodes. The rules, each a starting point rather than a tuned value:
   p~T predicts every state dim (a spec with ``position_dims`` predicts the position, as the mazes do).
 - **snippets**: B = 32 snippets of T steps, T the paper's 100 when at least 90% of the steps lie in episodes of 100
   steps or more, else the largest of 50, 25, 10 that keeps 90% (at least 10); shorter episodes are never sampled.
-- **objective**: MO2 with alpha = 0.2 (the paper's AntMaze value; at CPU scale alpha = 1 over-compresses: the
-  options hardly ever terminate), ``m = "auto"`` (p~T's largest log-density), 4 options, Adam 3e-4.
+- **objective**: MO2 with ``alpha = 0.3 / m``, where ``m = (d / 2) log(1 / (2 pi sigma_min^2))`` is p~T's largest
+  log-density over the d predicted dims (``m = "auto"``, the predictability offset): a switch then costs about the
+  same whatever the state's size, as the paper's own values do (alpha x m = 13 on Maze2D, 20 on AntMaze). The 0.3 is
+  the four rooms' (alpha 0.03 at m = 12; at 0.2 MO2 stopped switching there, and on LunarLander-v3 data with m = 48);
+  4 options, Adam 3e-4.
 - **budget**: 5000 gradient steps, validation and a checkpoint every 1000.
 
 Every value can be overridden on the command line (``--steps``, ``--method``, ``--alpha``, ...) or by writing a config
@@ -22,11 +25,12 @@ Every value can be overridden on the command line (``--steps``, ``--method``, ``
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
-__all__ = ["DEFAULT_SEQ_LENS", "default_config", "default_seq_len", "default_width"]
+__all__ = ["ALPHA_TIMES_M", "DEFAULT_SEQ_LENS", "default_alpha", "default_config", "default_seq_len", "default_width"]
 
 #: the snippet lengths the generic setting chooses from, longest first (the paper's 100 first)
 DEFAULT_SEQ_LENS = (100, 50, 25, 10)
@@ -53,6 +57,26 @@ def default_seq_len(episode_lengths: np.ndarray) -> int:
         if lengths[lengths >= seq_len].sum() >= KEPT_SHARE * total:
             return seq_len
     return DEFAULT_SEQ_LENS[-1]
+
+
+#: the predictability offset's share the generic alpha keeps: alpha = ALPHA_TIMES_M / m
+ALPHA_TIMES_M = 0.3
+
+
+def default_alpha(predicted_dims: int, sigma_min: float = 1e-3) -> float:
+    """The generic MO2 alpha for p~T predicting ``predicted_dims`` state dims: ``ALPHA_TIMES_M / m`` (4 digits).
+
+    :param predicted_dims: d, the dims p~T predicts (every state dim in the generic setting)
+    :param sigma_min: p~T's standard deviation floor
+    """
+    m = -0.5 * predicted_dims * math.log(2 * math.pi * sigma_min**2)
+    return float(f"{ALPHA_TIMES_M / m:.4g}")
+
+
+def _position_dims(space: Any) -> Any:
+    from sb3_mo2.data.observation_spec import ObservationSpec
+
+    return ObservationSpec.resolve(None, space).position_dims
 
 
 def _space_dim(space: Any) -> int:
@@ -90,7 +114,7 @@ def default_config(dataset_id: str) -> dict[str, Any]:
         "dataset": dataset_id,
         "method": "mo2",
         "total_steps": 5000,
-        "alpha": 0.2,
+        "alpha": default_alpha(state_dim if _position_dims(dataset.observation_space) is None else 2),
         "m": "auto",
         "num_options": 4,
         "batch_size": 32,
