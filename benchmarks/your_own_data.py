@@ -120,6 +120,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     timing["train_options_s"] = _cli(train, work)
     timing["evaluate_options_s"] = _cli(["evaluate-options", "options_mo2.pt"], work)
     options_path = work / "options_mo2.pt"
+    from sb3_mo2.offline.metrics import evaluate_options
+    from sb3_mo2.offline.trainer import OfflineOptionTrainer
+
+    trainer = OfflineOptionTrainer.resume(work / "options_mo2_trainer.pt", verbose=0)
+    metrics = evaluate_options(trainer.options, trainer.transition_model, trainer.dataset, seed=0)
+    rows["options"] = {"settings": trainer.config(), "metrics": {k: float(v) for k, v in metrics.items()}}
 
     # 5. a uniformly random controller over the options, then MPO over them, in the env itself
     env = OptionEnv(gym.make(args.env), str(options_path), gamma=args.gamma)
