@@ -319,12 +319,16 @@ def collect_pointmaze_dataset(
         raise ValueError(f"noise must be a finite number >= 0, got {noise}")
     if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or max_episode_steps < 1:
         raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
-    if "PointMaze" not in env_id:
-        raise ValueError(f"collect_pointmaze_dataset drives a point mass; {env_id!r} is not a PointMaze env")
     check_new_dataset_id(dataset_id, overwrite)
-
-    env = make_maze_env(env_id, continuing_task=True, reset_target=False, max_episode_steps=max_episode_steps)
+    not_point = f"collect_pointmaze_dataset drives a point mass; {env_id!r} is not a PointMaze env"
+    try:
+        env = make_maze_env(env_id, continuing_task=True, reset_target=False, max_episode_steps=max_episode_steps)
+    except TypeError:  # an env without the maze's keyword arguments
+        raise ValueError(not_point) from None
     core = env.unwrapped  # step the core env: the collector handles goals and time limits itself
+    if getattr(core, "maze", None) is None or hasattr(core, "ant_env"):  # a gymnasium-robotics maze, not the ant's
+        env.close()
+        raise ValueError(not_point)
     maze = MazeGraph.from_env(env)
     rng = np.random.default_rng(seed)
     controller = WaypointController(maze, noise_std=noise, seed=int(rng.integers(2**31)))
