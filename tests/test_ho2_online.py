@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -215,7 +216,7 @@ def test_numpy_acting_equals_the_torch_networks():
 
 
 def test_n_step_targets_match_a_direct_sum_and_the_initial_std_is_set():
-    model = tiny_model(n_step=3, gamma=0.9, policy_kwargs={**TINY["policy_kwargs"], "init_std": 0.3})
+    model = tiny_model(n_steps=3, gamma=0.9, policy_kwargs={**TINY["policy_kwargs"], "init_std": 0.3})
     g = th.Generator().manual_seed(0)
     rewards, one_step = th.randn(4, 6, generator=g), th.randn(4, 6, generator=g)
     last = th.tensor([5, 2, 0, 3])
@@ -263,10 +264,12 @@ def test_batched_networks_are_the_modules_function(monkeypatch):
 
 @pytest.mark.parametrize("alias", ["MultiInputPolicy", "CnnPolicy"])
 def test_policy_aliases(alias):
+    from sb3_mo2.ho2_online import MlpPolicy
+
     model = HO2Online(
         "MlpPolicy", "Pendulum-v1", learning_starts=10, **{k: v for k, v in TINY.items() if k != "learning_starts"}
     )
-    assert isinstance(model.policy, policies.HO2Policy)
+    assert isinstance(model.policy, policies.HO2Policy) and HO2Online.policy_aliases["MlpPolicy"] is MlpPolicy
     with pytest.raises(ValueError, match=r"OptionStateObservation|flat Box"):
         HO2Online(alias, "Pendulum-v1")
 
@@ -311,3 +314,26 @@ def test_a_compiler_failure_falls_back_to_the_eager_update(monkeypatch):
     # the retried update drew what the failed one drew: the run is the eager run
     for a, b in zip(_parameters(eager), _parameters(model), strict=True):
         th.testing.assert_close(b, a, rtol=0, atol=0)
+
+
+def test_the_earlier_keyword_n_step_works_and_warns():
+    with pytest.warns(FutureWarning, match="HO2Online: n_step is deprecated, use n_steps"):
+        model = tiny_model(n_step=2)
+    assert model.n_steps == 2
+    with pytest.warns(FutureWarning, match=r"HO2Online\.n_step is deprecated, use HO2Online\.n_steps"):
+        assert model.n_step == 2
+    with pytest.raises(ValueError, match="HO2Online: n_steps must be >= 1, got 0"):
+        tiny_model(n_steps=0)
+
+
+def test_a_model_saved_before_n_steps_had_its_name_loads(tmp_path):
+    # saved by the code before the rename: HO2Online("MlpPolicy", "Pendulum-v1", n_step=3, learning_starts=20,
+    # batch_size=2, trajectory_length=3, buffer_size=100, policy_kwargs={"num_options": 2, "net_arch": [4],
+    # "controller_component_size": 2}, seed=0).learn(30), then save
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model = HO2Online.load(Path(__file__).parent / "data" / "ho2online_saved_with_n_step.zip", env=gym.make("Pendulum-v1"))
+    assert model.n_steps == 3 and model.num_timesteps == 30 and model.temperature == 9.950004577636719
+    model.learn(10, reset_num_timesteps=False)
+    model.save(tmp_path / "again.zip")
+    assert HO2Online.load(tmp_path / "again.zip").n_steps == 3

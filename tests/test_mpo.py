@@ -178,7 +178,7 @@ def test_save_load_restores_networks_duals_and_optimizer(tmp_path):
     assert model.temperature != pytest.approx(1.0) and model.kl_dual != pytest.approx(1.0)
     model.save(tmp_path / "mpo.zip")
     loaded = MPO.load(tmp_path / "mpo.zip", env=model.env)
-    assert th.equal(loaded.log_temperature, model.log_temperature) and th.equal(loaded.log_alpha, model.log_alpha)
+    assert th.equal(loaded.log_temperature, model.log_temperature) and th.equal(loaded.log_kl_dual, model.log_kl_dual)
     for name in ("actor", "critic", "actor_target", "critic_target"):
         for a, b in zip(getattr(model, name).parameters(), getattr(loaded, name).parameters(), strict=True):
             assert th.equal(a, b)
@@ -258,7 +258,7 @@ def test_multi_step_train_matches_single_steps_across_target_updates(make_env):
         for a, b in zip(getattr(models[0], name).parameters(), getattr(models[1], name).parameters(), strict=True):
             th.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
     th.testing.assert_close(models[0].log_temperature, models[1].log_temperature, atol=1e-6, rtol=1e-5)
-    th.testing.assert_close(models[0].log_alpha, models[1].log_alpha, atol=1e-6, rtol=1e-5)
+    th.testing.assert_close(models[0].log_kl_dual, models[1].log_kl_dual, atol=1e-6, rtol=1e-5)
 
 
 @pytest.mark.parametrize(("value_learning", "critic_loss"), [("smdp", "mse"), ("mdp", "huber")])
@@ -284,7 +284,10 @@ def test_one_update_matches_a_reference_implementation(value_learning, critic_lo
 
     actor, critic = copy.deepcopy(model.actor), copy.deepcopy(model.critic)
     actor_target, critic_target = copy.deepcopy(model.actor_target), copy.deepcopy(model.critic_target)
-    raw = [model.log_temperature.detach().clone().requires_grad_(True), model.log_alpha.detach().clone().requires_grad_(True)]
+    raw = [
+        model.log_temperature.detach().clone().requires_grad_(True),
+        model.log_kl_dual.detach().clone().requires_grad_(True),
+    ]
     optimizer = th.optim.Adam(
         [
             {"params": list(actor.parameters()), "lr": 3e-3},
@@ -323,7 +326,7 @@ def test_one_update_matches_a_reference_implementation(value_learning, critic_lo
         for a, b in zip(ours.parameters(), ref.parameters(), strict=True):
             th.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
     th.testing.assert_close(model.log_temperature, raw[0].detach(), atol=1e-6, rtol=1e-5)
-    th.testing.assert_close(model.log_alpha, raw[1].detach(), atol=1e-6, rtol=1e-5)
+    th.testing.assert_close(model.log_kl_dual, raw[1].detach(), atol=1e-6, rtol=1e-5)
 
 
 def test_logs_and_progress_bar(tmp_path):
@@ -573,5 +576,7 @@ def test_cnn_policy_alias_and_the_m_step_dual_under_its_own_name(tmp_path):
     assert model.kl_dual == pytest.approx(0.25, rel=1e-4)
     with pytest.warns(FutureWarning, match="MPO.alpha is deprecated"):
         assert model.alpha == model.kl_dual
+    with pytest.warns(FutureWarning, match=r"MPO\.log_alpha is deprecated, use MPO\.log_kl_dual"):
+        assert model.log_alpha is model.log_kl_dual
     model.save(tmp_path / "mpo.zip")
     assert MPO.load(tmp_path / "mpo.zip").init_kl_dual == pytest.approx(0.25)

@@ -79,12 +79,12 @@ def test_temperature_gradient_is_epsilon_minus_kl_and_zero_at_the_optimum(batch)
     assert float(kl_q_target(batch["q"], batch["target_logits"], eta_star)) == pytest.approx(epsilon, abs=1e-9)
 
 
-def test_alpha_gradient_is_epsilon_kl_minus_kl(batch):
+def test_kl_dual_gradient_is_epsilon_kl_minus_kl(batch):
     epsilon_kl = 0.05
     alpha = th.tensor(0.8, dtype=th.float64, requires_grad=True)
     eta = th.tensor(1.0, dtype=th.float64, requires_grad=True)
     out = categorical_mpo_loss(batch["online_logits"], batch["target_logits"], batch["q"], eta, alpha, 0.1, epsilon_kl)
-    (grad,) = th.autograd.grad(out.loss_alpha, alpha)
+    (grad,) = th.autograd.grad(out.loss_kl_dual, alpha)
     target = F.softmax(batch["target_logits"], -1)
     kl = (target * (F.log_softmax(batch["target_logits"], -1) - F.log_softmax(batch["online_logits"], -1))).sum(-1).mean()
     assert float(grad) == pytest.approx(float(epsilon_kl - kl), abs=1e-12)
@@ -98,7 +98,7 @@ def test_dual_losses_give_no_gradient_to_the_networks_and_policy_losses_none_to_
     eta = th.tensor(1.0, dtype=th.float64, requires_grad=True)
     alpha = th.tensor(0.5, dtype=th.float64, requires_grad=True)
     out = categorical_mpo_loss(online, target, q, eta, alpha, 0.1, 0.01)
-    for dual_loss in (out.loss_temperature, out.loss_alpha):
+    for dual_loss in (out.loss_temperature, out.loss_kl_dual):
         grads = th.autograd.grad(dual_loss, (online, target, q), allow_unused=True, retain_graph=True)
         assert all(g is None or th.count_nonzero(g) == 0 for g in grads)
     grads = th.autograd.grad(out.loss_policy + out.loss_kl, (eta, alpha, target, q), allow_unused=True)
@@ -135,11 +135,11 @@ def test_fast_update_has_the_reference_gradients(batch):
     (logit_grad,) = th.autograd.grad(fast.policy_surrogate, online_fast)
     th.testing.assert_close(logit_grad, ref_grads[0])
     th.testing.assert_close(fast.grad_temperature * th.sigmoid(raw_eta.detach()), ref_grads[1])
-    th.testing.assert_close(fast.grad_alpha * th.sigmoid(raw_alpha.detach()), ref_grads[2])
+    th.testing.assert_close(fast.grad_kl_dual * th.sigmoid(raw_alpha.detach()), ref_grads[2])
     th.testing.assert_close(fast.kl, ref.kl)
     th.testing.assert_close(fast.kl_q, ref.kl_q)
     assert fast.diagnostics is not None
-    for name in ("loss_policy", "loss_temperature", "loss_alpha", "entropy_q", "entropy_pi"):
+    for name in ("loss_policy", "loss_temperature", "loss_kl_dual", "entropy_q", "entropy_pi"):
         th.testing.assert_close(fast.diagnostics[name], getattr(ref, name).detach())
 
 
@@ -225,7 +225,7 @@ def test_masked_reference_loss_and_fast_update_agree(batch):
     (logit_grad,) = th.autograd.grad(fast.policy_surrogate, online_fast)
     th.testing.assert_close(logit_grad, ref_grads[0])
     th.testing.assert_close(fast.grad_temperature * th.sigmoid(raw_eta.detach()), ref_grads[1])
-    th.testing.assert_close(fast.grad_alpha * th.sigmoid(raw_alpha.detach()), ref_grads[2])
+    th.testing.assert_close(fast.grad_kl_dual * th.sigmoid(raw_alpha.detach()), ref_grads[2])
     assert (ref.log_q[~masks] == float("-inf")).all()  # q puts exactly zero mass on unavailable actions
 
 
@@ -258,3 +258,16 @@ def test_masked_bootstrap_value_is_the_value_over_the_available_actions():
         expected.append(rewards[row, 0] + 0.9 * (0.75 * continuing + 0.25 * value))
     got = intra_option_target(rewards, dones, discounts, next_q, next_logits, actions, betas, next_action_masks=masks)
     th.testing.assert_close(got[:, 0], th.stack(expected))
+
+
+def test_the_earlier_field_names_read_the_kl_dual_fields_and_warn(batch):
+    eta, kl_dual = th.tensor(0.6, dtype=th.float64), th.tensor(0.4, dtype=th.float64)
+    loss = categorical_mpo_loss(batch["online_logits"], batch["target_logits"], batch["q"], eta, kl_dual, 0.1, 0.02)
+    update = categorical_mpo_update(batch["online_logits"], batch["target_logits"], batch["q"], eta, kl_dual, 0.1, 0.02)
+    with pytest.warns(
+        FutureWarning, match=r"CategoricalMPOLoss\.loss_alpha is deprecated, use CategoricalMPOLoss\.loss_kl_dual"
+    ):
+        assert loss.loss_alpha is loss.loss_kl_dual
+    with pytest.warns(FutureWarning, match=r"CategoricalMPOUpdate\.grad_alpha is deprecated"):
+        assert update.grad_alpha is update.grad_kl_dual
+    assert update.diagnostics is not None and "loss_kl_dual" in update.diagnostics

@@ -16,6 +16,8 @@ Two optional methods of the options protocol extend this (see :class:`OptionSet`
 called at the start of every execution (options whose behaviour depends on where the execution began), and
 ``available(state) -> bool[num_options]`` (initiation sets) is reported as ``info["action_mask"]`` and by
 ``action_masks()``, the method sb3-contrib's ``MaskablePPO`` and ``MPO`` read.
+``MPO`` reads only these env protocols, never this class (:mod:`sb3_mo2.common.env_protocols` lists them), so any
+env that speaks them serves it as this one does.
 """
 
 from __future__ import annotations
@@ -358,6 +360,11 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if recorded is not None:
             info["primitive_transitions"] = recorded
         return state.copy(), option_return, bool(terminated), bool(truncated), info
+
+    @property
+    def option_gamma(self) -> float:
+        """The ``gamma`` of ``info["discount"] = gamma**k`` (``sb3_mo2.common.env_protocols``: learners check theirs)."""
+        return self.gamma
 
     # ------------------------------------------------------------------ availability
 

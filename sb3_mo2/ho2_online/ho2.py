@@ -7,7 +7,7 @@ steps (:class:`~sb3_mo2.ho2_online.buffers.SnippetReplayBuffer`) and runs, with 
 recursion of the MO2 paper's eqs. 1-2 (:func:`~sb3_mo2.options.inference.hindsight_option_posterior`):
 
 - **Critic** (HO2 section 3, policy evaluation): ``Q(s_t, a_t, o_t)`` of the executed option, regressed on
-  uncorrected ``n_step``-step returns (default 5, as acme's MPO; no Retrace), for ``n_step=1``
+  uncorrected ``n_steps``-step returns (default 5, as acme's MPO; no Retrace), for ``n_steps=1``
   ``y_t = r_t + gamma (1 - d_t) V'(h_{t+1})``, with the option-marginal value of the history reached,
   ``V'(h_{t+1}) = sum_o pi^H'(o | h_{t+1}) E_{a ~ pi^L'(. | s_{t+1}, o)} Q'(s_{t+1}, a, o)``; ``pi^H'(. | h_{t+1})`` is
   one more step of the recursion from ``pi^H'(. | h_t)`` (:func:`~sb3_mo2.ho2_online.losses.next_option_log_prior`), the
@@ -24,33 +24,33 @@ and they drive ``OptionEnv`` like the offline options.
 
 from __future__ import annotations
 
-import sys
 import time
 import warnings
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.logger import HumanOutputFormat, Logger
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import polyak_update, safe_mean
+from stable_baselines3.common.utils import polyak_update
 from torch.profiler import record_function
 
-from sb3_mo2.common.checks import check_float, check_int
+from sb3_mo2.common.checks import check_int
 from sb3_mo2.common.defaults import DEFAULT_GAMMA
+from sb3_mo2.common.duals import clamp_duals, dual_value, new_dual
+from sb3_mo2.common.off_policy import OptionOffPolicyAlgorithm, fast_optimizer_kwargs
 from sb3_mo2.ho2_online.buffers import SnippetReplayBuffer, SnippetSamples
 from sb3_mo2.ho2_online.losses import e_step, ho2_policy_loss, masked_mean, next_option_log_prior, sample_option_actions
-from sb3_mo2.ho2_online.policies import NO_OPTION, HO2Policy, adam_kwargs
-from sb3_mo2.mpo.losses import MIN_LOG_DUAL, dual_value, inverse_dual_value
+from sb3_mo2.ho2_online.policies import NO_OPTION, HO2Policy
 from sb3_mo2.options.inference import hindsight_option_posterior
 
-__all__ = ["HO2Online"]
+__all__ = ["HO2Online", "MlpPolicy"]
 
-SelfHO2Online = TypeVar("SelfHO2Online", bound="HO2Online")
+#: SB3's name of the policy for flat Box observations (the only one: the networks take a flat state)
+MlpPolicy = HO2Policy
 
 #: the ``train/`` values averaged over the gradient steps of one ``train`` call
 _STAT_NAMES = (
@@ -72,7 +72,7 @@ _STAT_NAMES = (
 )
 
 
-class HO2Online(OffPolicyAlgorithm):
+class HO2Online(OptionOffPolicyAlgorithm):
     """Hindsight Off-policy Options, online, for Box actions (see the module docstring).
 
     Sources of the defaults: the MO2 paper (Salter et al. 2022) appendix A for the networks (``policy_kwargs``:
@@ -118,7 +118,7 @@ class HO2Online(OffPolicyAlgorithm):
     :param replay_buffer_kwargs: its keyword arguments
     :param target_update_interval: gradient steps between target updates (acme: 100; 25 learnt Pendulum-v1 five times
         faster, greedy return -125 against -618 after 10k steps, benchmarks/RESULTS.md "HO2 from scratch")
-    :param n_step: steps per critic target within a snippet (acme's MPO: 5-step transitions; 1: TD(0)): uncorrected
+    :param n_steps: steps per critic target within a snippet (acme's MPO: 5-step transitions; 1: TD(0)): uncorrected
         n-step returns, cut at the snippet's end and at episode ends
     :param action_samples: K, the actions drawn per option and state in the E-step and for V' (4 x 2 = 8; acme's 20
         per state is 5 here)
@@ -145,9 +145,10 @@ class HO2Online(OffPolicyAlgorithm):
     :param seed: random seed
     :param device: PyTorch device
     :param _init_setup_model: build the networks at construction
+    :param n_step: deprecated name of ``n_steps`` (SB3's name); warns
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": HO2Policy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
     policy: HO2Policy
     replay_buffer: SnippetReplayBuffer
 
@@ -167,7 +168,7 @@ class HO2Online(OffPolicyAlgorithm):
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         target_update_interval: int = 25,
-        n_step: int = 5,
+        n_steps: int = 5,
         action_samples: int = 2,
         epsilon: float = 0.1,
         epsilon_options: float = 2.5e-3,
@@ -188,51 +189,46 @@ class HO2Online(OffPolicyAlgorithm):
         seed: int | None = None,
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
+        n_step: int | None = None,
     ) -> None:
-        batch_size = int(check_int("HO2Online: batch_size", batch_size, minimum=1))
-        for name, value in (
-            ("epsilon", epsilon),
-            ("epsilon_options", epsilon_options),
-            ("epsilon_mean", epsilon_mean),
-            ("epsilon_stddev", epsilon_stddev),
-            ("init_temperature", init_temperature),
-            ("init_alpha_options", init_alpha_options),
-            ("init_alpha_mean", init_alpha_mean),
-            ("init_alpha_stddev", init_alpha_stddev),
-            ("dual_learning_rate", dual_learning_rate),
-            ("max_grad_norm", max_grad_norm),
-        ):
-            check_float(f"HO2Online: {name}", value, positive=True)
         super().__init__(
             policy,
             env,
             learning_rate,
-            int(check_int("HO2Online: buffer_size", buffer_size, minimum=1)),
-            int(check_int("HO2Online: learning_starts", learning_starts, minimum=0)),
+            buffer_size,
+            learning_starts,
             batch_size,
             tau,
             gamma,
             train_freq,
             gradient_steps,
-            action_noise=None,
-            replay_buffer_class=replay_buffer_class,
-            replay_buffer_kwargs=replay_buffer_kwargs,
-            optimize_memory_usage=False,
-            n_steps=1,
-            policy_kwargs=policy_kwargs,
-            stats_window_size=stats_window_size,
-            tensorboard_log=tensorboard_log,
-            verbose=verbose,
-            device=device,
-            seed=seed,
-            sde_support=False,
+            replay_buffer_class,
+            replay_buffer_kwargs,
+            target_update_interval,
+            n_steps,
+            dual_learning_rate,
+            max_grad_norm,
+            stats_window_size,
+            tensorboard_log,
+            policy_kwargs,
+            verbose,
+            seed,
+            device,
             supported_action_spaces=(spaces.Box,),
-            support_multi_env=True,
+            positive_settings={
+                "epsilon": epsilon,
+                "epsilon_options": epsilon_options,
+                "epsilon_mean": epsilon_mean,
+                "epsilon_stddev": epsilon_stddev,
+                "init_temperature": init_temperature,
+                "init_alpha_options": init_alpha_options,
+                "init_alpha_mean": init_alpha_mean,
+                "init_alpha_stddev": init_alpha_stddev,
+            },
+            n_step=n_step,
         )
         self.trajectory_length = int(check_int("HO2Online: trajectory_length", trajectory_length, minimum=1))
-        self.target_update_interval = int(check_int("HO2Online: target_update_interval", target_update_interval, minimum=1))
         self.action_samples = int(check_int("HO2Online: action_samples", action_samples, minimum=1))
-        self.n_step = int(check_int("HO2Online: n_step", n_step, minimum=1))
         self.epsilon = float(epsilon)
         self.epsilon_options = float(epsilon_options)
         self.epsilon_mean = float(epsilon_mean)
@@ -242,8 +238,6 @@ class HO2Online(OffPolicyAlgorithm):
         self.init_alpha_options = float(init_alpha_options)
         self.init_alpha_mean = float(init_alpha_mean)
         self.init_alpha_stddev = float(init_alpha_stddev)
-        self.dual_learning_rate = float(dual_learning_rate)
-        self.max_grad_norm = float(max_grad_norm)
         if not isinstance(torch_compile, (bool, np.bool_)):
             raise ValueError(f"HO2Online: torch_compile must be True or False, got {torch_compile!r}")
         self.torch_compile = bool(torch_compile)
@@ -265,6 +259,7 @@ class HO2Online(OffPolicyAlgorithm):
         return super()._get_policy_from_name(policy_name)
 
     def _setup_model(self) -> None:
+        self._rename_saved_attributes()
         if not isinstance(self.observation_space, spaces.Box) or len(self.observation_space.shape) != 1:
             raise ValueError(
                 f"HO2Online needs a flat Box observation space, got {self.observation_space}; for the goal-conditioned "
@@ -276,18 +271,14 @@ class HO2Online(OffPolicyAlgorithm):
             raise ValueError("HO2Online needs a SnippetReplayBuffer (leave replay_buffer_class=None)")
         super()._setup_model()
         num_dims = self.action_space.shape[0] if self.per_dim_constraining else 1  # type: ignore[index]
-
-        def dual(value: float, size: int) -> th.Tensor:
-            return th.full((size,), inverse_dual_value(value), device=self.device).requires_grad_(True)
-
-        self.log_temperature = dual(self.init_temperature, 1)
-        self.log_alpha_options = dual(self.init_alpha_options, 1)
-        self.log_alpha_mean = dual(self.init_alpha_mean, num_dims)
-        self.log_alpha_stddev = dual(self.init_alpha_stddev, num_dims)
-        self.dual_optimizer = th.optim.Adam(self._duals, lr=self.dual_learning_rate, **adam_kwargs())
+        self.log_temperature = new_dual(self.init_temperature, 1, self.device)
+        self.log_alpha_options = new_dual(self.init_alpha_options, 1, self.device)
+        self.log_alpha_mean = new_dual(self.init_alpha_mean, num_dims, self.device)
+        self.log_alpha_stddev = new_dual(self.init_alpha_stddev, num_dims, self.device)
+        adam = fast_optimizer_kwargs(th.optim.Adam, None)
+        self.dual_optimizer = th.optim.Adam(self._duals, lr=self.dual_learning_rate, **adam)
         self._current_options = np.full(self.n_envs, NO_OPTION, dtype=np.int64)
         self._segment_steps = np.zeros(self.n_envs, dtype=np.int64)
-        self._option_durations: list[int] = []
         self._pending_options: np.ndarray | None = None
         self._predict_options: np.ndarray | None = None
         self._compile_pending = self.torch_compile
@@ -305,19 +296,9 @@ class HO2Online(OffPolicyAlgorithm):
         reset_num_timesteps: bool = True,
         tb_log_name: str = "run",
         progress_bar: bool = False,
-    ) -> tuple[int, Any]:
+    ) -> tuple[int, BaseCallback]:
         env_resets = reset_num_timesteps or self._last_obs is None
-        if self._custom_logger or self.tensorboard_log is not None:
-            result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        else:
-            # Without a log folder SB3's configure() creates an empty tempdir/SB3-<date-time> folder; a stdout-only (or
-            # silent) logger needs none (as sb3_mo2.MPO).
-            self._logger = Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if self.verbose >= 1 else [])
-            self._custom_logger = True
-            try:
-                result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-            finally:
-                self._custom_logger = False
+        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         if env_resets:  # the env was reset: every env's next step starts an episode (and a new option)
             self._current_options = np.full(self.n_envs, NO_OPTION, dtype=np.int64)
             self._segment_steps = np.zeros(self.n_envs, dtype=np.int64)
@@ -326,11 +307,6 @@ class HO2Online(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------ acting
 
-    @property
-    def temperature(self) -> float:
-        """The current E-step temperature eta."""
-        return float(dual_value(self.log_temperature.detach()))
-
     def _action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.action_space.low, self.action_space.high  # type: ignore[attr-defined]
 
@@ -338,10 +314,9 @@ class HO2Online(OffPolicyAlgorithm):
         # Warm-up steps act with the (initial) options too: the replay needs their executing options.
         actions, options, new_execution = self.policy.act_numpy(self._last_obs, self._current_options)  # type: ignore[arg-type]
         low, high = self._action_bounds()
-        switched = new_execution & (self._current_options != NO_OPTION)
-        for i in np.flatnonzero(switched):
-            self._option_durations.append(int(self._segment_steps[i]))
-            self._segment_steps[i] = 0
+        switched = np.flatnonzero(new_execution & (self._current_options != NO_OPTION))
+        self._add_option_durations(int(steps) for steps in self._segment_steps[switched])
+        self._segment_steps[switched] = 0
         self._pending_options = options
         return np.clip(actions, low, high), actions
 
@@ -360,11 +335,8 @@ class HO2Online(OffPolicyAlgorithm):
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
         self._segment_steps += 1
         done = np.asarray(dones, dtype=bool)
-        for i in np.flatnonzero(done):
-            self._option_durations.append(int(self._segment_steps[i]))
-            self._segment_steps[i] = 0
-        if len(self._option_durations) > self._stats_window_size:
-            del self._option_durations[: -self._stats_window_size]
+        self._add_option_durations(int(steps) for steps in self._segment_steps[done])
+        self._segment_steps[done] = 0
         self._current_options = np.where(done, NO_OPTION, options)
         self._pending_options = None
 
@@ -426,15 +398,13 @@ class HO2Online(OffPolicyAlgorithm):
             with record_function("ho2/sample_snippets"):
                 data = self.replay_buffer.sample_snippets(batch_size, self.trajectory_length, env=self._vec_normalize_env)
             stats.append(self._first_compiled_update(data) if self._compile_pending else self._update(data))
-            self._n_updates += 1
-            if self._n_updates % self.target_update_interval == 0:
-                polyak_update(self.policy.options.parameters(), self.policy.options_target.parameters(), self.tau)
-                polyak_update(self.policy.critic.parameters(), self.policy.critic_target.parameters(), self.tau)
-                polyak_update(self.policy.options.buffers(), self.policy.options_target.buffers(), 1.0)
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        if stats:
-            for name, value in zip(_STAT_NAMES, th.stack(stats).mean(0).tolist(), strict=True):
-                self.logger.record(f"train/{name}", value)
+            self._finish_gradient_step()
+        self._record_train_stats(_STAT_NAMES, stats)
+
+    def _update_target_networks(self) -> None:
+        polyak_update(self.policy.options.parameters(), self.policy.options_target.parameters(), self.tau)
+        polyak_update(self.policy.critic.parameters(), self.policy.critic_target.parameters(), self.tau)
+        polyak_update(self.policy.options.buffers(), self.policy.options_target.buffers(), 1.0)
 
     def _first_compiled_update(self, data: SnippetSamples) -> th.Tensor:
         """The first update with ``torch_compile`` (it compiles); where compiling fails, warn and run it eagerly with the
@@ -471,14 +441,14 @@ class HO2Online(OffPolicyAlgorithm):
         :param rewards: ``[B, T]``
         :param last: ``[B]`` the last valid step of each snippet
         """
-        if self.n_step == 1:
+        if self.n_steps == 1:
             return one_step
         batch, steps = rewards.shape
-        horizon = (last.unsqueeze(1) - th.arange(steps, device=rewards.device) + 1).clamp(1, self.n_step)  # [B, T]
-        pad = rewards.new_zeros(batch, self.n_step)
+        horizon = (last.unsqueeze(1) - th.arange(steps, device=rewards.device) + 1).clamp(1, self.n_steps)  # [B, T]
+        pad = rewards.new_zeros(batch, self.n_steps)
         rewards_pad, one_step_pad = th.cat([rewards, pad], dim=1), th.cat([one_step, pad], dim=1)
         targets = th.zeros_like(rewards)
-        for i in range(self.n_step):
+        for i in range(self.n_steps):
             shifted_r, shifted_y = rewards_pad[:, i : i + steps], one_step_pad[:, i : i + steps]
             term = th.where(i < horizon - 1, shifted_r, th.where(horizon - 1 == i, shifted_y, th.zeros_like(shifted_r)))
             targets = targets + self.gamma**i * term
@@ -582,9 +552,7 @@ class HO2Online(OffPolicyAlgorithm):
             policy.critic_optimizer.step()
             self.dual_optimizer.step()
             policy.mark_weights_changed()
-            with th.no_grad():
-                for raw in self._duals:
-                    raw.clamp_(min=MIN_LOG_DUAL)
+            clamp_duals(self._duals)
 
         with th.no_grad(), record_function("ho2/statistics"):
             controller_log_probs = th.log_softmax(controller_logits, dim=-1)
@@ -609,31 +577,7 @@ class HO2Online(OffPolicyAlgorithm):
                 ]
             )
 
-    # ------------------------------------------------------------------ logging, save / load
-
-    def dump_logs(self) -> None:
-        """Write the logs, with the mean option execution length (primitive steps) of the recent executions."""
-        if self._option_durations:
-            self.logger.record("rollout/option_duration_mean", safe_mean(self._option_durations))
-        super().dump_logs()
-
-    def learn(
-        self: SelfHO2Online,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "HO2Online",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfHO2Online:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
+    # ------------------------------------------------------------------ save / load
 
     def _excluded_save_params(self) -> list[str]:
         excluded = ["dual_optimizer", "_pending_options", "_predict_options", "_compile_pending"]

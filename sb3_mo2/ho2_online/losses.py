@@ -19,7 +19,8 @@ MPO's two steps (Abdolmaleki et al. 2018) on that joint, as HO2 does:
   regularized policy iteration"): the mean is fitted with the target's std and the std with the target's mean, each
   part with its own bound (``epsilon_mean``, ``epsilon_stddev``), per action dimension as in acme's ``MPO`` loss.
 
-Each dual gets gradient only from its own loss and gives none to the networks (stop-gradients as in acme).
+Each dual gets gradient only from its own loss and gives none to the networks (stop-gradients as in acme,
+:func:`sb3_mo2.common.duals.kl_penalty`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from typing import NamedTuple
 
 import torch as th
 import torch.nn.functional as F
+
+from sb3_mo2.common.duals import kl_penalty
 
 __all__ = [
     "HO2PolicyLoss",
@@ -220,14 +223,11 @@ def ho2_policy_loss(
     if alpha_mean.numel() == 1:  # one bound over all dimensions
         kl_mean, kl_stddev = kl_mean.sum(-1, keepdim=True), kl_stddev.sum(-1, keepdim=True)
 
-    loss_kl = (
-        alpha_options.detach() * kl_options + (alpha_mean.detach() * kl_mean).sum() + (alpha_stddev.detach() * kl_stddev).sum()
-    )
-    loss_duals = (
-        alpha_options * (epsilon_options - kl_options.detach())
-        + (alpha_mean * (epsilon_mean - kl_mean.detach())).sum()
-        + (alpha_stddev * (epsilon_stddev - kl_stddev.detach())).sum()
-    )
+    penalty_options, loss_options = kl_penalty(kl_options, alpha_options, epsilon_options)
+    penalty_mean, loss_mean = kl_penalty(kl_mean, alpha_mean, epsilon_mean)
+    penalty_stddev, loss_stddev = kl_penalty(kl_stddev, alpha_stddev, epsilon_stddev)
+    loss_kl = penalty_options + penalty_mean.sum() + penalty_stddev.sum()
+    loss_duals = loss_options + loss_mean.sum() + loss_stddev.sum()
     return HO2PolicyLoss(
         loss=cross_entropy + loss_kl,
         loss_duals=loss_duals.sum(),

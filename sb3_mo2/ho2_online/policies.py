@@ -13,7 +13,6 @@ is pi^C's most probable and the action is pi^L's mean. Actions are returned as s
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -25,6 +24,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_mo2.common.off_policy import fast_optimizer_kwargs
 from sb3_mo2.options.networks import mlp
 from sb3_mo2.options.policy import OptionPolicy
 
@@ -36,17 +36,6 @@ NO_OPTION = -1
 
 #: the most (state, sampled action) rows :meth:`OptionCritic.option_values` sends through the network at once
 CRITIC_CHUNK_ROWS = 8192
-
-
-@functools.cache
-def adam_kwargs() -> dict[str, bool]:
-    """Adam's fastest implementation here: ``fused`` (one kernel per tensor; on CPUs since torch 2.4), else ``foreach``
-    (one multi-tensor call for the many small tensors of the options)."""
-    try:
-        th.optim.Adam([nn.Parameter(th.zeros(1))], fused=True)
-    except (RuntimeError, ValueError):
-        return {"foreach": True}
-    return {"fused": True}
 
 
 def _mlp_forward(linears: Sequence[nn.Linear], x: th.Tensor, final_linear: bool) -> th.Tensor:
@@ -183,7 +172,8 @@ class HO2Policy(BasePolicy):
     :param state_mean: per-dimension state mean for the option networks' input normalisation (None: none)
     :param state_std: per-dimension state std for it
     :param optimizer_class: the optimizer of options and critic
-    :param optimizer_kwargs: its keyword arguments (None with Adam: :func:`adam_kwargs`, fused where torch has it)
+    :param optimizer_kwargs: its keyword arguments (Adam's fastest implementation is added where they choose none,
+        :func:`~sb3_mo2.common.off_policy.fast_optimizer_kwargs`)
     """
 
     def __init__(
@@ -209,8 +199,6 @@ class HO2Policy(BasePolicy):
             raise ValueError(f"HO2Policy needs a flat Box action space, got {action_space}")
         if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
             raise ValueError("HO2Policy needs finite action bounds (pi^L's mean is scaled into them)")
-        if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
-            optimizer_kwargs = adam_kwargs()
         super().__init__(
             observation_space,
             action_space,
@@ -262,8 +250,9 @@ class HO2Policy(BasePolicy):
         for module in (self.options_target, self.critic_target):
             module.requires_grad_(False)
             module.train(False)
-        self.optimizer = self.optimizer_class(self.options.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
-        self.critic_optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        optimizer_kwargs = fast_optimizer_kwargs(self.optimizer_class, self.optimizer_kwargs)
+        self.optimizer = self.optimizer_class(self.options.parameters(), lr=lr_schedule(1), **optimizer_kwargs)
+        self.critic_optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **optimizer_kwargs)
         bounds = (th.as_tensor(self.action_space.low), th.as_tensor(self.action_space.high))  # type: ignore[attr-defined]
         self.register_buffer("action_low", bounds[0].float(), persistent=False)
         self.register_buffer("action_high", bounds[1].float(), persistent=False)

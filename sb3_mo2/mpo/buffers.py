@@ -16,7 +16,8 @@ With ``action_masks=True`` the buffers also store which actions (options) were a
 value at s' with them. The masks of an ``"smdp"`` row are handed over with :meth:`OptionReplayBuffer.set_action_masks`
 before each ``add``; ``"mdp"`` rows take them from ``info["primitive_transitions"]["action_masks"]``.
 
-``n_step=n > 1`` (``"smdp"`` only) samples n-step targets over option executions: a row sampled at decision t
+``n_steps=n > 1`` (``"smdp"`` only; the earlier keyword ``n_step`` still works and warns) samples n-step targets
+over option executions: a row sampled at decision t
 carries the reward G_t + d_t G_{t+1} + ... + (d_t ... d_{t+m-2}) G_{t+m-1}, the bootstrap discount d_t ... d_{t+m-1}
 (d = gamma^k of each execution) and the next observation (and mask) of decision t+m-1, where m <= n stops at the
 first episode end (termination or time-limit truncation) and at the newest stored decision. As in SB3's
@@ -27,6 +28,7 @@ per-row discounts gamma^k or of the masks at s'.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -39,6 +41,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_mo2.common.checks import check_int
 from sb3_mo2.common.defaults import DEFAULT_GAMMA
+from sb3_mo2.common.off_policy import RenamedAttribute
 
 VALUE_LEARNING_MODES = ("smdp", "mdp")
 
@@ -71,20 +74,18 @@ class OptionDictReplayBufferSamples(NamedTuple):
     next_action_masks: th.Tensor | None = None
 
 
-def _check_mode(value_learning: str) -> str:
-    if value_learning not in VALUE_LEARNING_MODES:
-        raise ValueError(f"value_learning must be one of {VALUE_LEARNING_MODES}, got {value_learning!r}")
-    return value_learning
-
-
-def _check_n_step(n_step: int, value_learning: str) -> int:
-    n_step = int(check_int("n_step", n_step, minimum=1))  # type: ignore[arg-type]
-    if n_step > 1 and value_learning != "smdp":
+def _check_n_steps(n_steps: int, value_learning: str, n_step: int | None) -> int:
+    if n_step is not None:  # the earlier keyword
+        check_int("n_step", n_step, minimum=1)
+        warnings.warn("n_step is deprecated, use n_steps (Stable-Baselines3's name)", FutureWarning, stacklevel=3)
+        n_steps = n_step
+    n_steps = int(check_int("n_steps", n_steps, minimum=1))  # type: ignore[arg-type]
+    if n_steps > 1 and value_learning != "smdp":
         raise ValueError(
-            f"n_step={n_step} needs value_learning='smdp': the MDP mode's intra-option target bootstraps through the "
+            f"n_steps={n_steps} needs value_learning='smdp': the MDP mode's intra-option target bootstraps through the "
             "executing option's termination at every primitive step, which an uncorrected n-step return would skip"
         )
-    return n_step
+    return n_steps
 
 
 def n_step_rows(
@@ -94,7 +95,7 @@ def n_step_rows(
     discounts: np.ndarray,
     dones: np.ndarray,
     newest: int,
-    n_step: int,
+    n_steps: int,
     reward_fn: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The n-step return of each sampled row, its bootstrap discount and the row whose next observation it uses.
@@ -109,12 +110,12 @@ def n_step_rows(
     :param discounts: per-row discounts gamma^k, [buffer_size, n_envs]
     :param dones: per-row episode ends (terminated or truncated), [buffer_size, n_envs]
     :param newest: index of the newest stored row
-    :param n_step: most rows per return
+    :param n_steps: most rows per return
     :param reward_fn: applied to the gathered rewards [B, n] (e.g. VecNormalize's reward normalisation)
     :return: returns [B], bootstrap discounts [B] and the index of the last row used [B]
     """
     buffer_size = rewards.shape[0]
-    steps = np.arange(n_step)
+    steps = np.arange(n_steps)
     rows = (batch_inds[:, None] + steps[None, :]) % buffer_size  # [B, n]
     columns = env_indices[:, None]
     stop = dones[rows, columns].astype(bool) | (rows == newest)
@@ -134,20 +135,100 @@ def _info_discounts(infos: list[dict[str, Any]], gamma: float) -> np.ndarray:
     return np.array([info.get("discount", gamma) for info in infos], dtype=np.float32)
 
 
-class _ActionMaskStore:
-    """The optional action-mask arrays and the n-step sampling of the option replay buffers (mixed into both)."""
+class _OptionBufferMixin:
+    """What the two option replay buffers share, mixed in before SB3's ``ReplayBuffer`` / ``DictReplayBuffer``: the
+    constructor (see :class:`OptionReplayBuffer` for its parameters), the per-row discounts, the optional action-mask
+    arrays, ``add`` and the n-step sampling."""
 
     buffer_size: int
     n_envs: int
     device: th.device
     pos: int
-    n_step: int
     rewards: np.ndarray
-    discounts: np.ndarray
     dones: np.ndarray
     action_masks: np.ndarray | None
     next_action_masks: np.ndarray | None
     _normalize_reward: Callable[..., np.ndarray]
+    n_step = RenamedAttribute("n_steps")
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        gamma: float = DEFAULT_GAMMA,
+        value_learning: str = "smdp",
+        action_masks: bool = False,
+        n_steps: int = 1,
+        n_step: int | None = None,
+    ) -> None:
+        self.value_learning = self._check_mode(value_learning)
+        if optimize_memory_usage:
+            raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
+        self.n_steps = _check_n_steps(n_steps, self.value_learning, n_step)
+        self.gamma = float(gamma)
+        self.num_source_envs = n_envs
+        # In "mdp" mode each option step adds a variable number of rows per env, so rows are stored flat.
+        super().__init__(  # type: ignore[call-arg]
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=1 if self.value_learning == "mdp" else n_envs,
+            optimize_memory_usage=False,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        self.discounts = np.full((self.buffer_size, self.n_envs), self.gamma, dtype=np.float32)
+        self.betas = np.ones((self.buffer_size, self.n_envs), dtype=np.float32)
+        self._init_masks(action_space, action_masks)
+
+    @staticmethod
+    def _check_mode(value_learning: str) -> str:
+        if value_learning not in VALUE_LEARNING_MODES:
+            raise ValueError(f"value_learning must be one of {VALUE_LEARNING_MODES}, got {value_learning!r}")
+        return value_learning
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # a buffer pickled (save_replay_buffer) before n_steps had SB3's name, or a dict buffer from before it kept betas
+        if "n_step" in state:
+            state["n_steps"] = state.pop("n_step")
+        if "betas" not in state:
+            state["betas"] = np.ones_like(state["discounts"])
+        self.__dict__.update(state)
+
+    def add(
+        self,
+        obs: Any,
+        next_obs: Any,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Store one (vectorised) env step: one row per env (``"smdp"``) or one row per primitive step (``"mdp"``).
+
+        :param obs: the observations (an array, or a dict of arrays for the dict buffer)
+        :param next_obs: the next observations (the terminal ones at episode ends)
+        :param action: the actions (options)
+        :param reward: the rewards (option returns G)
+        :param done: the episode ends (terminated or truncated)
+        :param infos: the step's infos (``discount``, ``primitive_transitions``, ``TimeLimit.truncated``)
+        """
+        if self.value_learning == "mdp":
+            self._add_primitive(action, done, infos)
+            return
+        pos = self.pos
+        super().add(obs, next_obs, action, reward, done, infos)  # type: ignore[misc]
+        self.discounts[pos] = _info_discounts(infos, self.gamma)
+        self.betas[pos] = 1.0
+        self._store_pending_masks(pos)
+
+    def _add_primitive(self, action: np.ndarray, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        raise NotImplementedError
 
     def _init_masks(self, action_space: spaces.Space, enabled: bool) -> None:
         self.use_action_masks = bool(enabled)
@@ -196,8 +277,8 @@ class _ActionMaskStore:
         self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rewards [B, 1], bootstrap discounts [B, 1] and the row whose next state each sample bootstraps from [B]:
-        the stored row itself (``n_step=1``) or the n-step walk of :func:`n_step_rows`."""
-        if self.n_step == 1:
+        the stored row itself (``n_steps=1``) or the n-step walk of :func:`n_step_rows`."""
+        if self.n_steps == 1:
             rewards = self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)
             return rewards, self.discounts[batch_inds, env_indices].reshape(-1, 1), batch_inds
         returns, discounts, last = n_step_rows(
@@ -207,13 +288,13 @@ class _ActionMaskStore:
             self.discounts,
             self.dones,
             (self.pos - 1) % self.buffer_size,
-            self.n_step,
+            self.n_steps,
             reward_fn=lambda rewards: self._normalize_reward(rewards, env),
         )
         return returns.reshape(-1, 1), discounts.reshape(-1, 1), last
 
 
-class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
+class OptionReplayBuffer(_OptionBufferMixin, ReplayBuffer):
     """Replay buffer for Box observations with per-sample discounts and termination probabilities.
 
     :param buffer_size: max number of stored transitions (primitive transitions in ``"mdp"`` mode)
@@ -226,61 +307,9 @@ class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
     :param gamma: per-step discount; used when an info has no ``"discount"`` and for primitive transitions
     :param value_learning: ``"smdp"`` (one row per option step) or ``"mdp"`` (one row per primitive step)
     :param action_masks: also store the actions available at s and s' (see the module docstring)
-    :param n_step: decisions per sampled return (``"smdp"`` only; 1: one-step TD, see the module docstring)
+    :param n_steps: decisions per sampled return (``"smdp"`` only; 1: one-step TD, see the module docstring)
+    :param n_step: deprecated name of ``n_steps``; warns
     """
-
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-        gamma: float = DEFAULT_GAMMA,
-        value_learning: str = "smdp",
-        action_masks: bool = False,
-        n_step: int = 1,
-    ) -> None:
-        if optimize_memory_usage:
-            raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
-        self.value_learning = _check_mode(value_learning)
-        self.n_step = _check_n_step(n_step, self.value_learning)
-        self.gamma = float(gamma)
-        self.num_source_envs = n_envs
-        # In "mdp" mode each option step adds a variable number of rows per env, so rows are stored flat.
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device=device,
-            n_envs=1 if self.value_learning == "mdp" else n_envs,
-            optimize_memory_usage=False,
-            handle_timeout_termination=handle_timeout_termination,
-        )
-        self.discounts = np.full((self.buffer_size, self.n_envs), self.gamma, dtype=np.float32)
-        self.betas = np.ones((self.buffer_size, self.n_envs), dtype=np.float32)
-        self._init_masks(action_space, action_masks)
-
-    def add(
-        self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        """Store one (vectorised) env step: one row per env (``"smdp"``) or one row per primitive step (``"mdp"``)."""
-        if self.value_learning == "mdp":
-            self._add_primitive(action, done, infos)
-            return
-        pos = self.pos
-        super().add(obs, next_obs, action, reward, done, infos)
-        self.discounts[pos] = _info_discounts(infos, self.gamma)
-        self.betas[pos] = 1.0
-        self._store_pending_masks(pos)
 
     def _add_primitive(self, action: np.ndarray, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
         self._pending_masks = None  # per-timestep rows take their masks from the recorded transitions
@@ -334,13 +363,13 @@ class OptionReplayBuffer(_ActionMaskStore, ReplayBuffer):
             (self.dones[last, env_indices] * (1 - self.timeouts[last, env_indices])).reshape(-1, 1),
             rewards,
             discounts,
-            self.betas[last, env_indices].reshape(-1, 1),  # 1 in "smdp" mode, the only one with n_step > 1
+            self.betas[last, env_indices].reshape(-1, 1),  # 1 in "smdp" mode, the only one with n_steps > 1
         )
         masks, next_masks = self._sampled_masks(batch_inds, env_indices, last)
         return OptionReplayBufferSamples(*tuple(map(self.to_torch, data)), action_masks=masks, next_action_masks=next_masks)
 
 
-class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
+class OptionDictReplayBuffer(_OptionBufferMixin, DictReplayBuffer):
     """Dict-observation replay buffer with per-sample discounts (``"smdp"`` only: OptionEnv states are Boxes).
 
     :param buffer_size: max number of stored transitions
@@ -353,58 +382,17 @@ class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
     :param gamma: discount used when an info has no ``"discount"``
     :param value_learning: must be ``"smdp"``
     :param action_masks: also store the actions available at s and s'
-    :param n_step: decisions per sampled return (1: one-step TD, see the module docstring)
+    :param n_steps: decisions per sampled return (1: one-step TD, see the module docstring)
+    :param n_step: deprecated name of ``n_steps``; warns
     """
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Dict,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-        gamma: float = DEFAULT_GAMMA,
-        value_learning: str = "smdp",
-        action_masks: bool = False,
-        n_step: int = 1,
-    ) -> None:
-        if _check_mode(value_learning) == "mdp":
+    @staticmethod
+    def _check_mode(value_learning: str) -> str:
+        if _OptionBufferMixin._check_mode(value_learning) == "mdp":
             raise ValueError(
                 "value_learning='mdp' needs the agent to observe OptionEnv's option states (a Box), not a Dict observation"
             )
-        if optimize_memory_usage:
-            raise ValueError(f"{type(self).__name__} does not support optimize_memory_usage=True")
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device=device,
-            n_envs=n_envs,
-            optimize_memory_usage=False,
-            handle_timeout_termination=handle_timeout_termination,
-        )
-        self.value_learning = value_learning
-        self.n_step = _check_n_step(n_step, value_learning)
-        self.gamma = float(gamma)
-        self.discounts = np.full((self.buffer_size, self.n_envs), self.gamma, dtype=np.float32)
-        self._init_masks(action_space, action_masks)
-
-    def add(  # type: ignore[override]
-        self,
-        obs: dict[str, np.ndarray],
-        next_obs: dict[str, np.ndarray],
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        """Store one (vectorised) env step with its discounts."""
-        pos = self.pos
-        super().add(obs, next_obs, action, reward, done, infos)
-        self.discounts[pos] = _info_discounts(infos, self.gamma)
-        self._store_pending_masks(pos)
+        return value_learning
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
@@ -423,7 +411,7 @@ class OptionDictReplayBuffer(_ActionMaskStore, DictReplayBuffer):
             dones=self.to_torch(dones.reshape(-1, 1)),
             rewards=self.to_torch(rewards),
             discounts=self.to_torch(discounts),
-            betas=self.to_torch(np.ones((len(batch_inds), 1), dtype=np.float32)),
+            betas=self.to_torch(self.betas[last, env_indices].reshape(-1, 1)),
             action_masks=masks,
             next_action_masks=next_masks,
         )

@@ -8,14 +8,16 @@ all actions,
 and the temperature eta is the Lagrange multiplier of KL(q || pi_target) <= epsilon, learnt by minimising the
 dual g(eta) = eta * epsilon + eta * mean_s log Z(s), whose derivative is epsilon - mean_s KL(q || pi_target).
 The M-step fits pi to q by cross-entropy under the trust region KL(pi_target || pi) <= epsilon_kl with a
-Lagrange multiplier alpha; alpha minimises alpha * (epsilon_kl - KL), so its gradient is epsilon_kl - KL.
+Lagrange multiplier kl_dual (the papers' alpha; named apart here from MO2's predictability weight); kl_dual minimises
+kl_dual * (epsilon_kl - KL), so its gradient is epsilon_kl - KL.
 Each dual only receives gradient from its own loss, and the dual losses give no gradient to any network.
 
 ``categorical_mpo_loss`` is the loss as written (autograd through every term). Training uses
 ``categorical_mpo_update``, which gives the same gradients with far fewer autograd nodes (the small networks of
 MPO are overhead-bound on CPU): the policy terms fold into one soft-target cross-entropy, because
--sum_a q log pi + alpha sum_a pi' (log pi' - log pi) = -sum_a (q + alpha pi') log pi + const, and the duals'
-gradients are the closed forms above, eps - KL(q || pi') and eps_kl - KL(pi' || pi).
+-sum_a q log pi + kl_dual sum_a pi' (log pi' - log pi) = -sum_a (q + kl_dual pi') log pi + const, and the duals'
+gradients are the closed forms above, eps - KL(q || pi') and eps_kl - KL(pi' || pi). The duals' parameterisation
+(softplus of a raw parameter) is :mod:`sb3_mo2.common.duals`, shared with HO2Online.
 
 Action masks (option availability, the initiation sets of ``OptionEnv``'s options): with a boolean mask per state,
 pi, pi', q and V(s') are the distributions restricted to the available actions, exactly: masked logits are -inf
@@ -25,24 +27,46 @@ pi, pi', q and V(s') are the distributions restricted to the available actions, 
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import torch as th
 import torch.nn.functional as F
 
-#: Added to softplus(.) so that the duals never reach 0 (acme uses the same value).
-MPO_FLOAT_EPSILON = 1e-8
-#: Lower clip of the duals' raw (pre-softplus) parameters after each step: softplus(-18) ~ 1.5e-8.
-MIN_LOG_DUAL = -18.0
+from sb3_mo2.common.duals import MIN_LOG_DUAL, MPO_FLOAT_EPSILON, dual_value, inverse_dual_value, kl_penalty
+
+__all__ = [
+    "MIN_LOG_DUAL",
+    "MPO_FLOAT_EPSILON",
+    "CategoricalMPOLoss",
+    "CategoricalMPOUpdate",
+    "categorical_mpo_loss",
+    "categorical_mpo_update",
+    "dual_value",
+    "e_step",
+    "intra_option_target",
+    "inverse_dual_value",
+    "masked_logits",
+]
+
+
+def _renamed_field(old: str, new: str) -> property:
+    def read(self: tuple) -> th.Tensor:
+        warnings.warn(
+            f"{type(self).__name__}.{old} is deprecated, use {type(self).__name__}.{new}", FutureWarning, stacklevel=2
+        )
+        return getattr(self, new)
+
+    return property(read, doc=f"Deprecated name of ``{new}``; warns.")
 
 
 class CategoricalMPOLoss(NamedTuple):
     """The terms of the categorical MPO loss (scalars) and diagnostics (detached)."""
 
     loss_policy: th.Tensor  #: M-step cross-entropy, mean_s sum_a -q(a|s) log pi(a|s) (grad into pi only)
-    loss_kl: th.Tensor  #: stop_grad(alpha) * KL(pi_target || pi) (grad into pi only)
+    loss_kl: th.Tensor  #: stop_grad(kl_dual) * KL(pi_target || pi) (grad into pi only)
     loss_temperature: th.Tensor  #: temperature dual (grad into eta only)
-    loss_alpha: th.Tensor  #: alpha * (epsilon_kl - stop_grad(KL)) (grad into alpha only)
+    loss_kl_dual: th.Tensor  #: kl_dual * (epsilon_kl - stop_grad(KL)) (grad into kl_dual only)
     kl: th.Tensor  #: mean KL(pi_target || pi)
     kl_q: th.Tensor  #: mean KL(q || pi_target), the E-step's realised KL
     entropy_q: th.Tensor  #: mean entropy of q
@@ -52,28 +76,9 @@ class CategoricalMPOLoss(NamedTuple):
     @property
     def total(self) -> th.Tensor:
         """Sum of the four losses: one backward pass gives every parameter its own gradient."""
-        return self.loss_policy + self.loss_kl + self.loss_temperature + self.loss_alpha
+        return self.loss_policy + self.loss_kl + self.loss_temperature + self.loss_kl_dual
 
-
-def dual_value(raw: th.Tensor) -> th.Tensor:
-    """softplus(raw) + MPO_FLOAT_EPSILON: the positive dual variable (eta or alpha) from its raw parameter.
-
-    :param raw: the unconstrained parameter
-    :return: the dual variable, > 0
-    """
-    return F.softplus(raw) + MPO_FLOAT_EPSILON
-
-
-def inverse_dual_value(value: float) -> float:
-    """The raw parameter whose ``dual_value`` is ``value`` (inverse softplus).
-
-    :param value: the wanted dual value, > 0
-    :return: raw parameter
-    """
-    if value <= MPO_FLOAT_EPSILON:
-        raise ValueError(f"a dual variable must be > {MPO_FLOAT_EPSILON}, got {value}")
-    x = th.tensor(float(value) - MPO_FLOAT_EPSILON, dtype=th.float64)
-    return float(x + th.log(-th.expm1(-x)))
+    loss_alpha = _renamed_field("loss_alpha", "loss_kl_dual")
 
 
 def masked_logits(logits: th.Tensor, action_masks: th.Tensor | None) -> th.Tensor:
@@ -124,7 +129,7 @@ def categorical_mpo_loss(
     target_logits: th.Tensor,
     q_values: th.Tensor,
     temperature: th.Tensor,
-    alpha: th.Tensor,
+    kl_dual: th.Tensor,
     epsilon: float,
     epsilon_kl: float,
     action_masks: th.Tensor | None = None,
@@ -135,7 +140,7 @@ def categorical_mpo_loss(
     :param target_logits: logits of the target policy pi_target(.|s), [B, A] (constants)
     :param q_values: Q(s, .), [B, A] (constants; MPO uses the target critic)
     :param temperature: eta > 0 (scalar tensor with grad)
-    :param alpha: KL multiplier > 0 (scalar tensor with grad)
+    :param kl_dual: the M-step KL multiplier > 0 (scalar tensor with grad; the papers' alpha)
     :param epsilon: E-step bound on KL(q || pi_target)
     :param epsilon_kl: M-step trust region bound on KL(pi_target || pi)
     :param action_masks: bool [B, A], True where the action is available, or None: pi, pi' and q are then the
@@ -153,8 +158,7 @@ def categorical_mpo_loss(
     target_probs = target_log_probs.exp()
     target_log_probs = _finite_where_masked(target_log_probs, action_masks)
     kl = (target_probs * (target_log_probs - online_log_probs)).sum(-1).mean()
-    loss_kl = alpha.detach() * kl
-    loss_alpha = alpha * (epsilon_kl - kl.detach())
+    loss_kl, loss_kl_dual = kl_penalty(kl, kl_dual, epsilon_kl)
 
     with th.no_grad():
         kl_q = (q_probs * (safe_log_q - target_log_probs)).sum(-1).mean()
@@ -164,7 +168,7 @@ def categorical_mpo_loss(
         loss_policy=loss_policy,
         loss_kl=loss_kl,
         loss_temperature=loss_temperature,
-        loss_alpha=loss_alpha,
+        loss_kl_dual=loss_kl_dual,
         kl=kl.detach(),
         kl_q=kl_q,
         entropy_q=entropy_q,
@@ -178,10 +182,12 @@ class CategoricalMPOUpdate(NamedTuple):
 
     policy_surrogate: th.Tensor  #: has the gradient of loss_policy + loss_kl wrt the online logits
     grad_temperature: th.Tensor  #: d loss_temperature / d eta = epsilon - KL(q || pi_target)
-    grad_alpha: th.Tensor  #: d loss_alpha / d alpha = epsilon_kl - KL(pi_target || pi)
+    grad_kl_dual: th.Tensor  #: d loss_kl_dual / d kl_dual = epsilon_kl - KL(pi_target || pi)
     kl: th.Tensor  #: mean KL(pi_target || pi)
     kl_q: th.Tensor  #: mean KL(q || pi_target)
-    diagnostics: dict[str, th.Tensor] | None  #: loss_policy, loss_temperature, loss_alpha, entropy_q, entropy_pi
+    diagnostics: dict[str, th.Tensor] | None  #: loss_policy, loss_temperature, loss_kl_dual, entropy_q, entropy_pi
+
+    grad_alpha = _renamed_field("grad_alpha", "grad_kl_dual")
 
 
 def categorical_mpo_update(
@@ -189,7 +195,7 @@ def categorical_mpo_update(
     target_logits: th.Tensor,
     q_values: th.Tensor,
     temperature: th.Tensor,
-    alpha: th.Tensor,
+    kl_dual: th.Tensor,
     epsilon: float,
     epsilon_kl: float,
     diagnostics: bool = True,
@@ -201,7 +207,7 @@ def categorical_mpo_update(
     :param target_logits: logits of pi_target(.|s), [B, A]
     :param q_values: Q(s, .), [B, A]
     :param temperature: eta > 0, scalar (its value is used; its gradient is returned in closed form)
-    :param alpha: alpha > 0, scalar
+    :param kl_dual: the M-step KL multiplier > 0, scalar
     :param epsilon: E-step KL bound
     :param epsilon_kl: M-step trust region bound
     :param diagnostics: also compute the loss values and entropies (for logging)
@@ -210,7 +216,7 @@ def categorical_mpo_update(
     """
     online_log_probs = _finite_where_masked(F.log_softmax(masked_logits(online_logits, action_masks), dim=-1), action_masks)
     with th.no_grad():
-        eta, alpha_value = temperature.detach(), alpha.detach()
+        eta, kl_dual_value = temperature.detach(), kl_dual.detach()
         target_log_probs = F.log_softmax(masked_logits(target_logits.detach(), action_masks), dim=-1)
         target_probs = target_log_probs.exp()
         target_log_probs = _finite_where_masked(target_log_probs, action_masks)
@@ -224,8 +230,8 @@ def categorical_mpo_update(
         kl_q = ((q_probs * scaled_q).sum(-1, keepdim=True) - log_normaliser).mean()
         online_log_probs_detached = online_log_probs.detach()
         kl = (target_probs * (target_log_probs - online_log_probs_detached)).sum(-1).mean()
-        # -sum_a q log pi + alpha KL(pi' || pi) = -sum_a (q + alpha pi') log pi + const; the mean over s folds in.
-        weights = (q_probs + alpha_value * target_probs) * (-1.0 / online_logits.shape[0])
+        # -sum_a q log pi + kl_dual KL(pi' || pi) = -sum_a (q + kl_dual pi') log pi + const; the mean over s folds in.
+        weights = (q_probs + kl_dual_value * target_probs) * (-1.0 / online_logits.shape[0])
     policy_surrogate = (weights * online_log_probs).sum()
 
     extra = None
@@ -234,14 +240,14 @@ def categorical_mpo_update(
             extra = {
                 "loss_policy": -(q_probs * online_log_probs_detached).sum(-1).mean(),
                 "loss_temperature": eta * (epsilon + log_normaliser.mean()),
-                "loss_alpha": alpha_value * (epsilon_kl - kl),
+                "loss_kl_dual": kl_dual_value * (epsilon_kl - kl),
                 "entropy_q": -(q_probs * log_q).sum(-1).mean(),
                 "entropy_pi": -(online_log_probs_detached.exp() * online_log_probs_detached).sum(-1).mean(),
             }
     return CategoricalMPOUpdate(
         policy_surrogate=policy_surrogate,
         grad_temperature=epsilon - kl_q,
-        grad_alpha=epsilon_kl - kl,
+        grad_kl_dual=epsilon_kl - kl,
         kl=kl,
         kl_q=kl_q,
         diagnostics=extra,

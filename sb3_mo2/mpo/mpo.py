@@ -7,7 +7,7 @@ categorical controller over frozen options is trained with MPO on ``OptionEnv``.
   V'(s') = sum_a pi'(a|s') Q'(s', a) (primes: target networks). ``discount`` is the replay sample's own:
   gamma^k for an option that ran k steps (semi-MDP), gamma for a primitive step. ``beta`` = 1 except in
   ``value_learning="mdp"``, where it is beta(s_{t+1}, o_t) of the executing option (intra-option target).
-  With ``n_step=n`` (semi-MDP only) r sums the option returns of the next n decisions, discount is the product of
+  With ``n_steps=n`` (semi-MDP only) r sums the option returns of the next n decisions, discount is the product of
   their gamma^k and s' is the state the n-th one reached (see ``sb3_mo2.mpo.buffers``).
 - E-step over all actions: q(a|s) proportional to pi'(a|s) exp(Q'(s,a) / eta), eta the dual of KL(q || pi') <= epsilon.
 - M-step: cross-entropy of pi to q plus kl_dual * KL(pi' || pi), kl_dual the dual of KL(pi' || pi) <= epsilon_kl
@@ -23,41 +23,40 @@ that cannot move (benchmarks/RESULTS.md, "What makes MPO learn on the transfer m
 from __future__ import annotations
 
 import numbers
-import sys
 import warnings
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
 import torch.nn.functional as F
 from gymnasium import spaces
-from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
+from sb3_contrib.common.maskable.utils import get_action_masks
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.logger import HumanOutputFormat, Logger
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import (
-    FloatSchedule,
-    get_parameters_by_name,
-    polyak_update,
-    safe_mean,
-)
+from stable_baselines3.common.utils import FloatSchedule, get_parameters_by_name, polyak_update
 
-from sb3_mo2.common.checks import check_float, check_int
+from sb3_mo2.common.checks import check_float
 from sb3_mo2.common.defaults import DEFAULT_GAMMA
+from sb3_mo2.common.duals import clamp_duals, dual_value, new_dual, set_dual_grad
+from sb3_mo2.common.env_protocols import (
+    availability_function,
+    option_gammas,
+    record_primitive_transitions,
+    reports_action_masks,
+)
+from sb3_mo2.common.off_policy import OptionOffPolicyAlgorithm, RenamedAttribute, check_learning_rate
 from sb3_mo2.mpo.buffers import VALUE_LEARNING_MODES, OptionDictReplayBuffer, OptionReplayBuffer
-from sb3_mo2.mpo.losses import MIN_LOG_DUAL, categorical_mpo_update, dual_value, intra_option_target, inverse_dual_value
+from sb3_mo2.mpo.losses import categorical_mpo_update, intra_option_target
 from sb3_mo2.mpo.policies import CategoricalActor, CnnPolicy, DiscreteCritic, MlpPolicy, MPOPolicy, MultiInputPolicy
-
-SelfMPO = TypeVar("SelfMPO", bound="MPO")
 
 #: Averaged over the gradient steps of each ``train`` call; the policy diagnostics (actor_loss, entropy_q,
 #: entropy_pi, loss_temperature, loss_kl_dual) are those of its last minibatch.
 _STAT_NAMES = ("critic_loss", "q_mean", "eta", "kl_dual", "kl", "kl_q")
-#: The logged names of :func:`~sb3_mo2.mpo.losses.categorical_mpo_update`'s diagnostics: SB3's ``actor_loss`` for
-#: the policy loss, and the M-step dual as ``kl_dual`` (the earlier logs had ``loss_policy`` and ``loss_alpha``).
-_DIAGNOSTIC_NAMES = {"loss_policy": "actor_loss", "loss_alpha": "loss_kl_dual"}
+#: The logged names of :func:`~sb3_mo2.mpo.losses.categorical_mpo_update`'s diagnostics where they differ: SB3's
+#: ``actor_loss`` for the policy loss (the earlier logs had ``loss_policy``, and ``loss_alpha`` for ``loss_kl_dual``).
+_DIAGNOSTIC_NAMES = {"loss_policy": "actor_loss"}
 #: Most replay rows drawn at once in ``train`` (one index draw and one gather per field).
 _MAX_CHUNK_ROWS = 8192
 #: Most replay rows per pass of the target networks in ``train``.
@@ -66,26 +65,6 @@ _TARGET_PASS_ROWS = 256
 SHORT_EXECUTION_STEPS = 2
 #: After every this many option executions, warn (once per run) if more than half of them were short.
 SHORT_EXECUTION_CHECK = 200
-
-
-def _check_unit_interval(name: str, value: Any) -> float:
-    """``value`` as a float in (0, 1] (a discount or a target-update coefficient), else a one-line error."""
-    value = float(check_float(f"MPO: {name}", value))  # type: ignore[arg-type]
-    if not 0.0 < value <= 1.0:
-        raise ValueError(f"MPO: {name} must be in (0, 1], got {value}")
-    return value
-
-
-def _check_learning_rate(name: str, value: Any) -> None:
-    """A learning rate: a number > 0, or a schedule (a callable of the remaining progress) that starts > 0."""
-    if callable(value):
-        try:
-            start = value(1.0)
-        except Exception as exc:
-            raise ValueError(f"MPO: {name} is a schedule that fails at progress 1.0: {exc}") from None
-        check_float(f"MPO: {name} (the schedule's value at the start)", start, positive=True)
-    else:
-        check_float(f"MPO: {name}", value, positive=True)
 
 
 def _slice_samples(data: Any, rows: slice) -> Any:
@@ -97,7 +76,7 @@ def _slice_samples(data: Any, rows: slice) -> Any:
     )
 
 
-class MPO(OffPolicyAlgorithm):
+class MPO(OptionOffPolicyAlgorithm):
     """Categorical MPO for Discrete action spaces, with semi-MDP or MDP (intra-option) value learning on OptionEnv.
 
     :param policy: ``"MlpPolicy"``, ``"CnnPolicy"``, ``"MultiInputPolicy"`` or an ``MPOPolicy`` subclass
@@ -123,14 +102,16 @@ class MPO(OffPolicyAlgorithm):
     :param max_grad_norm: clip of the global gradient norm of actor and critic together (acme: 40)
     :param critic_loss: ``"mse"`` (0.5 squared TD error) or ``"huber"`` (smooth L1)
     :param value_learning: ``"smdp"`` (one TD(0) step per option execution with discount gamma^k) or ``"mdp"``
-        (per primitive step, intra-option target; needs an ``OptionEnv``)
+        (per primitive step, intra-option target; needs an env that reports the per-timestep transitions of its
+        option executions: an ``OptionEnv``, or another with ``set_record_transitions``, see
+        :mod:`sb3_mo2.common.env_protocols`)
     :param use_action_masks: mask unavailable actions (options) in acting, the E-step and the bootstrap value. None
-        (default): whenever the env reports masks, i.e. an ``OptionEnv`` whose options define ``available(state)``, or
-        another env with an ``action_masks()`` method (sb3-contrib's convention)
+        (default): whenever the env reports masks (:mod:`sb3_mo2.common.env_protocols`), i.e. an ``OptionEnv`` whose
+        options define ``available(state)``, or another env with an ``action_masks()`` method (sb3-contrib's protocol)
     :param data_grad_ratio: env steps (option decisions on an ``OptionEnv``) per gradient step, the paper's
         "data-grad ratio" (its sweep: 50, 500, 5000). When given it sets ``train_freq`` and ``gradient_steps``: a ratio
         r >= 1 trains one gradient step every round(r) steps, r < 1 trains round(1 / r) gradient steps every step
-    :param n_step: decisions per critic target (``"smdp"`` only): the target of a decision sums the option returns
+    :param n_steps: decisions per critic target (``"smdp"`` only): the target of a decision sums the option returns
         of the next n decisions of its episode, discounted by their gamma^k, and bootstraps V' at the state the
         n-th one reached (uncorrected n-step returns, as acme's and SB3's; 1: TD(0)). On PointMazeTransfer 3-step
         targets learnt worse than 1-step ones (benchmarks/RESULTS.md, "What makes MPO learn on the transfer mazes")
@@ -142,6 +123,7 @@ class MPO(OffPolicyAlgorithm):
     :param device: PyTorch device
     :param _init_setup_model: build the networks at construction
     :param init_alpha: deprecated name of ``init_kl_dual`` (``alpha`` is MO2's predictability weight); warns
+    :param n_step: deprecated name of ``n_steps`` (SB3's name); warns
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -181,7 +163,7 @@ class MPO(OffPolicyAlgorithm):
         value_learning: str = "smdp",
         use_action_masks: bool | None = None,
         data_grad_ratio: float | None = None,
-        n_step: int = 1,
+        n_steps: int = 1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -190,6 +172,7 @@ class MPO(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
         init_alpha: float | None = None,
+        n_step: int | None = None,
     ) -> None:
         if init_alpha is not None:
             check_float("MPO: init_alpha", init_alpha, positive=True)
@@ -199,40 +182,8 @@ class MPO(OffPolicyAlgorithm):
                 stacklevel=2,
             )
             init_kl_dual = init_alpha
-        batch_size = int(check_int("MPO: batch_size", batch_size, minimum=1))
-        buffer_size = int(check_int("MPO: buffer_size", buffer_size, minimum=1))
-        learning_starts = int(check_int("MPO: learning_starts", learning_starts, minimum=0))
-        n_step = int(check_int("MPO: n_step", n_step, minimum=1))
-        _check_unit_interval("gamma", gamma)
-        _check_unit_interval("tau", tau)
-        _check_learning_rate("learning_rate", learning_rate)
         if critic_learning_rate is not None:
-            _check_learning_rate("critic_learning_rate", critic_learning_rate)
-        for name, value in (
-            ("dual_learning_rate", dual_learning_rate),
-            ("epsilon", epsilon),
-            ("epsilon_kl", epsilon_kl),
-            ("init_temperature", init_temperature),
-            ("init_kl_dual", init_kl_dual),
-            ("max_grad_norm", max_grad_norm),
-        ):
-            check_float(f"MPO: {name}", value, positive=True)
-        target_update_interval = int(check_int("MPO: target_update_interval", target_update_interval, minimum=1))
-        stats_window_size = int(check_int("MPO: stats_window_size", stats_window_size, minimum=1))
-        try:
-            gradient_steps = -1 if gradient_steps == -1 else int(check_int("gradient_steps", gradient_steps, minimum=1))
-        except (ValueError, TypeError):
-            raise ValueError(
-                "MPO: gradient_steps must be an integer >= 1, or -1 (as many as the env steps collected), "
-                f"got {gradient_steps!r}"
-            ) from None
-        if isinstance(train_freq, numbers.Real):
-            train_freq = int(check_int("MPO: train_freq", train_freq, minimum=1))
-        if n_step > 1 and value_learning == "mdp":
-            raise ValueError(
-                f"MPO: n_step={n_step} needs value_learning='smdp' (the intra-option target of 'mdp' bootstraps through "
-                "the option's termination at every primitive step)"
-            )
+            check_learning_rate("MPO: critic_learning_rate", critic_learning_rate)
         if data_grad_ratio is not None:
             train_freq, gradient_steps = self.ratio_to_schedule(data_grad_ratio)
         super().__init__(
@@ -246,40 +197,46 @@ class MPO(OffPolicyAlgorithm):
             gamma,
             train_freq,
             gradient_steps,
-            action_noise=None,
-            replay_buffer_class=replay_buffer_class,
-            replay_buffer_kwargs=replay_buffer_kwargs,
-            optimize_memory_usage=False,
-            n_steps=1,
-            policy_kwargs=policy_kwargs,
-            stats_window_size=stats_window_size,
-            tensorboard_log=tensorboard_log,
-            verbose=verbose,
-            device=device,
-            seed=seed,
-            sde_support=False,
+            replay_buffer_class,
+            replay_buffer_kwargs,
+            target_update_interval,
+            n_steps,
+            dual_learning_rate,
+            max_grad_norm,
+            stats_window_size,
+            tensorboard_log,
+            policy_kwargs,
+            verbose,
+            seed,
+            device,
             supported_action_spaces=(spaces.Discrete,),
-            support_multi_env=True,
+            positive_settings={
+                "epsilon": epsilon,
+                "epsilon_kl": epsilon_kl,
+                "init_temperature": init_temperature,
+                "init_kl_dual": init_kl_dual,
+            },
+            n_step=n_step,
         )
         if value_learning not in VALUE_LEARNING_MODES:
             raise ValueError(f"MPO: value_learning must be one of {VALUE_LEARNING_MODES}, got {value_learning!r}")
+        if self.n_steps > 1 and value_learning == "mdp":
+            raise ValueError(
+                f"MPO: n_steps={self.n_steps} needs value_learning='smdp' (the intra-option target of 'mdp' bootstraps "
+                "through the option's termination at every primitive step)"
+            )
         if critic_loss not in ("mse", "huber"):
             raise ValueError(f"MPO: critic_loss must be 'mse' or 'huber', got {critic_loss!r}")
         self.critic_learning_rate = critic_learning_rate
-        self.dual_learning_rate = float(dual_learning_rate)
-        self.target_update_interval = int(target_update_interval)
         self.epsilon = float(epsilon)
         self.epsilon_kl = float(epsilon_kl)
         self.init_temperature = float(init_temperature)
         self.init_kl_dual = float(init_kl_dual)
-        self.max_grad_norm = float(max_grad_norm)
         self.critic_loss = critic_loss
         self.value_learning = value_learning
         self.use_action_masks = use_action_masks
         self.data_grad_ratio = None if data_grad_ratio is None else float(data_grad_ratio)
-        self.n_step = n_step
         self.primitive_steps = 0
-        self._option_durations: list[int] = []
         self._executions = 0
         self._short_executions = 0
         self._warned_short_executions = False
@@ -306,37 +263,37 @@ class MPO(OffPolicyAlgorithm):
     # ------------------------------------------------------------------ setup
 
     def _setup_model(self) -> None:
-        if "init_alpha" in self.__dict__:  # a model saved before init_kl_dual had its name: MPO.load restores it so
-            self.init_kl_dual = float(self.__dict__.pop("init_alpha"))
+        self._rename_saved_attributes()
+        option_buffer = (OptionReplayBuffer, OptionDictReplayBuffer)
         if self.replay_buffer_class is None:
             is_dict = isinstance(self.observation_space, spaces.Dict)
             self.replay_buffer_class = OptionDictReplayBuffer if is_dict else OptionReplayBuffer
-        if issubclass(self.replay_buffer_class, (OptionReplayBuffer, OptionDictReplayBuffer)):
+        if issubclass(self.replay_buffer_class, option_buffer):
             self.replay_buffer_kwargs = {
                 "gamma": self.gamma,
                 "value_learning": self.value_learning,
-                "n_step": self.n_step,
+                "n_steps": self.n_steps,
                 **self.replay_buffer_kwargs,
             }
         elif self.value_learning == "mdp":
             raise ValueError("MPO: value_learning='mdp' needs OptionReplayBuffer (leave replay_buffer_class=None)")
-        elif self.n_step > 1:
+        elif self.n_steps > 1:
             raise ValueError(
-                "MPO: n_step > 1 needs OptionReplayBuffer / OptionDictReplayBuffer (leave replay_buffer_class=None)"
+                "MPO: n_steps > 1 needs OptionReplayBuffer / OptionDictReplayBuffer (leave replay_buffer_class=None)"
             )
         if self.value_learning == "mdp" and isinstance(self.observation_space, spaces.Dict):
             raise ValueError("MPO: value_learning='mdp' needs the agent to observe OptionEnv's option states (a Box)")
         if self.env is not None:
-            self._check_option_env()
+            self._read_env_protocols()
         if self.use_action_masks is None:
-            self.use_action_masks = self.env is not None and self._env_reports_masks()
+            self.use_action_masks = self.env is not None and reports_action_masks(self.env)
         self.use_action_masks = bool(self.use_action_masks)
-        if self.use_action_masks and self.env is not None and not self._env_reports_masks():
+        if self.use_action_masks and self.env is not None and not reports_action_masks(self.env):
             raise ValueError(
                 "MPO: use_action_masks=True needs an env that reports masks: an OptionEnv whose options define "
                 "available(state), or an env with an action_masks() method"
             )
-        if issubclass(self.replay_buffer_class, (OptionReplayBuffer, OptionDictReplayBuffer)):
+        if issubclass(self.replay_buffer_class, option_buffer):
             self.replay_buffer_kwargs = {"action_masks": self.use_action_masks, **self.replay_buffer_kwargs}
         elif self.use_action_masks:
             raise ValueError(
@@ -344,19 +301,18 @@ class MPO(OffPolicyAlgorithm):
             )
 
         super()._setup_model()
-        self._create_aliases()
+        self.actor, self.actor_target = self.policy.actor, self.policy.actor_target
+        self.critic, self.critic_target = self.policy.critic, self.policy.critic_target
         self.policy.flatten_parameters()  # after the policy is on its device
         self.critic_lr_schedule = (
             self.lr_schedule if self.critic_learning_rate is None else FloatSchedule(self.critic_learning_rate)
         )
-        self.log_temperature = th.full((1,), inverse_dual_value(self.init_temperature), device=self.device).requires_grad_(
-            True
-        )
-        self.log_alpha = th.full((1,), inverse_dual_value(self.init_kl_dual), device=self.device).requires_grad_(True)
+        self.log_temperature = new_dual(self.init_temperature, device=self.device)
+        self.log_kl_dual = new_dual(self.init_kl_dual, device=self.device)
         # The duals are the optimizer's third parameter group (saved and restored with it).
         self.policy.optimizer.add_param_group(
             {
-                "params": [self.log_temperature, self.log_alpha],
+                "params": [self.log_temperature, self.log_kl_dual],
                 "lr": self.dual_learning_rate,
                 "weight_decay": 0.0,
                 "name": "duals",
@@ -372,45 +328,22 @@ class MPO(OffPolicyAlgorithm):
         self._online_params = [self.policy.flat_critic.data, self.policy.flat_actor.data]
         self._target_params = [self.policy.flat_critic_target.data, self.policy.flat_actor_target.data]
 
-    def _create_aliases(self) -> None:
-        self.actor = self.policy.actor
-        self.actor_target = self.policy.actor_target
-        self.critic = self.policy.critic
-        self.critic_target = self.policy.critic_target
-
-    def _check_option_env(self) -> None:
-        """Check the env for the chosen value learning; in "mdp" mode switch on OptionEnv's transition recording."""
-        from sb3_mo2.envs.option_env import OptionEnv
-
+    def _read_env_protocols(self) -> None:
+        """Read what the env reports (:mod:`sb3_mo2.common.env_protocols`): in "mdp" mode ask it for the per-timestep
+        transitions, take its availability function for ``predict`` and check its discounts' gamma."""
         assert self.env is not None
-        wrapped = self.env.env_is_wrapped(OptionEnv)
-        if self.value_learning == "mdp":
-            if not all(wrapped):
-                raise ValueError(
-                    "MPO: value_learning='mdp' needs an OptionEnv (it learns from the per-timestep transitions of the "
-                    "option executions); this env is not wrapped in sb3_mo2.OptionEnv"
-                )
-            self.env.env_method("set_record_transitions", True)
-        self._mask_fn = None
-        if any(wrapped) and all(wrapped) and all(self.env.get_attr("has_availability")):
-            self._mask_fn = self.env.get_attr("availability_fn", [0])[0]
-        if any(wrapped):
-            env_gammas = self.env.get_attr("gamma")
-            if any(abs(float(g) - self.gamma) > 1e-12 for g in env_gammas):
-                raise ValueError(
-                    f"MPO: gamma={self.gamma} differs from the OptionEnv's gamma={env_gammas[0]}; the option returns "
-                    "and the discounts gamma^k must use the learner's gamma"
-                )
-
-    def _env_reports_masks(self) -> bool:
-        """Whether the env reports action masks (OptionEnv: only when its options define ``available``)."""
-        from sb3_mo2.envs.option_env import OptionEnv
-
-        assert self.env is not None
-        wrapped = self.env.env_is_wrapped(OptionEnv)
-        if any(wrapped):
-            return all(wrapped) and all(self.env.get_attr("has_availability"))
-        return is_masking_supported(self.env)
+        if self.value_learning == "mdp" and not record_primitive_transitions(self.env):
+            raise ValueError(
+                "MPO: value_learning='mdp' needs an OptionEnv, or another env that reports the per-timestep transitions "
+                "of its option executions (set_record_transitions(True), then info['primitive_transitions'])"
+            )
+        self._mask_fn = availability_function(self.env) if reports_action_masks(self.env) else None
+        env_gammas = option_gammas(self.env)
+        if env_gammas is not None and any(abs(g - self.gamma) > 1e-12 for g in env_gammas):
+            raise ValueError(
+                f"MPO: gamma={self.gamma} differs from the OptionEnv's gamma={env_gammas[0]} (the env's option_gamma); "
+                "the option returns and the discounts gamma^k must use the learner's gamma"
+            )
 
     def _setup_learn(
         self,
@@ -419,21 +352,12 @@ class MPO(OffPolicyAlgorithm):
         reset_num_timesteps: bool = True,
         tb_log_name: str = "run",
         progress_bar: bool = False,
-    ) -> tuple[int, Any]:
-        self._check_option_env()
+    ) -> tuple[int, BaseCallback]:
+        self._read_env_protocols()
         if reset_num_timesteps:
             self._executions = self._short_executions = 0
             self._warned_short_executions = False
-        if self._custom_logger or self.tensorboard_log is not None:
-            return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        # Without a log folder SB3's configure() still creates an empty tempdir/SB3-<date-time> folder on every learn()
-        # call; a stdout-only (or silent) logger needs no folder.
-        self._logger = Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if self.verbose >= 1 else [])
-        self._custom_logger = True
-        try:
-            return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        finally:
-            self._custom_logger = False
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """Set a new env (see SB3's ``set_env``); the option availability used by ``predict`` is read from it.
@@ -442,7 +366,7 @@ class MPO(OffPolicyAlgorithm):
         :param force_reset: reset it at the next ``learn``
         """
         super().set_env(env, force_reset)
-        self._check_option_env()
+        self._read_env_protocols()
 
     # ------------------------------------------------------------------ acting with masks
 
@@ -528,20 +452,14 @@ class MPO(OffPolicyAlgorithm):
     # ------------------------------------------------------------------ duals
 
     @property
-    def temperature(self) -> float:
-        """Current eta (E-step temperature)."""
-        return float(dual_value(self.log_temperature.detach()))
-
-    @property
     def kl_dual(self) -> float:
         """Current M-step dual of KL(pi_target || pi) <= epsilon_kl (the papers' alpha)."""
-        return float(dual_value(self.log_alpha.detach()))
+        return float(dual_value(self.log_kl_dual.detach()))
 
-    @property
-    def alpha(self) -> float:
-        """Deprecated name of :attr:`kl_dual` (``alpha`` is MO2's predictability weight); warns."""
-        warnings.warn("MPO.alpha is deprecated, use MPO.kl_dual", FutureWarning, stacklevel=2)
-        return self.kl_dual
+    # the earlier names (``alpha`` is MO2's predictability weight): reading them warns, models saved with them load
+    alpha = RenamedAttribute("kl_dual")
+    log_alpha = RenamedAttribute("log_kl_dual")
+    init_alpha = RenamedAttribute("init_kl_dual")
 
     # ------------------------------------------------------------------ training
 
@@ -606,10 +524,7 @@ class MPO(OffPolicyAlgorithm):
                         diagnostics = step_diagnostics
             done_steps += n_steps
 
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        if stats:
-            for name, value in zip(_STAT_NAMES, th.stack(stats).mean(0).tolist(), strict=True):
-                self.logger.record(f"train/{name}", value)
+        self._record_train_stats(_STAT_NAMES, stats)
         if diagnostics is not None:
             for name, tensor in diagnostics.items():
                 self.logger.record(f"train/{_DIAGNOSTIC_NAMES.get(name, name)}", tensor.item())
@@ -666,13 +581,13 @@ class MPO(OffPolicyAlgorithm):
 
         with th.no_grad():
             temperature = dual_value(self.log_temperature).squeeze()
-            alpha = dual_value(self.log_alpha).squeeze()
+            kl_dual = dual_value(self.log_kl_dual).squeeze()
         mpo = categorical_mpo_update(
             self.actor(obs),
             target_logits,
             target_q,
             temperature,
-            alpha,
+            kl_dual,
             self.epsilon,
             self.epsilon_kl,
             diagnostics=with_diagnostics,
@@ -684,33 +599,28 @@ class MPO(OffPolicyAlgorithm):
             flat.grad.zero_()  # type: ignore[union-attr]
         loss.backward()
         th.nn.utils.clip_grad_norm_(self._online_params, self.max_grad_norm, foreach=True)
-        # Closed-form dual gradients (see losses.py), chained through softplus: d softplus(x) / dx = sigmoid(x).
-        self.log_temperature.grad = mpo.grad_temperature * th.sigmoid(self.log_temperature.detach())
-        self.log_alpha.grad = mpo.grad_alpha * th.sigmoid(self.log_alpha.detach())  # shape [1], like the params
+        # The duals' gradients in closed form (see losses.py), shape [1] like the parameters.
+        set_dual_grad(self.log_temperature, mpo.grad_temperature)
+        set_dual_grad(self.log_kl_dual, mpo.grad_kl_dual)
         self.policy.optimizer.step()
-        with th.no_grad():
-            self.log_temperature.clamp_(min=MIN_LOG_DUAL)
-            self.log_alpha.clamp_(min=MIN_LOG_DUAL)
-
-        self._n_updates += 1
-        if self._n_updates % self.target_update_interval == 0:
-            polyak_update(self._online_params, self._target_params, self.tau)
-            polyak_update(self._batch_norm_stats, self._batch_norm_stats_target, 1.0)
-        stats = th.stack([critic_loss.detach(), q_values.detach().mean(), temperature, alpha, mpo.kl, mpo.kl_q])
+        clamp_duals([self.log_temperature, self.log_kl_dual])
+        self._finish_gradient_step()
+        stats = th.stack([critic_loss.detach(), q_values.detach().mean(), temperature, kl_dual, mpo.kl, mpo.kl_q])
         return stats, mpo.diagnostics
+
+    def _update_target_networks(self) -> None:
+        polyak_update(self._online_params, self._target_params, self.tau)
+        polyak_update(self._batch_norm_stats, self._batch_norm_stats_target, 1.0)
 
     # ------------------------------------------------------------------ logging of option executions
 
     def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
         super()._update_info_buffer(infos, dones)
-        for info in infos:
-            duration = info.get("option_duration")
-            if duration is not None:
-                self.primitive_steps += int(duration)
-                self._option_durations.append(int(duration))
-                self._count_execution(int(duration))
-        if len(self._option_durations) > self._stats_window_size:
-            del self._option_durations[: -self._stats_window_size]
+        durations = [int(info["option_duration"]) for info in infos if info.get("option_duration") is not None]
+        for duration in durations:
+            self.primitive_steps += duration
+            self._count_execution(duration)
+        self._add_option_durations(durations)
 
     def _count_execution(self, duration: int) -> None:
         """Count option executions; warn once per run when most of them do nothing (end within a step or two)."""
@@ -734,32 +644,14 @@ class MPO(OffPolicyAlgorithm):
             )
 
     def dump_logs(self) -> None:
-        """Write the logs, with the option durations and primitive step count when acting on an OptionEnv."""
+        """Write the logs, with the option durations, the fraction of short executions and the primitive step count
+        when acting on an option env (one that reports ``info["option_duration"]``)."""
         if self._option_durations:
-            self.logger.record("rollout/option_duration_mean", safe_mean(self._option_durations))
             self.logger.record("rollout/short_execution_fraction", self._short_executions / max(1, self._executions))
             self.logger.record("time/primitive_steps", self.primitive_steps, exclude="tensorboard")
         super().dump_logs()
 
     # ------------------------------------------------------------------ save / load
-
-    def learn(
-        self: SelfMPO,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "MPO",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfMPO:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
 
     def _excluded_save_params(self) -> list[str]:
         return [
@@ -772,7 +664,6 @@ class MPO(OffPolicyAlgorithm):
             "_target_params",
             "_batch_norm_stats",
             "_batch_norm_stats_target",
-            "_option_durations",
             "_mask_fn",
             "_pending_action_masks",
             "_warned_no_mask_fn",
@@ -780,4 +671,4 @@ class MPO(OffPolicyAlgorithm):
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "policy.optimizer"]
-        return state_dicts, ["log_temperature", "log_alpha"]
+        return state_dicts, ["log_temperature", "log_kl_dual"]

@@ -18,6 +18,8 @@ from stable_baselines3.common.torch_layers import (
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_mo2.common.off_policy import fast_optimizer_kwargs
+
 #: Paper appendix A: feed-forward modules (256, 256) with ELU for pi^C and Q.
 DEFAULT_NET_ARCH = [256, 256]
 
@@ -182,13 +184,18 @@ class MPOPolicy(BasePolicy):
     :param net_arch: hidden sizes shared by actor and critic, or ``dict(pi=[...], qf=[...])``
         (default (256, 256), the paper's)
     :param activation_fn: activation (default ELU, the paper's)
-    :param features_extractor_class: features extractor (each network gets its own instance)
+    :param features_extractor_class: features extractor (each network gets its own instance; None: the policy's
+        ``default_features_extractor_class``, ``FlattenExtractor`` here, ``CombinedExtractor`` for
+        :class:`MultiInputPolicy`, ``NatureCNN`` for :class:`CnnPolicy`)
     :param features_extractor_kwargs: its keyword arguments
     :param normalize_images: divide image observations by 255
     :param optimizer_class: optimizer class (Adam)
-    :param optimizer_kwargs: extra optimizer arguments
+    :param optimizer_kwargs: extra optimizer arguments (Adam's fastest implementation is added where they choose none,
+        :func:`~sb3_mo2.common.off_policy.fast_optimizer_kwargs`)
     """
 
+    #: the features extractor when the caller names none
+    default_features_extractor_class: ClassVar[type[BaseFeaturesExtractor]] = FlattenExtractor
     actor: CategoricalActor
     actor_target: CategoricalActor
     critic: DiscreteCritic
@@ -201,7 +208,7 @@ class MPOPolicy(BasePolicy):
         lr_schedule: Schedule,
         net_arch: list[int] | dict[str, list[int]] | None = None,
         activation_fn: type[nn.Module] = nn.ELU,
-        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
@@ -209,6 +216,8 @@ class MPOPolicy(BasePolicy):
     ) -> None:
         if not isinstance(action_space, spaces.Discrete):
             raise TypeError(f"MPOPolicy needs a Discrete action space, got {action_space}")
+        if features_extractor_class is None:
+            features_extractor_class = self.default_features_extractor_class
         super().__init__(
             observation_space,
             action_space,
@@ -291,11 +300,7 @@ class MPOPolicy(BasePolicy):
         )
 
     def _optimizer_kwargs(self) -> dict[str, Any]:
-        kwargs = dict(self.optimizer_kwargs)
-        # Fused Adam is several times faster than the per-tensor loop for these small networks (also on CPU).
-        if self.optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & set(kwargs):
-            kwargs["fused"] = True
-        return kwargs
+        return fast_optimizer_kwargs(self.optimizer_class, self.optimizer_kwargs)
 
     def _make_args(self, net_arch: list[int]) -> dict[str, Any]:
         args = self._update_features_extractor(self._net_args, features_extractor=None)
@@ -391,84 +396,13 @@ MlpPolicy = MPOPolicy
 
 
 class MultiInputPolicy(MPOPolicy):
-    """MPO policy for Dict observations (``CombinedExtractor``).
+    """MPO policy for Dict observations (``CombinedExtractor`` features); the parameters are :class:`MPOPolicy`'s."""
 
-    :param observation_space: Dict observation space
-    :param action_space: Discrete action space
-    :param lr_schedule: learning-rate schedule
-    :param net_arch: hidden sizes (list, or ``dict(pi=..., qf=...)``)
-    :param activation_fn: activation
-    :param features_extractor_class: features extractor
-    :param features_extractor_kwargs: its keyword arguments
-    :param normalize_images: divide image observations by 255
-    :param optimizer_class: optimizer class
-    :param optimizer_kwargs: extra optimizer arguments
-    """
-
-    def __init__(
-        self,
-        observation_space: spaces.Dict,
-        action_space: spaces.Discrete,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ELU,
-        features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            features_extractor_class,
-            features_extractor_kwargs,
-            normalize_images,
-            optimizer_class,
-            optimizer_kwargs,
-        )
+    default_features_extractor_class = CombinedExtractor
 
 
 class CnnPolicy(MPOPolicy):
-    """MPO policy for image observations (``NatureCNN``), as sb3-contrib's discrete algorithms name it.
+    """MPO policy for image observations (``NatureCNN`` features, then no hidden layers unless ``net_arch`` says), as
+    sb3-contrib's discrete algorithms name it; the parameters are :class:`MPOPolicy`'s."""
 
-    :param observation_space: image observation space (channel-first after SB3's transpose wrapper)
-    :param action_space: Discrete action space
-    :param lr_schedule: learning-rate schedule
-    :param net_arch: hidden sizes (list, or ``dict(pi=..., qf=...)``)
-    :param activation_fn: activation
-    :param features_extractor_class: features extractor
-    :param features_extractor_kwargs: its keyword arguments
-    :param normalize_images: divide image observations by 255
-    :param optimizer_class: optimizer class
-    :param optimizer_kwargs: extra optimizer arguments
-    """
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Discrete,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ELU,
-        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            features_extractor_class,
-            features_extractor_kwargs,
-            normalize_images,
-            optimizer_class,
-            optimizer_kwargs,
-        )
+    default_features_extractor_class = NatureCNN
