@@ -410,8 +410,8 @@ def test_corrupt_files_get_one_line_naming_the_file_and_the_problem(tmp_path, ca
         ({"data_grad_ratio": 0}, "MPO: data_grad_ratio must be a finite number > 0, got 0"),
         ({"data_grad_ratio": float("inf")}, "MPO: data_grad_ratio must be a finite number > 0, got inf"),
         ({"data_grad_ratio": "fast"}, "MPO: data_grad_ratio must be a finite number > 0, got 'fast'"),
-        ({"n_step": 0}, "MPO: n_step must be >= 1, got 0"),
-        ({"n_step": 1.5}, r"MPO: n_step must be an integer, got 1\.5"),
+        ({"n_steps": 0}, "MPO: n_steps must be >= 1, got 0"),
+        ({"n_steps": 1.5}, r"MPO: n_steps must be an integer, got 1\.5"),
         ({"gradient_steps": 0}, r"MPO: gradient_steps must be an integer >= 1, or -1 .*got 0"),
         ({"train_freq": 0}, "MPO: train_freq must be >= 1, got 0"),
         ({"stats_window_size": 0}, "MPO: stats_window_size must be >= 1, got 0"),
@@ -438,6 +438,6 @@ def test_mpo_accepts_the_edges_of_every_range():
         gradient_steps=-1,
         train_freq=(1, "episode"),
         target_update_interval=1,
-        n_step=3,
+        n_steps=3,
     )
-    assert model.gamma == 1.0 and model.gradient_steps == -1 and model.n_step == 3
+    assert model.gamma == 1.0 and model.gradient_steps == -1 and model.n_steps == 3

@@ -24,8 +24,9 @@ import sys
 import warnings
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypedDict, TypeVar, Unpack
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -37,6 +38,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import safe_mean
 
 from sb3_mo2.common.checks import check_float, check_int
+from sb3_mo2.common.defaults import DEFAULT_GAMMA
 from sb3_mo2.common.duals import dual_value
 
 __all__ = ["OptionOffPolicyAlgorithm", "RenamedAttribute", "fast_optimizer_kwargs"]
@@ -131,39 +133,79 @@ def check_learning_rate(name: str, value: Any) -> None:
         check_float(name, value, positive=True)
 
 
+def check_positive(owner: str, **values: Any) -> dict[str, float]:
+    """Settings that must be finite numbers > 0, as floats; else a one-line error naming ``owner`` and the setting.
+
+    :param owner: the algorithm's name, as the error should call it
+    :param values: the settings by name
+    :return: the values as floats
+    """
+    return {key: float(check_float(f"{owner}: {key}", value, positive=True)) for key, value in values.items()}  # type: ignore[arg-type]
+
+
+class OffPolicySettings(TypedDict, total=False):
+    """The Stable-Baselines3 settings that ``MPO`` and ``HO2Online`` share, passed as keywords (SB3's names and
+    meanings; the defaults are :data:`SHARED_DEFAULTS` and each algorithm's ``default_settings``)."""
+
+    buffer_size: int  #: replay buffer size (rows)
+    learning_starts: int  #: steps collected before learning starts
+    batch_size: int  #: minibatch size
+    tau: float  #: target update coefficient (1.0: a periodic copy), in (0, 1]
+    gamma: float  #: discount factor per primitive step, in (0, 1]
+    train_freq: int | tuple[int, str]  #: update every ``train_freq`` steps (int or (int, "step" | "episode"))
+    gradient_steps: int  #: gradient steps per update (-1: as many as env steps collected)
+    replay_buffer_class: type[ReplayBuffer] | None  #: replay buffer class (None: the algorithm's own)
+    replay_buffer_kwargs: dict[str, Any] | None  #: its keyword arguments
+    target_update_interval: int  #: gradient steps between target updates
+    n_steps: int  #: steps (decisions) per critic target (1: TD(0)); the algorithm computes the targets itself
+    dual_learning_rate: float  #: Adam learning rate of the duals (acme: 1e-2)
+    max_grad_norm: float  #: gradient norm clip (acme: 40)
+    stats_window_size: int  #: window for the rollout logging averages
+    tensorboard_log: str | None  #: tensorboard log folder
+    policy_kwargs: dict[str, Any] | None  #: keyword arguments for the policy
+    verbose: int  #: verbosity (0, 1, 2)
+    seed: int | None  #: random seed
+    device: th.device | str  #: PyTorch device
+    n_step: int  #: deprecated name of ``n_steps``; warns
+
+
+#: the defaults of the shared settings where the algorithms agree (each algorithm's ``default_settings`` has the rest)
+SHARED_DEFAULTS: dict[str, Any] = {
+    "buffer_size": 1_000_000,
+    "learning_starts": 1000,
+    "tau": 1.0,
+    "gamma": DEFAULT_GAMMA,
+    "gradient_steps": 1,
+    "replay_buffer_class": None,
+    "replay_buffer_kwargs": None,
+    "dual_learning_rate": 1e-2,
+    "max_grad_norm": 40.0,
+    "stats_window_size": 100,
+    "tensorboard_log": None,
+    "policy_kwargs": None,
+    "verbose": 0,
+    "seed": None,
+    "device": "auto",
+}
+
+
 class OptionOffPolicyAlgorithm(OffPolicyAlgorithm):
     """The common part of ``MPO`` and ``HO2Online`` (see the module docstring); not an algorithm of its own.
 
-    Subclasses implement ``train`` with one :meth:`_finish_gradient_step` per gradient step,
-    :meth:`_update_target_networks`, and create the raw dual ``log_temperature`` in ``_setup_model``.
+    Subclasses give the defaults of the shared settings that differ between them in ``default_settings``, implement
+    ``train`` with one :meth:`_finish_gradient_step` per gradient step and :meth:`_update_target_networks`, create the
+    raw dual ``log_temperature`` in ``_setup_model``, and may hook into ``learn``'s set-up
+    (:meth:`_on_setup_learn`) and into each stored transition (:meth:`_before_store`, :meth:`_after_store`).
 
     :param policy: the policy (an alias of ``policy_aliases`` or a class)
     :param env: the environment
     :param learning_rate: learning rate, constant or schedule
-    :param buffer_size: replay buffer size
-    :param learning_starts: steps collected before learning starts
-    :param batch_size: minibatch size
-    :param tau: target update coefficient (1.0: a periodic copy)
-    :param gamma: discount factor (per primitive step)
-    :param train_freq: update the model every ``train_freq`` steps (int or (int, "step" | "episode"))
-    :param gradient_steps: gradient steps per update (-1: as many as env steps collected)
-    :param replay_buffer_class: replay buffer class
-    :param replay_buffer_kwargs: its keyword arguments
-    :param target_update_interval: gradient steps between target updates
-    :param n_steps: steps (decisions) per critic target (1: TD(0)); the subclass computes the targets
-    :param dual_learning_rate: Adam learning rate of the duals
-    :param max_grad_norm: gradient norm clip
-    :param stats_window_size: window for the rollout logging averages
-    :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: keyword arguments for the policy
-    :param verbose: verbosity (0, 1, 2)
-    :param seed: random seed
-    :param device: PyTorch device
     :param supported_action_spaces: the action spaces the algorithm supports
-    :param positive_settings: further settings that must be finite numbers > 0, by name
-    :param n_step: deprecated name of ``n_steps``; warns
+    :param settings: the shared settings (:class:`OffPolicySettings`), each checked here with a one-line error
     """
 
+    #: the algorithm's defaults of the shared settings beyond :data:`SHARED_DEFAULTS`
+    default_settings: ClassVar[OffPolicySettings] = {}
     log_temperature: th.Tensor
     n_step = RenamedAttribute("n_steps")
 
@@ -172,50 +214,33 @@ class OptionOffPolicyAlgorithm(OffPolicyAlgorithm):
         policy: str | type[BasePolicy],
         env: GymEnv | str,
         learning_rate: float | Schedule,
-        buffer_size: int,
-        learning_starts: int,
-        batch_size: int,
-        tau: float,
-        gamma: float,
-        train_freq: int | tuple[int, str],
-        gradient_steps: int,
-        replay_buffer_class: type[ReplayBuffer] | None,
-        replay_buffer_kwargs: dict[str, Any] | None,
-        target_update_interval: int,
-        n_steps: int,
-        dual_learning_rate: float,
-        max_grad_norm: float,
-        stats_window_size: int,
-        tensorboard_log: str | None,
-        policy_kwargs: dict[str, Any] | None,
-        verbose: int,
-        seed: int | None,
-        device: th.device | str,
         supported_action_spaces: tuple[type[spaces.Space], ...],
-        positive_settings: dict[str, Any] | None = None,
-        n_step: int | None = None,
+        **settings: Unpack[OffPolicySettings],
     ) -> None:
         name = type(self).__name__
+        unknown = sorted(set(settings) - set(OffPolicySettings.__annotations__))
+        if unknown:
+            raise TypeError(f"{name}.__init__() got an unexpected keyword argument {unknown[0]!r}")
+        given: dict[str, Any] = {**SHARED_DEFAULTS, **self.default_settings, **settings}
+        n_step = given.pop("n_step", None)
         if n_step is not None:
             check_int(f"{name}: n_step", n_step, minimum=1)
             warnings.warn(f"{name}: n_step is deprecated, use n_steps (Stable-Baselines3's name)", FutureWarning, stacklevel=3)
-            n_steps = n_step
-        ints = {}
-        for key, value, minimum in (
-            ("batch_size", batch_size, 1),
-            ("buffer_size", buffer_size, 1),
-            ("learning_starts", learning_starts, 0),
-            ("n_steps", n_steps, 1),
-            ("target_update_interval", target_update_interval, 1),
-            ("stats_window_size", stats_window_size, 1),
+            given["n_steps"] = n_step
+        for key, minimum in (
+            ("batch_size", 1),
+            ("buffer_size", 1),
+            ("learning_starts", 0),
+            ("n_steps", 1),
+            ("target_update_interval", 1),
+            ("stats_window_size", 1),
         ):
-            ints[key] = int(check_int(f"{name}: {key}", value, minimum=minimum))  # type: ignore[arg-type]
-        _check_unit_interval(f"{name}: gamma", gamma)
-        _check_unit_interval(f"{name}: tau", tau)
+            given[key] = int(check_int(f"{name}: {key}", given[key], minimum=minimum))  # type: ignore[arg-type]
+        _check_unit_interval(f"{name}: gamma", given["gamma"])
+        _check_unit_interval(f"{name}: tau", given["tau"])
         check_learning_rate(f"{name}: learning_rate", learning_rate)
-        positive = {"dual_learning_rate": dual_learning_rate, "max_grad_norm": max_grad_norm, **(positive_settings or {})}
-        for key, value in positive.items():
-            check_float(f"{name}: {key}", value, positive=True)
+        check_positive(name, dual_learning_rate=given["dual_learning_rate"], max_grad_norm=given["max_grad_norm"])
+        gradient_steps = given["gradient_steps"]
         try:
             gradient_steps = -1 if gradient_steps == -1 else int(check_int("gradient_steps", gradient_steps, minimum=1))  # type: ignore[arg-type]
         except (ValueError, TypeError):
@@ -223,37 +248,38 @@ class OptionOffPolicyAlgorithm(OffPolicyAlgorithm):
                 f"{name}: gradient_steps must be an integer >= 1, or -1 (as many as the env steps collected), "
                 f"got {gradient_steps!r}"
             ) from None
+        train_freq = given["train_freq"]
         if isinstance(train_freq, numbers.Real):
             train_freq = int(check_int(f"{name}: train_freq", train_freq, minimum=1))  # type: ignore[arg-type]
         super().__init__(
             policy,
             env,
             learning_rate,
-            ints["buffer_size"],
-            ints["learning_starts"],
-            ints["batch_size"],
-            tau,
-            gamma,
+            given["buffer_size"],
+            given["learning_starts"],
+            given["batch_size"],
+            given["tau"],
+            given["gamma"],
             train_freq,
             gradient_steps,
             action_noise=None,
-            replay_buffer_class=replay_buffer_class,
-            replay_buffer_kwargs=replay_buffer_kwargs,
+            replay_buffer_class=given["replay_buffer_class"],
+            replay_buffer_kwargs=given["replay_buffer_kwargs"],
             optimize_memory_usage=False,
-            n_steps=ints["n_steps"],
-            policy_kwargs=policy_kwargs,
-            stats_window_size=ints["stats_window_size"],
-            tensorboard_log=tensorboard_log,
-            verbose=verbose,
-            device=device,
-            seed=seed,
+            n_steps=given["n_steps"],
+            policy_kwargs=given["policy_kwargs"],
+            stats_window_size=given["stats_window_size"],
+            tensorboard_log=given["tensorboard_log"],
+            verbose=given["verbose"],
+            device=given["device"],
+            seed=given["seed"],
             sde_support=False,
             supported_action_spaces=supported_action_spaces,
             support_multi_env=True,
         )
-        self.target_update_interval = ints["target_update_interval"]
-        self.dual_learning_rate = float(dual_learning_rate)
-        self.max_grad_norm = float(max_grad_norm)
+        self.target_update_interval = given["target_update_interval"]
+        self.dual_learning_rate = float(given["dual_learning_rate"])
+        self.max_grad_norm = float(given["max_grad_norm"])
         self._option_durations: list[int] = []
 
     # ------------------------------------------------------------------ setup
@@ -286,6 +312,7 @@ class OptionOffPolicyAlgorithm(OffPolicyAlgorithm):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
+        self._on_setup_learn(reset_num_timesteps, env_resets=reset_num_timesteps or self._last_obs is None)
         if self._custom_logger or self.tensorboard_log is not None:
             return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         # Without a log folder SB3's configure() still creates an empty tempdir/SB3-<date-time> folder on every learn()
@@ -296,6 +323,13 @@ class OptionOffPolicyAlgorithm(OffPolicyAlgorithm):
             return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         finally:
             self._custom_logger = False
+
+    def _on_setup_learn(self, reset_num_timesteps: bool, env_resets: bool) -> None:
+        """Called by ``learn`` before SB3's set-up (which resets the env where ``env_resets``).
+
+        :param reset_num_timesteps: the run starts anew (counters, logger)
+        :param env_resets: the env is reset before the first step (every env's next step starts an episode)
+        """
 
     def learn(
         self: SelfOptionOffPolicyAlgorithm,
@@ -324,6 +358,37 @@ class OptionOffPolicyAlgorithm(OffPolicyAlgorithm):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    # ------------------------------------------------------------------ collecting
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        # SB3's add() has no place for what these replay buffers store beside a transition (the executing options, the
+        # action masks): the algorithm hands it over just before.
+        self._before_store(replay_buffer, dones, infos)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        self._after_store(dones)
+
+    def _before_store(self, replay_buffer: ReplayBuffer, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        """Hand the replay buffer what it stores beside the transition of this env step (before SB3 adds it).
+
+        :param replay_buffer: the buffer
+        :param dones: the step's episode ends
+        :param infos: the step's infos
+        """
+
+    def _after_store(self, dones: np.ndarray) -> None:
+        """Called after each env step's transition is stored.
+
+        :param dones: the step's episode ends
+        """
 
     # ------------------------------------------------------------------ training
 

@@ -56,46 +56,28 @@ class SnippetReplayBuffer(ReplayBuffer):
     """SB3's replay buffer with the executing option and an episode-start flag per step, and snippet sampling.
 
     The algorithm hands over the executing options before each ``add`` (:meth:`set_pending_options`), as
-    ``HO2Online`` does in ``_store_transition``; ``sample`` (single transitions, SB3's interface) still works.
+    ``HO2Online`` does before each stored transition; ``sample`` (single transitions, SB3's interface) still works.
 
     :param buffer_size: capacity in steps (over all envs, as SB3 counts it)
     :param observation_space: a Box of states
     :param action_space: a Box of actions
-    :param device: the device of sampled tensors
-    :param n_envs: number of parallel envs
-    :param optimize_memory_usage: not supported (the snippets need every next observation); must be False
-    :param handle_timeout_termination: a time-limit truncation is not a termination (SB3's default, kept)
+    :param kwargs: SB3's ``ReplayBuffer`` arguments: ``device``, ``n_envs``, ``handle_timeout_termination`` (a
+        time-limit truncation is not a termination, SB3's default, kept); ``optimize_memory_usage`` is not supported
+        (the snippets need every next observation) and must be False
     """
 
     options: np.ndarray
     episode_starts: np.ndarray
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-    ) -> None:
-        if optimize_memory_usage:
+    def __init__(self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space, **kwargs: Any) -> None:
+        if kwargs.get("optimize_memory_usage"):
             raise ValueError("SnippetReplayBuffer: optimize_memory_usage is not supported (snippets need next observations)")
         if not isinstance(observation_space, spaces.Box) or not isinstance(action_space, spaces.Box):
             raise ValueError(
                 "SnippetReplayBuffer needs Box observation and action spaces, got "
                 f"{type(observation_space).__name__} and {type(action_space).__name__}"
             )
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device=device,
-            n_envs=n_envs,
-            optimize_memory_usage=False,
-            handle_timeout_termination=handle_timeout_termination,
-        )
+        super().__init__(buffer_size, observation_space, action_space, **kwargs)
         self.options = np.zeros((self.buffer_size, self.n_envs), dtype=np.int64)
         self.episode_starts = np.zeros((self.buffer_size, self.n_envs), dtype=bool)
         self._next_is_start = np.ones(self.n_envs, dtype=bool)

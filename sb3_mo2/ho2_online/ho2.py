@@ -26,22 +26,20 @@ from __future__ import annotations
 
 import time
 import warnings
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Unpack
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch.profiler import record_function
 
 from sb3_mo2.common.checks import check_int
-from sb3_mo2.common.defaults import DEFAULT_GAMMA
 from sb3_mo2.common.duals import clamp_duals, dual_value, new_dual
-from sb3_mo2.common.off_policy import OptionOffPolicyAlgorithm, fast_optimizer_kwargs
+from sb3_mo2.common.off_policy import OffPolicySettings, OptionOffPolicyAlgorithm, check_positive, fast_optimizer_kwargs
 from sb3_mo2.ho2_online.buffers import SnippetReplayBuffer, SnippetSamples
 from sb3_mo2.ho2_online.losses import e_step, ho2_policy_loss, masked_mean, next_option_log_prior, sample_option_actions
 from sb3_mo2.ho2_online.policies import NO_OPTION, HO2Policy
@@ -104,22 +102,7 @@ class HO2Online(OptionOffPolicyAlgorithm):
         and ``"CnnPolicy"`` are refused with a hint: the networks take a flat Box state)
     :param env: the environment (a Box observation, a bounded Box action space)
     :param learning_rate: Adam learning rate of the options and the critic (the MO2 paper's option rate, 3e-4)
-    :param buffer_size: replay capacity in steps
-    :param learning_starts: steps collected (acting with the initial options) before the first gradient step
-    :param batch_size: snippets per gradient step, B (the MO2 paper's online table: 256; the default 32 is sized for one
-        CPU core, see above)
     :param trajectory_length: steps per snippet, T (the MO2 paper's online table: 10)
-    :param tau: target update coefficient at every ``target_update_interval`` steps (1.0: acme's periodic copy)
-    :param gamma: discount
-    :param train_freq: update every ``train_freq`` steps (int or (int, "step" | "episode")); the default 2 with one
-        gradient step is 16 snippets per env step, half acme's ``samples_per_insert`` of 32
-    :param gradient_steps: gradient steps per update (-1: as many as env steps collected)
-    :param replay_buffer_class: must be :class:`~sb3_mo2.ho2_online.buffers.SnippetReplayBuffer` or a subclass (None: it)
-    :param replay_buffer_kwargs: its keyword arguments
-    :param target_update_interval: gradient steps between target updates (acme: 100; 25 learnt Pendulum-v1 five times
-        faster, greedy return -125 against -618 after 10k steps, benchmarks/RESULTS.md "HO2 from scratch")
-    :param n_steps: steps per critic target within a snippet (acme's MPO: 5-step transitions; 1: TD(0)): uncorrected
-        n-step returns, cut at the snippet's end and at episode ends
     :param action_samples: K, the actions drawn per option and state in the E-step and for V' (4 x 2 = 8; acme's 20
         per state is 5 here)
     :param epsilon: E-step bound on ``KL(q || pi')`` (acme / MPO: 0.1)
@@ -131,44 +114,44 @@ class HO2Online(OptionOffPolicyAlgorithm):
     :param init_alpha_options: initial dual of the pi^H bound (acme's categorical starts its raw dual at 3, softplus(3) = 3.05)
     :param init_alpha_mean: initial mean duals (acme: softplus(10))
     :param init_alpha_stddev: initial covariance duals (acme: softplus(1000))
-    :param dual_learning_rate: Adam learning rate of the duals (acme: 1e-2)
-    :param max_grad_norm: gradient norm clip of the options and of the critic, each (acme: 40)
     :param torch_compile: compile the update's network passes with ``torch.compile`` (:meth:`HO2Policy.compile_networks
         <sb3_mo2.ho2_online.policies.HO2Policy.compile_networks>`; the first update compiles, about a minute on a CPU
         core, and falls back to eager with a warning where compiling fails). Measured 1.06x faster updates at the
         defaults and 1.2x at B = 256 (benchmarks/RESULTS.md), so it pays for long runs only. A compiled run is
         reproducible by seed, but not bit for bit the eager run
-    :param stats_window_size: window of the rollout logging averages
-    :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: keyword arguments of the policy (``num_options``, ``net_arch``, ``critic_net_arch``, ...)
-    :param verbose: verbosity (0, 1, 2)
-    :param seed: random seed
-    :param device: PyTorch device
     :param _init_setup_model: build the networks at construction
-    :param n_step: deprecated name of ``n_steps`` (SB3's name); warns
+    :param kwargs: Stable-Baselines3's settings (:class:`~sb3_mo2.common.off_policy.OffPolicySettings`, checked there),
+        as keywords. HO2Online's defaults: ``batch_size=32`` snippets per gradient step, B (the MO2 paper's online
+        table: 256; 32 is sized for one CPU core, see above); ``train_freq=2`` (with one gradient step, 16 snippets per
+        env step, half acme's ``samples_per_insert`` of 32); ``target_update_interval=25`` with ``tau=1.0`` (acme: 100;
+        25 learnt Pendulum-v1 five times faster, greedy return -125 against -618 after 10k steps, benchmarks/RESULTS.md
+        "HO2 from scratch"); ``n_steps=5``, the steps per critic target within a snippet (acme's MPO: 5-step
+        transitions; 1: TD(0)): uncorrected n-step returns, cut at the snippet's end and at episode ends (``n_step``:
+        its deprecated name, warns). The others are :data:`~sb3_mo2.common.off_policy.SHARED_DEFAULTS`
+        (``buffer_size=1_000_000`` steps, ``learning_starts=1000`` steps acting with the initial options,
+        ``gamma=0.99``, ``gradient_steps=1``, ``dual_learning_rate=1e-2``, ``max_grad_norm=40`` for the options and
+        the critic each, ...). ``replay_buffer_class`` must be
+        :class:`~sb3_mo2.ho2_online.buffers.SnippetReplayBuffer` or a subclass (None: it); ``policy_kwargs`` go to
+        :class:`~sb3_mo2.ho2_online.policies.HO2Policy` (``num_options``, ``net_arch``, ``critic_net_arch``, ...)
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
     policy: HO2Policy
     replay_buffer: SnippetReplayBuffer
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    default_settings: ClassVar[OffPolicySettings] = {
+        "batch_size": 32,
+        "train_freq": 2,
+        "target_update_interval": 25,
+        "n_steps": 5,
+    }
 
     def __init__(
         self,
         policy: str | type[HO2Policy],
         env: GymEnv | str,
         learning_rate: float | Schedule = 3e-4,
-        buffer_size: int = 1_000_000,
-        learning_starts: int = 1000,
-        batch_size: int = 32,
+        *,
         trajectory_length: int = 10,
-        tau: float = 1.0,
-        gamma: float = DEFAULT_GAMMA,
-        train_freq: int | tuple[int, str] = 2,
-        gradient_steps: int = 1,
-        replay_buffer_class: type[ReplayBuffer] | None = None,
-        replay_buffer_kwargs: dict[str, Any] | None = None,
-        target_update_interval: int = 25,
-        n_steps: int = 5,
         action_samples: int = 2,
         epsilon: float = 0.1,
         epsilon_options: float = 2.5e-3,
@@ -179,65 +162,34 @@ class HO2Online(OptionOffPolicyAlgorithm):
         init_alpha_options: float = 3.0,
         init_alpha_mean: float = 10.0,
         init_alpha_stddev: float = 1000.0,
-        dual_learning_rate: float = 1e-2,
-        max_grad_norm: float = 40.0,
         torch_compile: bool = False,
-        stats_window_size: int = 100,
-        tensorboard_log: str | None = None,
-        policy_kwargs: dict[str, Any] | None = None,
-        verbose: int = 0,
-        seed: int | None = None,
-        device: th.device | str = "auto",
         _init_setup_model: bool = True,
-        n_step: int | None = None,
+        **kwargs: Unpack[OffPolicySettings],
     ) -> None:
-        super().__init__(
-            policy,
-            env,
-            learning_rate,
-            buffer_size,
-            learning_starts,
-            batch_size,
-            tau,
-            gamma,
-            train_freq,
-            gradient_steps,
-            replay_buffer_class,
-            replay_buffer_kwargs,
-            target_update_interval,
-            n_steps,
-            dual_learning_rate,
-            max_grad_norm,
-            stats_window_size,
-            tensorboard_log,
-            policy_kwargs,
-            verbose,
-            seed,
-            device,
-            supported_action_spaces=(spaces.Box,),
-            positive_settings={
-                "epsilon": epsilon,
-                "epsilon_options": epsilon_options,
-                "epsilon_mean": epsilon_mean,
-                "epsilon_stddev": epsilon_stddev,
-                "init_temperature": init_temperature,
-                "init_alpha_options": init_alpha_options,
-                "init_alpha_mean": init_alpha_mean,
-                "init_alpha_stddev": init_alpha_stddev,
-            },
-            n_step=n_step,
-        )
+        super().__init__(policy, env, learning_rate, (spaces.Box,), **kwargs)
+        (
+            self.epsilon,
+            self.epsilon_options,
+            self.epsilon_mean,
+            self.epsilon_stddev,
+            self.init_temperature,
+            self.init_alpha_options,
+            self.init_alpha_mean,
+            self.init_alpha_stddev,
+        ) = check_positive(
+            "HO2Online",
+            epsilon=epsilon,
+            epsilon_options=epsilon_options,
+            epsilon_mean=epsilon_mean,
+            epsilon_stddev=epsilon_stddev,
+            init_temperature=init_temperature,
+            init_alpha_options=init_alpha_options,
+            init_alpha_mean=init_alpha_mean,
+            init_alpha_stddev=init_alpha_stddev,
+        ).values()
         self.trajectory_length = int(check_int("HO2Online: trajectory_length", trajectory_length, minimum=1))
         self.action_samples = int(check_int("HO2Online: action_samples", action_samples, minimum=1))
-        self.epsilon = float(epsilon)
-        self.epsilon_options = float(epsilon_options)
-        self.epsilon_mean = float(epsilon_mean)
-        self.epsilon_stddev = float(epsilon_stddev)
         self.per_dim_constraining = bool(per_dim_constraining)
-        self.init_temperature = float(init_temperature)
-        self.init_alpha_options = float(init_alpha_options)
-        self.init_alpha_mean = float(init_alpha_mean)
-        self.init_alpha_stddev = float(init_alpha_stddev)
         if not isinstance(torch_compile, (bool, np.bool_)):
             raise ValueError(f"HO2Online: torch_compile must be True or False, got {torch_compile!r}")
         self.torch_compile = bool(torch_compile)
@@ -289,21 +241,11 @@ class HO2Online(OptionOffPolicyAlgorithm):
     def _duals(self) -> list[th.Tensor]:
         return [self.log_temperature, self.log_alpha_options, self.log_alpha_mean, self.log_alpha_stddev]
 
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, BaseCallback]:
-        env_resets = reset_num_timesteps or self._last_obs is None
-        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-        if env_resets:  # the env was reset: every env's next step starts an episode (and a new option)
+    def _on_setup_learn(self, reset_num_timesteps: bool, env_resets: bool) -> None:
+        if env_resets:  # every env's next step starts an episode (and a new option)
             self._current_options = np.full(self.n_envs, NO_OPTION, dtype=np.int64)
             self._segment_steps = np.zeros(self.n_envs, dtype=np.int64)
             self.replay_buffer.start_new_episodes()
-        return result
 
     # ------------------------------------------------------------------ acting
 
@@ -320,36 +262,29 @@ class HO2Online(OptionOffPolicyAlgorithm):
         self._pending_options = options
         return np.clip(actions, low, high), actions
 
-    def _store_transition(
-        self,
-        replay_buffer: ReplayBuffer,
-        buffer_action: np.ndarray,
-        new_obs: np.ndarray | dict[str, np.ndarray],
-        reward: np.ndarray,
-        dones: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
+    def _before_store(self, replay_buffer: ReplayBuffer, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
         assert self._pending_options is not None
-        options = self._pending_options
-        replay_buffer.set_pending_options(options)  # type: ignore[attr-defined]
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        replay_buffer.set_pending_options(self._pending_options)  # type: ignore[attr-defined]
+
+    def _after_store(self, dones: np.ndarray) -> None:
+        assert self._pending_options is not None
         self._segment_steps += 1
         done = np.asarray(dones, dtype=bool)
         self._add_option_durations(int(steps) for steps in self._segment_steps[done])
         self._segment_steps[done] = 0
-        self._current_options = np.where(done, NO_OPTION, options)
+        self._current_options = np.where(done, NO_OPTION, self._pending_options)
         self._pending_options = None
 
-    def predict(
+    def predict(  # type: ignore[override]
         self,
-        observation: np.ndarray | dict[str, np.ndarray],
+        observation: np.ndarray,
         state: tuple[np.ndarray, ...] | None = None,
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """Call-and-return actions; the executing option is the recurrent state (SB3's recurrent convention).
 
-        :param observation: the observation(s)
+        :param observation: the state(s), ``[D]`` or ``[n_envs, D]`` (a flat Box; no dict observations)
         :param state: ``(options,)`` as returned by the previous call (int [n_envs]; -1 where a new episode starts).
             None: the options of this model's previous ``predict`` call with as many envs (none before it)
         :param episode_start: bool [n_envs], True where the observation is an episode's first: a new option is chosen

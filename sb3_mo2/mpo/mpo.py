@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numbers
 import warnings
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Unpack
 
 import numpy as np
 import torch as th
@@ -32,13 +32,11 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from sb3_contrib.common.maskable.utils import get_action_masks
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import FloatSchedule, get_parameters_by_name, polyak_update
 
 from sb3_mo2.common.checks import check_float
-from sb3_mo2.common.defaults import DEFAULT_GAMMA
 from sb3_mo2.common.duals import clamp_duals, dual_value, new_dual, set_dual_grad
 from sb3_mo2.common.env_protocols import (
     availability_function,
@@ -46,7 +44,13 @@ from sb3_mo2.common.env_protocols import (
     record_primitive_transitions,
     reports_action_masks,
 )
-from sb3_mo2.common.off_policy import OptionOffPolicyAlgorithm, RenamedAttribute, check_learning_rate
+from sb3_mo2.common.off_policy import (
+    OffPolicySettings,
+    OptionOffPolicyAlgorithm,
+    RenamedAttribute,
+    check_learning_rate,
+    check_positive,
+)
 from sb3_mo2.mpo.buffers import VALUE_LEARNING_MODES, OptionDictReplayBuffer, OptionReplayBuffer
 from sb3_mo2.mpo.losses import categorical_mpo_update, intra_option_target
 from sb3_mo2.mpo.policies import CategoricalActor, CnnPolicy, DiscreteCritic, MlpPolicy, MPOPolicy, MultiInputPolicy
@@ -83,23 +87,10 @@ class MPO(OptionOffPolicyAlgorithm):
     :param env: the environment (an ``OptionEnv`` for option-level transfer; any Discrete-action env works)
     :param learning_rate: policy (pi) learning rate, constant or schedule (paper: 1e-4)
     :param critic_learning_rate: Q learning rate (None: same as ``learning_rate``; paper: 1e-4)
-    :param dual_learning_rate: Adam learning rate of the duals eta and kl_dual (acme: 1e-2)
-    :param buffer_size: replay buffer size (primitive transitions in ``"mdp"`` mode)
-    :param learning_starts: steps of uniformly random actions before learning starts
-    :param batch_size: minibatch size (paper: 256)
-    :param tau: target update coefficient applied every ``target_update_interval`` gradient steps
-        (1.0 with interval 100: acme's periodic copy, the default)
-    :param gamma: discount factor (per primitive step)
-    :param train_freq: update the model every ``train_freq`` steps (int or (int, "step"|"episode"))
-    :param gradient_steps: gradient steps per rollout (-1: as many as env steps collected)
-    :param replay_buffer_class: replay buffer class (None: ``OptionReplayBuffer`` / ``OptionDictReplayBuffer``)
-    :param replay_buffer_kwargs: keyword arguments for the replay buffer
-    :param target_update_interval: gradient steps between target updates
     :param epsilon: E-step bound on KL(q || pi_target) (paper transfer: 1; acme default 0.1)
     :param epsilon_kl: M-step trust region bound on KL(pi_target || pi) (paper transfer: 1)
     :param init_temperature: initial eta
     :param init_kl_dual: initial value of the M-step dual of KL(pi_target || pi) <= epsilon_kl (the papers' alpha)
-    :param max_grad_norm: clip of the global gradient norm of actor and critic together (acme: 40)
     :param critic_loss: ``"mse"`` (0.5 squared TD error) or ``"huber"`` (smooth L1)
     :param value_learning: ``"smdp"`` (one TD(0) step per option execution with discount gamma^k) or ``"mdp"``
         (per primitive step, intra-option target; needs an env that reports the per-timestep transitions of its
@@ -111,25 +102,33 @@ class MPO(OptionOffPolicyAlgorithm):
     :param data_grad_ratio: env steps (option decisions on an ``OptionEnv``) per gradient step, the paper's
         "data-grad ratio" (its sweep: 50, 500, 5000). When given it sets ``train_freq`` and ``gradient_steps``: a ratio
         r >= 1 trains one gradient step every round(r) steps, r < 1 trains round(1 / r) gradient steps every step
-    :param n_steps: decisions per critic target (``"smdp"`` only): the target of a decision sums the option returns
-        of the next n decisions of its episode, discounted by their gamma^k, and bootstraps V' at the state the
-        n-th one reached (uncorrected n-step returns, as acme's and SB3's; 1: TD(0)). On PointMazeTransfer 3-step
-        targets learnt worse than 1-step ones (benchmarks/RESULTS.md, "What makes MPO learn on the transfer mazes")
-    :param stats_window_size: window for the rollout logging averages
-    :param tensorboard_log: tensorboard log folder
-    :param policy_kwargs: keyword arguments for the policy (``net_arch``, ``activation_fn``, ...)
-    :param verbose: verbosity (0, 1, 2)
-    :param seed: random seed
-    :param device: PyTorch device
     :param _init_setup_model: build the networks at construction
     :param init_alpha: deprecated name of ``init_kl_dual`` (``alpha`` is MO2's predictability weight); warns
-    :param n_step: deprecated name of ``n_steps`` (SB3's name); warns
+    :param kwargs: Stable-Baselines3's settings (:class:`~sb3_mo2.common.off_policy.OffPolicySettings`, checked there),
+        as keywords. MPO's defaults: ``batch_size=256`` (paper), ``train_freq=1``, ``target_update_interval=100``
+        with ``tau=1.0`` (acme's periodic copy), ``n_steps=1``; the others are
+        :data:`~sb3_mo2.common.off_policy.SHARED_DEFAULTS` (``buffer_size=1_000_000``, ``learning_starts=1000``,
+        ``gamma=0.99``, ``gradient_steps=1``, ``dual_learning_rate=1e-2`` for eta and kl_dual, ``max_grad_norm=40``,
+        ``stats_window_size=100``, ``verbose=0``, ``device="auto"``). For MPO, ``buffer_size`` counts primitive
+        transitions in ``"mdp"`` mode; ``learning_starts`` steps act uniformly at random; ``replay_buffer_class`` None
+        is ``OptionReplayBuffer`` / ``OptionDictReplayBuffer``; ``max_grad_norm`` clips the global gradient norm of
+        actor and critic together; ``n_steps`` (``"smdp"`` only) is the number of decisions per critic target: the
+        target of a decision sums the option returns of the next n decisions of its episode, discounted by their
+        gamma^k, and bootstraps V' at the state the n-th one reached (uncorrected n-step returns, as acme's and
+        SB3's; 1: TD(0); on PointMazeTransfer 3-step targets learnt worse than 1-step ones, benchmarks/RESULTS.md,
+        "What makes MPO learn on the transfer mazes"); ``n_step`` is its deprecated name (warns)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "MlpPolicy": MlpPolicy,
         "CnnPolicy": CnnPolicy,
         "MultiInputPolicy": MultiInputPolicy,
+    }
+    default_settings: ClassVar[OffPolicySettings] = {
+        "batch_size": 256,
+        "train_freq": 1,
+        "target_update_interval": 100,
+        "n_steps": 1,
     }
     policy: MPOPolicy
     actor: CategoricalActor
@@ -143,36 +142,18 @@ class MPO(OptionOffPolicyAlgorithm):
         env: GymEnv | str,
         learning_rate: float | Schedule = 1e-4,
         critic_learning_rate: float | Schedule | None = None,
-        dual_learning_rate: float = 1e-2,
-        buffer_size: int = 1_000_000,
-        learning_starts: int = 1000,
-        batch_size: int = 256,
-        tau: float = 1.0,
-        gamma: float = DEFAULT_GAMMA,
-        train_freq: int | tuple[int, str] = 1,
-        gradient_steps: int = 1,
-        replay_buffer_class: type[ReplayBuffer] | None = None,
-        replay_buffer_kwargs: dict[str, Any] | None = None,
-        target_update_interval: int = 100,
+        *,
         epsilon: float = 0.1,
         epsilon_kl: float = 0.01,
         init_temperature: float = 1.0,
         init_kl_dual: float = 1.0,
-        max_grad_norm: float = 40.0,
         critic_loss: str = "mse",
         value_learning: str = "smdp",
         use_action_masks: bool | None = None,
         data_grad_ratio: float | None = None,
-        n_steps: int = 1,
-        stats_window_size: int = 100,
-        tensorboard_log: str | None = None,
-        policy_kwargs: dict[str, Any] | None = None,
-        verbose: int = 0,
-        seed: int | None = None,
-        device: th.device | str = "auto",
         _init_setup_model: bool = True,
         init_alpha: float | None = None,
-        n_step: int | None = None,
+        **kwargs: Unpack[OffPolicySettings],
     ) -> None:
         if init_alpha is not None:
             check_float("MPO: init_alpha", init_alpha, positive=True)
@@ -185,39 +166,11 @@ class MPO(OptionOffPolicyAlgorithm):
         if critic_learning_rate is not None:
             check_learning_rate("MPO: critic_learning_rate", critic_learning_rate)
         if data_grad_ratio is not None:
-            train_freq, gradient_steps = self.ratio_to_schedule(data_grad_ratio)
-        super().__init__(
-            policy,
-            env,
-            learning_rate,
-            buffer_size,
-            learning_starts,
-            batch_size,
-            tau,
-            gamma,
-            train_freq,
-            gradient_steps,
-            replay_buffer_class,
-            replay_buffer_kwargs,
-            target_update_interval,
-            n_steps,
-            dual_learning_rate,
-            max_grad_norm,
-            stats_window_size,
-            tensorboard_log,
-            policy_kwargs,
-            verbose,
-            seed,
-            device,
-            supported_action_spaces=(spaces.Discrete,),
-            positive_settings={
-                "epsilon": epsilon,
-                "epsilon_kl": epsilon_kl,
-                "init_temperature": init_temperature,
-                "init_kl_dual": init_kl_dual,
-            },
-            n_step=n_step,
-        )
+            kwargs["train_freq"], kwargs["gradient_steps"] = self.ratio_to_schedule(data_grad_ratio)
+        super().__init__(policy, env, learning_rate, (spaces.Discrete,), **kwargs)
+        self.epsilon, self.epsilon_kl, self.init_temperature, self.init_kl_dual = check_positive(
+            "MPO", epsilon=epsilon, epsilon_kl=epsilon_kl, init_temperature=init_temperature, init_kl_dual=init_kl_dual
+        ).values()
         if value_learning not in VALUE_LEARNING_MODES:
             raise ValueError(f"MPO: value_learning must be one of {VALUE_LEARNING_MODES}, got {value_learning!r}")
         if self.n_steps > 1 and value_learning == "mdp":
@@ -228,10 +181,6 @@ class MPO(OptionOffPolicyAlgorithm):
         if critic_loss not in ("mse", "huber"):
             raise ValueError(f"MPO: critic_loss must be 'mse' or 'huber', got {critic_loss!r}")
         self.critic_learning_rate = critic_learning_rate
-        self.epsilon = float(epsilon)
-        self.epsilon_kl = float(epsilon_kl)
-        self.init_temperature = float(init_temperature)
-        self.init_kl_dual = float(init_kl_dual)
         self.critic_loss = critic_loss
         self.value_learning = value_learning
         self.use_action_masks = use_action_masks
@@ -345,19 +294,11 @@ class MPO(OptionOffPolicyAlgorithm):
                 "the option returns and the discounts gamma^k must use the learner's gamma"
             )
 
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, BaseCallback]:
+    def _on_setup_learn(self, reset_num_timesteps: bool, env_resets: bool) -> None:
         self._read_env_protocols()
         if reset_num_timesteps:
             self._executions = self._short_executions = 0
             self._warned_short_executions = False
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """Set a new env (see SB3's ``set_env``); the option availability used by ``predict`` is read from it.
@@ -422,19 +363,9 @@ class MPO(OptionOffPolicyAlgorithm):
         self._pending_action_masks = masks
         return actions, actions
 
-    def _store_transition(
-        self,
-        replay_buffer: ReplayBuffer,
-        buffer_action: np.ndarray,
-        new_obs: np.ndarray | dict[str, np.ndarray],
-        reward: np.ndarray,
-        dones: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
+    def _before_store(self, replay_buffer: ReplayBuffer, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
         if self.use_action_masks and isinstance(replay_buffer, (OptionReplayBuffer, OptionDictReplayBuffer)):
-            next_masks = self._next_action_masks(dones, infos)
-            replay_buffer.set_action_masks(self._pending_action_masks, next_masks)
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+            replay_buffer.set_action_masks(self._pending_action_masks, self._next_action_masks(dones, infos))
 
     def _next_action_masks(self, dones: np.ndarray, infos: list[dict[str, Any]]) -> np.ndarray:
         """The masks at the states the step reached (the terminal states of finished episodes)."""

@@ -130,16 +130,8 @@ class DiscreteHead(BasePolicy):
 
 
 class CategoricalActor(DiscreteHead):
-    """pi(a|s) as logits over the discrete actions (``forward`` returns the logits, [B, A]).
-
-    :param observation_space: observation space
-    :param action_space: Discrete action space
-    :param features_extractor: network that maps observations to features
-    :param features_dim: number of features
-    :param net_arch: hidden layer sizes
-    :param activation_fn: activation function
-    :param normalize_images: divide image observations by 255
-    """
+    """pi(a|s) as logits over the discrete actions (``forward`` returns the logits, [B, A]); the parameters are
+    :class:`DiscreteHead`'s."""
 
     head_name: ClassVar[str] = "logits_net"
     logits_net: nn.Sequential
@@ -156,16 +148,8 @@ class CategoricalActor(DiscreteHead):
 
 
 class DiscreteCritic(DiscreteHead):
-    """Q(s, .): one output per action (``forward`` returns the Q-values, [B, A]).
-
-    :param observation_space: observation space
-    :param action_space: Discrete action space
-    :param features_extractor: network that maps observations to features
-    :param features_dim: number of features
-    :param net_arch: hidden layer sizes
-    :param activation_fn: activation function
-    :param normalize_images: divide image observations by 255
-    """
+    """Q(s, .): one output per action (``forward`` returns the Q-values, [B, A]); the parameters are
+    :class:`DiscreteHead`'s."""
 
     head_name: ClassVar[str] = "q_net"
     q_net: nn.Sequential
