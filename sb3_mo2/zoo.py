@@ -1,17 +1,18 @@
-"""rl-zoo3 launcher with MPO registered: ``python -m sb3_mo2.zoo train|enjoy [rl-zoo3 arguments]``.
+"""rl-zoo3 launcher with MPO and HO2Online registered: ``python -m sb3_mo2.zoo train|enjoy [rl-zoo3 arguments]``.
 
 rl-zoo3 builds its ``--algo`` choices from its ``ALGOS`` dict when the script parses its arguments, so the only
-way to add an algorithm is to put it in that dict first; this module does that (``"mpo"`` -> ``sb3_mo2.MPO``),
-imports ``sb3_mo2`` so that the transfer envs are registered, and then runs rl-zoo3's own ``train`` or ``enjoy``.
-``--algo`` defaults to ``mpo``, and for ``train`` ``--conf-file`` defaults to the project's ``zoo_configs/mpo.yml``
-(``sb3_mo2/configs/mpo.yml`` inside the package: in a clone a link to ``zoo_configs/``, in a wheel the file itself),
-so the launcher works from a wheel too.
+way to add an algorithm is to put it in that dict first; this module does that (``"mpo"`` -> ``sb3_mo2.MPO``,
+``"ho2online"`` -> ``sb3_mo2.HO2Online``), imports ``sb3_mo2`` so that the transfer envs are registered, and then runs
+rl-zoo3's own ``train`` or ``enjoy``. ``--algo`` defaults to ``mpo``, and for ``train`` ``--conf-file`` defaults to the
+project's file of that algorithm, ``zoo_configs/<algo>.yml`` (``sb3_mo2/configs/<algo>.yml`` inside the package: in a
+clone a link to ``zoo_configs/``, in a wheel the file itself), so the launcher works from a wheel too.
 Needs rl-zoo3: ``pip install "sb3-mo2[zoo]"``.
 
 Example::
 
     python -m sb3_mo2.zoo train --env CartPole-v1 --seed 0
     python -m sb3_mo2.zoo enjoy --env CartPole-v1 -f logs/ --deterministic --no-render -n 5000
+    python -m sb3_mo2.zoo train --algo ho2online --env Pendulum-v1 --seed 0
 """
 
 from __future__ import annotations
@@ -28,15 +29,28 @@ _COMMANDS = ("train", "enjoy")
 
 
 def register_with_rl_zoo() -> None:
-    """Add ``"mpo"`` to rl-zoo3's ``ALGOS`` (shared by its train, enjoy and experiment manager) and register the envs."""
+    """Add ``"mpo"`` and ``"ho2online"`` to rl-zoo3's ``ALGOS`` (shared by its train, enjoy and experiment manager) and
+    register the envs."""
     import rl_zoo3.utils
 
     import sb3_mo2  # noqa: F401  (registers sb3_mo2/PointMazeTransfer-v0 and sb3_mo2/AntMazeTransfer-v0)
     from sb3_mo2.common.registration import ensure_robotics_registered
+    from sb3_mo2.ho2_online import HO2Online
     from sb3_mo2.mpo import MPO
 
     ensure_robotics_registered()  # so that PointMaze_Large-v3 and friends resolve too
     rl_zoo3.utils.ALGOS["mpo"] = MPO
+    rl_zoo3.utils.ALGOS["ho2online"] = HO2Online
+
+
+def _flag_value(args: Sequence[str], *names: str) -> str | None:
+    for i, arg in enumerate(args):
+        for name in names:
+            if arg == name and i + 1 < len(args):
+                return args[i + 1]
+            if arg.startswith(name + "="):
+                return arg.split("=", 1)[1]
+    return None
 
 
 def _has_flag(args: Sequence[str], *names: str) -> bool:
@@ -44,7 +58,7 @@ def _has_flag(args: Sequence[str], *names: str) -> bool:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """Run rl-zoo3's ``train`` or ``enjoy`` with MPO available.
+    """Run rl-zoo3's ``train`` or ``enjoy`` with MPO and HO2Online available.
 
     :param argv: ``[command, *rl-zoo3 arguments]`` (default: ``sys.argv[1:]``)
     """
@@ -59,8 +73,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     register_with_rl_zoo()
     if not _has_flag(rest, "--algo"):
         rest = ["--algo", "mpo", *rest]
-    if command == "train" and not _has_flag(rest, "--conf-file", "-conf", "--conf") and DEFAULT_CONFIG.is_file():
-        rest = [*rest, "--conf-file", str(DEFAULT_CONFIG)]
+    config = CONFIG_DIR / f"{_flag_value(rest, '--algo')}.yml"
+    if command == "train" and not _has_flag(rest, "--conf-file", "-conf", "--conf") and config.is_file():
+        rest = [*rest, "--conf-file", str(config)]
 
     sys.argv = [f"rl_zoo3 {command}", *rest]
     if command == "train":

@@ -337,3 +337,38 @@ def test_a_model_saved_before_n_steps_had_its_name_loads(tmp_path):
     model.learn(10, reset_num_timesteps=False)
     model.save(tmp_path / "again.zip")
     assert HO2Online.load(tmp_path / "again.zip").n_steps == 3
+
+
+def test_zoo_config_entries_build_models():
+    import yaml
+
+    from sb3_mo2.common.configs import config_file
+
+    config = yaml.safe_load(config_file("ho2online").read_text())
+    assert "Pendulum-v1" in config
+    for env_id, entry in config.items():
+        entry = dict(entry)
+        assert entry.pop("n_timesteps") <= 1e6 and entry.pop("policy") == "MlpPolicy"
+        policy_kwargs = eval(entry.pop("policy_kwargs"))
+        model = HO2Online("MlpPolicy", env_id, policy_kwargs={**policy_kwargs, "net_arch": [8]}, **entry)
+        assert model.n_steps == entry["n_steps"] and model.batch_size == entry["batch_size"]
+
+
+def test_zoo_launcher_trains_and_enjoys_ho2online(tmp_path, capsys):
+    import rl_zoo3.utils
+
+    from sb3_mo2 import zoo
+
+    logs = str(tmp_path / "logs")
+    tiny = ["learning_starts:60", "batch_size:4", "trajectory_length:4", "policy_kwargs:dict(num_options=2,net_arch=[16])"]
+    train = ["train", "--algo", "ho2online", "--env", "Pendulum-v1", "-n", "120", "--seed", "0", "-f", logs]
+    zoo.main([*train, "--eval-freq", "-1", "--num-threads", "1", "-params", *tiny])
+    assert rl_zoo3.utils.ALGOS["ho2online"] is HO2Online
+    out = capsys.readouterr().out
+    assert "Loading hyperparameters from:" in out and "ho2online.yml" in out  # the default --conf-file of ho2online
+    model = HO2Online.load(tmp_path / "logs" / "ho2online" / "Pendulum-v1_1" / "Pendulum-v1.zip")
+    assert model.num_timesteps == 120 and model.batch_size == 4 and model.n_steps == 5
+    zoo.main(
+        ["enjoy", "--algo", "ho2online", "--env", "Pendulum-v1", "-f", logs, "--no-render", "-n", "50", "--deterministic"]
+    )
+    assert "Loading" in capsys.readouterr().out

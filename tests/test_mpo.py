@@ -580,3 +580,64 @@ def test_cnn_policy_alias_and_the_m_step_dual_under_its_own_name(tmp_path):
         assert model.log_alpha is model.log_kl_dual
     model.save(tmp_path / "mpo.zip")
     assert MPO.load(tmp_path / "mpo.zip").init_kl_dual == pytest.approx(0.25)
+
+
+class SpeaksTheProtocols(gym.Env):
+    """Not an OptionEnv, nor a wrapper of one: an env that speaks the protocols MPO reads
+    (sb3_mo2.common.env_protocols), here by forwarding them to an OptionEnv it holds."""
+
+    def __init__(self, inner: OptionEnv, declare: bool = True) -> None:
+        self._inner = inner
+        self.observation_space, self.action_space = inner.observation_space, inner.action_space
+        if declare:  # the optional attributes
+            self.has_availability = inner.has_availability
+            self.availability_fn = inner.availability_fn
+            self.option_gamma = inner.gamma
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        return self._inner.reset(seed=seed, options=options)
+
+    def step(self, action):
+        return self._inner.step(action)
+
+    def action_masks(self) -> np.ndarray:
+        return self._inner.action_masks()
+
+    def set_record_transitions(self, enabled: bool = True) -> None:
+        self._inner.set_record_transitions(enabled)
+
+
+def _learnt(model: MPO) -> list[th.Tensor]:
+    return [*model.policy.state_dict().values(), model.log_temperature, model.log_kl_dual]
+
+
+@pytest.mark.parametrize(
+    ("make_env", "value_learning"), [(masked_option_env, "smdp"), (masked_option_env, "mdp"), (option_env, "smdp")]
+)
+def test_any_env_that_speaks_the_protocols_learns_as_the_option_env_does(make_env, value_learning):
+    runs = []
+    for env in (make_env(), SpeaksTheProtocols(make_env())):
+        model = tiny_mpo(env, gamma=GAMMA, value_learning=value_learning, buffer_size=20_000)
+        model.learn(150)
+        runs.append((model, _learnt(model)))
+    (option_model, option_run), (protocol_model, protocol_run) = runs
+    assert not protocol_model.env.env_is_wrapped(OptionEnv)[0]
+    assert protocol_model.use_action_masks == option_model.use_action_masks == (make_env is masked_option_env)
+    for a, b in zip(option_run, protocol_run, strict=True):
+        assert th.equal(a, b)
+    if option_model.use_action_masks:  # predict masks from observations with the env's availability_fn
+        obs = np.array([[-1.0], [1.0]], np.float32)
+        np.testing.assert_array_equal(
+            protocol_model.predict(obs, deterministic=True)[0], option_model.predict(obs, deterministic=True)[0]
+        )
+        np.testing.assert_array_equal(protocol_model._masks_from_observations(obs), [[False, True], [True, True]])
+
+
+def test_the_protocols_are_read_not_the_env_class():
+    env = SpeaksTheProtocols(masked_option_env(), declare=False)  # action_masks() alone: masks, from the env
+    model = tiny_mpo(env, gamma=0.9)  # no option_gamma to disagree with
+    assert model.use_action_masks and model._mask_fn is None
+    with pytest.raises(ValueError, match=r"gamma=0\.9 differs from the OptionEnv's gamma=0\.95"):
+        tiny_mpo(SpeaksTheProtocols(masked_option_env()), gamma=0.9)
+    with pytest.raises(ValueError, match="value_learning='mdp' needs an OptionEnv, or another env"):
+        tiny_mpo("CartPole-v1", value_learning="mdp")
