@@ -50,14 +50,9 @@ __all__ = [
 ]
 
 
-def _renamed_field(old: str, new: str) -> property:
-    def read(self: tuple) -> th.Tensor:
-        warnings.warn(
-            f"{type(self).__name__}.{old} is deprecated, use {type(self).__name__}.{new}", FutureWarning, stacklevel=2
-        )
-        return getattr(self, new)
-
-    return property(read, doc=f"Deprecated name of ``{new}``; warns.")
+def _warn_renamed(owner: object, old: str, new: str) -> None:
+    name = type(owner).__name__
+    warnings.warn(f"{name}.{old} is deprecated, use {name}.{new}", FutureWarning, stacklevel=3)
 
 
 class CategoricalMPOLoss(NamedTuple):
@@ -78,7 +73,11 @@ class CategoricalMPOLoss(NamedTuple):
         """Sum of the four losses: one backward pass gives every parameter its own gradient."""
         return self.loss_policy + self.loss_kl + self.loss_temperature + self.loss_kl_dual
 
-    loss_alpha = _renamed_field("loss_alpha", "loss_kl_dual")
+    @property
+    def loss_alpha(self) -> th.Tensor:
+        """Deprecated name of ``loss_kl_dual``; warns."""
+        _warn_renamed(self, "loss_alpha", "loss_kl_dual")
+        return self.loss_kl_dual
 
 
 def masked_logits(logits: th.Tensor, action_masks: th.Tensor | None) -> th.Tensor:
@@ -187,7 +186,11 @@ class CategoricalMPOUpdate(NamedTuple):
     kl_q: th.Tensor  #: mean KL(q || pi_target)
     diagnostics: dict[str, th.Tensor] | None  #: loss_policy, loss_temperature, loss_kl_dual, entropy_q, entropy_pi
 
-    grad_alpha = _renamed_field("grad_alpha", "grad_kl_dual")
+    @property
+    def grad_alpha(self) -> th.Tensor:
+        """Deprecated name of ``grad_kl_dual``; warns."""
+        _warn_renamed(self, "grad_alpha", "grad_kl_dual")
+        return self.grad_kl_dual
 
 
 def categorical_mpo_update(
