@@ -1,11 +1,14 @@
 """What the package's MPO-style off-policy algorithms (``MPO`` and ``HO2Online``) share, on Stable-Baselines3's
 ``OffPolicyAlgorithm``:
 
-- the checks of SB3's constructor arguments, each a one-line ``ValueError`` that names the algorithm;
+- Stable-Baselines3's settings (:class:`OffPolicySettings`), passed as keywords, defaulted in one place
+  (:data:`SHARED_DEFAULTS`, and each algorithm's ``default_settings`` where they differ) and checked here, each with a
+  one-line ``ValueError`` that names the algorithm;
 - ``n_steps`` (SB3's name) for n-step critic targets, which the algorithm computes itself (in its replay buffer or its
   update), and the earlier keyword ``n_step``, which still works and warns;
 - a stdout-only (or silent) logger where SB3's ``configure`` would create an empty log folder on every ``learn``;
-- ``learn`` with the class's name as the default ``tb_log_name``;
+- ``learn`` with the class's name as the default ``tb_log_name``, and hooks into its set-up and into each stored
+  transition (what the replay buffers store beside SB3's fields is handed over just before SB3 adds a transition);
 - the target networks' update every ``target_update_interval`` gradient steps and the ``train/`` averages;
 - ``rollout/option_duration_mean``, the mean length in primitive steps of the recent option executions;
 - the E-step temperature ``eta`` as a dual (:mod:`sb3_mo2.common.duals`);
@@ -41,7 +44,15 @@ from sb3_mo2.common.checks import check_float, check_int
 from sb3_mo2.common.defaults import DEFAULT_GAMMA
 from sb3_mo2.common.duals import dual_value
 
-__all__ = ["OptionOffPolicyAlgorithm", "RenamedAttribute", "fast_optimizer_kwargs"]
+__all__ = [
+    "SHARED_DEFAULTS",
+    "OffPolicySettings",
+    "OptionOffPolicyAlgorithm",
+    "RenamedAttribute",
+    "check_learning_rate",
+    "check_positive",
+    "fast_optimizer_kwargs",
+]
 
 SelfOptionOffPolicyAlgorithm = TypeVar("SelfOptionOffPolicyAlgorithm", bound="OptionOffPolicyAlgorithm")
 

@@ -250,8 +250,7 @@ class MPO(OptionOffPolicyAlgorithm):
             )
 
         super()._setup_model()
-        self.actor, self.actor_target = self.policy.actor, self.policy.actor_target
-        self.critic, self.critic_target = self.policy.critic, self.policy.critic_target
+        self._create_aliases()
         self.policy.flatten_parameters()  # after the policy is on its device
         self.critic_lr_schedule = (
             self.lr_schedule if self.critic_learning_rate is None else FloatSchedule(self.critic_learning_rate)
@@ -276,6 +275,12 @@ class MPO(OptionOffPolicyAlgorithm):
         )
         self._online_params = [self.policy.flat_critic.data, self.policy.flat_actor.data]
         self._target_params = [self.policy.flat_critic_target.data, self.policy.flat_actor_target.data]
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.actor_target = self.policy.actor_target
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
 
     def _read_env_protocols(self) -> None:
         """Read what the env reports (:mod:`sb3_mo2.common.env_protocols`): in "mdp" mode ask it for the per-timestep
