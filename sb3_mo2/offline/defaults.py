@@ -73,12 +73,6 @@ def default_alpha(predicted_dims: int, sigma_min: float = 1e-3) -> float:
     return float(f"{ALPHA_TIMES_M / m:.4g}")
 
 
-def _position_dims(space: Any) -> Any:
-    from sb3_mo2.data.observation_spec import ObservationSpec
-
-    return ObservationSpec.resolve(None, space).position_dims
-
-
 def _space_dim(space: Any) -> int:
     from sb3_mo2.data.observation_spec import ObservationSpec
 
@@ -114,7 +108,7 @@ def default_config(dataset_id: str) -> dict[str, Any]:
         "dataset": dataset_id,
         "method": "mo2",
         "total_steps": 5000,
-        "alpha": default_alpha(state_dim if _position_dims(dataset.observation_space) is None else 2),
+        "alpha": default_alpha(state_dim),  # p~T predicts every state dim: the default spec names no position
         "m": "auto",
         "num_options": 4,
         "batch_size": 32,
