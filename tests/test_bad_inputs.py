@@ -309,7 +309,7 @@ def test_resume_into_its_own_checkpoint_name(workdir, capsys, pointmaze_dataset_
         ["train-options", "--resume", "options_mo2_trainer.pt", "--steps", "5", "--save-path", "options_mo2_trainer.pt"],
     )
     assert "not an sb3-mo2 file" in err  # the checkpoint is read first; a real one is refused as below
-    from sb3_mo2.cli import _check_result_files
+    from sb3_mo2.cli.train_options import _check_result_files
 
     with pytest.raises(ValueError, match="would overwrite the trainer checkpoint"):
         _check_result_files(Path("a_trainer.pt"), Path("a_trainer_trainer.pt"), False, "a_trainer.pt")

@@ -65,7 +65,7 @@ def test_quickstart_small(tmp_path, capsys, monkeypatch):
 def test_quickstart_dataset_is_keyed_by_its_parameters(pointmaze_dataset_id, capsys):
     import argparse
 
-    from sb3_mo2.cli import _quickstart_dataset
+    from sb3_mo2.cli.quickstart import _quickstart_dataset
     from sb3_mo2.data.collect import validate_dataset_id
     from sb3_mo2.quickstart import quickstart_dataset_id
 

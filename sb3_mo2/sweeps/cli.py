@@ -15,6 +15,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from sb3_mo2.common.arguments import positive_int
+
 __all__ = ["build_parser", "build_summarise_parser", "main"]
 
 _DESCRIPTION = """\
@@ -32,16 +34,6 @@ A sweep split over machines or sessions: run each part with --only (trial keys, 
 """
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return value
-
-
 def build_parser(prog: str = "sb3-mo2 sweep") -> argparse.ArgumentParser:
     """The parser of ``sb3-mo2 sweep SWEEP.yml``.
 
@@ -56,10 +48,10 @@ def build_parser(prog: str = "sb3-mo2 sweep") -> argparse.ArgumentParser:
         "(default: start Ray on this machine)",
     )
     parser.add_argument(
-        "--max-concurrent", dest="max_concurrent", type=_positive_int, metavar="N", help="at most N trials at once"
+        "--max-concurrent", dest="max_concurrent", type=positive_int, metavar="N", help="at most N trials at once"
     )
     parser.add_argument(
-        "--num-cpus", dest="num_cpus", type=_positive_int, metavar="N", help="CPUs of the local Ray (default: all)"
+        "--num-cpus", dest="num_cpus", type=positive_int, metavar="N", help="CPUs of the local Ray (default: all)"
     )
     parser.add_argument("--resume", action="store_true", help="finish the sweep in --out; finished trials are kept")
     parser.add_argument(
