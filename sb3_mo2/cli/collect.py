@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sb3_mo2.cli.common import add_parser, check_picture_path
+from sb3_mo2.cli.common import add_no_progress, add_overwrite, add_parser, check_picture_path
 from sb3_mo2.common.arguments import finite_float, positive_int
 from sb3_mo2.common.collectors import COLLECTORS
 
@@ -38,13 +38,9 @@ def add_collect(sub: argparse._SubParsersAction) -> None:
         default=1000,
         help="pointmaze: truncate a goal-to-goal trip after this many steps; antmaze: the episode length (D4RL: 1000)",
     )
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace an existing local dataset with the same id (it is kept until the new one is written)",
-    )
+    add_overwrite(p, "replace an existing local dataset with the same id (it is kept until the new one is written)")
     p.add_argument("--plot", default=None, help="also save a picture of the dataset over the maze to this PNG path")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_no_progress(p)
 
 
 def run_collect(args: argparse.Namespace) -> int:
@@ -97,8 +93,8 @@ def add_record(sub: argparse._SubParsersAction) -> None:
         "Discrete: a random action with probability noise (default 0)",
     )
     p.add_argument("--deterministic", action="store_true", help="the model's deterministic actions (plus --noise)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_overwrite(p, "replace an existing dataset of that id")
+    add_no_progress(p)
 
 
 def run_record(args: argparse.Namespace) -> int:

@@ -10,7 +10,9 @@ from sb3_mo2.common.arguments import EpilogHelpFormatter, HelpFormatter, positiv
 __all__ = [
     "DEFAULT_NUM_THREADS",
     "PICTURE_SUFFIXES",
+    "add_no_progress",
     "add_num_threads",
+    "add_overwrite",
     "add_parser",
     "check_picture_path",
     "set_num_threads",
@@ -47,6 +49,24 @@ def check_picture_path(path: str, what: str) -> None:
     if Path(path).suffix.lower() not in PICTURE_SUFFIXES:
         raise ValueError(f"{what} {path!r} needs a picture suffix ({', '.join(PICTURE_SUFFIXES)})")
     check_output_file(path, what=what)
+
+
+def add_overwrite(p: argparse.ArgumentParser, help_text: str) -> None:
+    """The ``--overwrite`` flag of a command that would otherwise refuse to replace earlier results.
+
+    :param p: the command's parser
+    :param help_text: what it replaces
+    """
+    p.add_argument("--overwrite", action="store_true", help=help_text)
+
+
+def add_no_progress(p: argparse.ArgumentParser, help_text: str = "no progress bar") -> None:
+    """The ``--no-progress`` flag.
+
+    :param p: the command's parser
+    :param help_text: its help
+    """
+    p.add_argument("--no-progress", action="store_true", help=help_text)
 
 
 def add_num_threads(p: argparse.ArgumentParser) -> None:

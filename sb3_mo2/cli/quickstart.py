@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from sb3_mo2.cli.common import add_num_threads, add_parser, set_num_threads
+from sb3_mo2.cli.common import add_no_progress, add_num_threads, add_parser, set_num_threads
 from sb3_mo2.common.arguments import positive_int
 
 __all__ = [
@@ -67,7 +67,7 @@ def add_quickstart(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--transfer-episodes", type=positive_int, default=10, help="greedy episodes that score the transfer")
     p.add_argument("--no-transfer", action="store_true", help="skip the transfer stage (about 1-2 minutes on one core)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_no_progress(p, "no progress bars")
     add_num_threads(p)
 
 

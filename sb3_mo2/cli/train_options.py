@@ -10,7 +10,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sb3_mo2.cli.common import DEFAULT_NUM_THREADS, add_num_threads, add_parser, set_num_threads
+from sb3_mo2.cli.common import (
+    DEFAULT_NUM_THREADS,
+    add_no_progress,
+    add_num_threads,
+    add_overwrite,
+    add_parser,
+    set_num_threads,
+)
 from sb3_mo2.common.arguments import finite_float, non_negative_int, positive_int
 
 __all__ = ["add_train_options", "run_train_options"]
@@ -61,10 +68,8 @@ def add_train_options(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="with --resume: continue even if the dataset differs from the one the checkpoint was trained on",
     )
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the options file and trainer checkpoint of an earlier run (and write over its periodic checkpoints)",
+    add_overwrite(
+        p, "replace the options file and trainer checkpoint of an earlier run (and write over its periodic checkpoints)"
     )
     p.add_argument("--checkpoint-dir", default=None, help="where periodic checkpoints go (default: the config's)")
     p.add_argument(
@@ -78,7 +83,7 @@ def add_train_options(sub: argparse._SubParsersAction) -> None:
         "--tensorboard-log", default=None, help="tensorboard log root; each run gets its own subfolder (default: none)"
     )
     p.add_argument("--no-eval", action="store_true", help="skip the metrics table at the end")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_no_progress(p)
     add_num_threads(p)
 
 

@@ -33,4 +33,21 @@ def write_result_rows(
     return path
 
 
-__all__ = ["write_result_rows"]
+def print_table_header(columns: Sequence[str]) -> None:
+    """Print a markdown table's header line and its rule.
+
+    :param columns: the column titles
+    """
+    print("| " + " | ".join(columns) + " |")
+    print("|" + "---|" * len(columns))
+
+
+def print_table_row(cells: Sequence[Any]) -> None:
+    """Print one markdown table row at once (flushed: the rows of a long measurement appear as they are measured).
+
+    :param cells: the row's cells, formatted already (``str`` of anything else)
+    """
+    print("| " + " | ".join(str(cell) for cell in cells) + " |", flush=True)
+
+
+__all__ = ["print_table_header", "print_table_row", "write_result_rows"]

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from sb3_mo2.common.result_files import write_result_rows
+from sb3_mo2.common.result_files import print_table_header, print_table_row, write_result_rows
 
 ANTMAZE_ENV_ID = "AntMaze_Large_Diverse_GR-v5"
 ANT_TRANSFER_ID = "sb3_mo2/AntMazeTransfer-v0"
@@ -261,15 +261,16 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
             print(rows[-1], flush=True)
 
     print(f"\nnoise floor (expert + noise {args.noise}): {floor:.2f} nats per step")
-    print("| input | steps | held-out log-lik (nats/step) | success | flip rate / fraction | steps to goal | train s |")
-    print("|---|---|---|---|---|---|---|")
+    print_table_header(
+        ["input", "steps", "held-out log-lik (nats/step)", "success", "flip rate / fraction", "steps to goal", "train s"]
+    )
     for r in rows:
         flips = r.get("flip_rate", r.get("flip_fraction"))
         success = "-" if "success" not in r else f"{r['success']:.2f}"
         to_goal = "-" if r.get("steps_to_goal") is None else f"{r['steps_to_goal']:.0f}"
         train = "-" if r["steps"] is None else f"{r['train_s']:.0f}"
         steps = r["steps"] or "-"
-        print(f"| {r['input']} | {steps} | {r['val_log_lik']:.2f} | {success} | {flips:.2f} | {to_goal} | {train} |")
+        print_table_row([r["input"], steps, f"{r['val_log_lik']:.2f}", success, f"{flips:.2f}", to_goal, train])
     if args.json:
         write_result_rows(args.json, "benchmarks/ant_bc_gait.py", argv, rows)
     return rows

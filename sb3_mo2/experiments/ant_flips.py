@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from sb3_mo2.common.registration import ANT_MAZE_TRANSFER_ID
-from sb3_mo2.common.result_files import write_result_rows
+from sb3_mo2.common.result_files import print_table_header, print_table_row, write_result_rows
 
 ANT_TRANSFER_ID = ANT_MAZE_TRANSFER_ID
 
@@ -123,8 +123,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
 
     torch.set_num_threads(1)
     rows = []
-    print("| options | option | where | flipped | median flip step | median distance (m) | got up again | s |")
-    print("|---|---|---|---|---|---|---|---|")
+    print_table_header(
+        ["options", "option", "where", "flipped", "median flip step", "median distance (m)", "got up again", "s"]
+    )
     for spec in args.options:
         probe = make_maze_env(ANT_TRANSFER_ID)
         options = OptionEnv(probe, spec).options  # loads and checks the options against the ant maze
@@ -136,11 +137,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                 row["wall_s"] = time.time() - start
                 rows.append(row)
                 flip = "-" if row["flip_step_median"] is None else f"{row['flip_step_median']:.0f}"
-                print(
-                    f"| {spec} | {option} | {where} | {row['flipped']} of {args.episodes} | {flip} | "
-                    f"{row['distance_median']:.1f} | {row['recovered']} of {row['flipped']} | {row['wall_s']:.0f} |",
-                    flush=True,
-                )
+                flipped, distance = f"{row['flipped']} of {args.episodes}", f"{row['distance_median']:.1f}"
+                recovered = f"{row['recovered']} of {row['flipped']}"
+                print_table_row([spec, option, where, flipped, flip, distance, recovered, f"{row['wall_s']:.0f}"])
     if args.json:
         write_result_rows(args.json, "benchmarks/ant_option_flips.py", argv, rows)
     return rows

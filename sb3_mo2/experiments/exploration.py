@@ -24,7 +24,7 @@ import argparse
 import time
 
 from sb3_mo2.common.registration import TRANSFER_ENV_IDS
-from sb3_mo2.common.result_files import write_result_rows
+from sb3_mo2.common.result_files import print_table_header, print_table_row, write_result_rows
 from sb3_mo2.envs.option_env import DEFAULT_MAX_OPTION_STEPS
 
 #: ``--env`` -> the transfer maze's id.
@@ -72,8 +72,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     time_limit = {} if args.episode_steps is None else {"max_episode_steps": args.episode_steps}
     rows = []
     columns = ["depth mean", "depth max", "success", "short executions", "available", "flipped (median step)", "s"]
-    print("| options | availability | " + " | ".join(columns) + " |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print_table_header(["options", "availability", *columns])
     for spec in args.options:
         for rule in args.availability:
             if rule != "none" and spec.startswith("scripted:"):
@@ -95,11 +94,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
             row["wall_s"] = time.time() - start
             rows.append(row)
             flips = "-" if "flip_fraction" not in row else f"{row['flip_fraction']:.2f} ({row['flip_steps_median']:.0f})"
-            print(
-                f"| {spec} | {rule} | {row['depth_mean']:.2f} | {row['depth_max']:.0f} | {row['success_rate']:.2f} | "
-                f"{row['short_execution_fraction']:.2f} | {row['available_mean']:.2f} | {flips} | {row['wall_s']:.0f} |",
-                flush=True,
-            )
+            numbers = [f"{row['depth_mean']:.2f}", f"{row['depth_max']:.0f}", f"{row['success_rate']:.2f}"]
+            numbers += [f"{row['short_execution_fraction']:.2f}", f"{row['available_mean']:.2f}"]
+            print_table_row([spec, rule, *numbers, flips, f"{row['wall_s']:.0f}"])
     if args.json:
         write_result_rows(args.json, "benchmarks/exploration_depth.py", argv, rows)
     return rows

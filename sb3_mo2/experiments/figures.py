@@ -121,11 +121,8 @@ def legend_below(ax: Any, ncol: int = 2, fontsize: float = 8, **kwargs: Any) -> 
     :param kwargs: more :meth:`matplotlib.axes.Axes.legend` arguments
     :return: the legend (None when the axes hold no labelled artist)
     """
-    handles, labels = ax.get_legend_handles_labels()
-    if not handles:
-        return None
-    options = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.16), "ncol": ncol, "fontsize": fontsize, "frameon": False}
-    return ax.legend(handles, labels, **{**options, **kwargs})
+    options = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.16), "ncol": ncol, "fontsize": fontsize}
+    return _legend_outside(ax, {**options, **kwargs})
 
 
 def legend_right(ax: Any, fontsize: float = 7, **kwargs: Any) -> Any:
@@ -136,11 +133,15 @@ def legend_right(ax: Any, fontsize: float = 7, **kwargs: Any) -> Any:
     :param kwargs: more :meth:`matplotlib.axes.Axes.legend` arguments
     :return: the legend (None when the axes hold no labelled artist)
     """
+    return _legend_outside(ax, {"loc": "center left", "bbox_to_anchor": (1.02, 0.5), "fontsize": fontsize, **kwargs})
+
+
+def _legend_outside(ax: Any, options: dict[str, Any]) -> Any:
+    """``ax.legend`` of the axes' labelled artists without a frame (None when there are none)."""
     handles, labels = ax.get_legend_handles_labels()
     if not handles:
         return None
-    options = {"loc": "center left", "bbox_to_anchor": (1.02, 0.5), "fontsize": fontsize, "frameon": False}
-    return ax.legend(handles, labels, **{**options, **kwargs})
+    return ax.legend(handles, labels, **{"frameon": False, **options})
 
 
 def _millions(value: float, _position: int) -> str:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_mo2.common.result_files import write_result_rows
+from sb3_mo2.common.result_files import print_table_header, print_table_row, write_result_rows
 
 #: displacements shorter than this (env units, metres in both mazes) over the horizon count as "still"
 STILL_DISTANCE = 0.05
@@ -134,13 +134,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     torch.set_num_threads(1)
     rows = [option_information(spec, args.batches, args.horizon, args.seed) for spec in args.options]
     header = ["options", "method", "steps", "H(option)", "H(heading)", "MI(option; cell)", "MI(option; heading)"]
-    print("| " + " | ".join([*header, "MI(option; cell, heading)", "usage"]) + " |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print_table_header([*header, "MI(option; cell, heading)", "usage"])
     for r in rows:
-        print(
-            f"| {r['options']} | {r['method']} | {r['num_steps']} | {r['option_entropy']:.3f} | {r['heading_entropy']:.3f} | "
-            f"{r['mi_cell']:.3f} | {r['mi_heading']:.3f} | {r['mi_cell_heading']:.3f} | {r['usage']} |"
-        )
+        names = ("option_entropy", "heading_entropy", "mi_cell", "mi_heading", "mi_cell_heading")
+        print_table_row([r["options"], r["method"], r["num_steps"], *(f"{r[name]:.3f}" for name in names), r["usage"]])
     if args.json:
         write_result_rows(args.json, "benchmarks/option_information.py", argv, rows, indent=1)
     return rows

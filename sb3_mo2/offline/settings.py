@@ -430,6 +430,18 @@ class TrainerSettings:
         done = (step - self.heading_warm_start_steps) / self.heading_decay_steps
         return self.heading_weight * max(0.0, 1.0 - done)
 
+    def objective_kwargs(self) -> dict[str, Any]:
+        """The settings that shape the step's losses, by the names of
+        :func:`~sb3_mo2.offline.objectives.compute_losses`' arguments (``m`` is the trainer's resolved offset)."""
+        return {
+            "alpha": self.alpha,
+            "max_switches": self.max_switches,
+            "censored": self.censored_targets,
+            "pred_fraction": self.pred_fraction,
+            "heading_controller_weight": self.heading_controller_weight,
+            "heading_termination_weight": self.heading_termination_weight,
+        }
+
     def _check_heading_data(self, dataset: Any) -> None:
         spec = dataset.observation_spec
         if spec.position_dims != (0, 1):

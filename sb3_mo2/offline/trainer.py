@@ -8,7 +8,7 @@ optimisers (see :mod:`sb3_mo2.offline.objectives`).
 This module holds the networks, the optimisers, the step and the ``learn`` loop. The settings, their defaults and
 checks are :class:`~sb3_mo2.offline.settings.TrainerSettings`; the checkpoint file, the data fingerprint check and
 restoring a run are :mod:`sb3_mo2.offline.checkpoints`; the periodic jobs are :mod:`sb3_mo2.offline.callbacks`;
-training from a YAML config is :mod:`sb3_mo2.offline.config`.
+the held-out metrics are :mod:`sb3_mo2.offline.validation`; training from a YAML config is :mod:`sb3_mo2.offline.config`.
 """
 
 from __future__ import annotations
@@ -44,7 +44,6 @@ from sb3_mo2.offline.checkpoints import (
 )
 from sb3_mo2.offline.compiled import compile_option_networks, uncompile
 from sb3_mo2.offline.heading import heading_labels
-from sb3_mo2.offline.metrics import posterior_metrics
 from sb3_mo2.offline.objectives import compute_losses
 from sb3_mo2.offline.settings import (  # noqa: F401 (CLIPPED_ACTION_THRESHOLD, NO_XY, XY_LAYOUTS: importable here too)
     CLIPPED_ACTION_THRESHOLD,
@@ -57,6 +56,7 @@ from sb3_mo2.offline.settings import (  # noqa: F401 (CLIPPED_ACTION_THRESHOLD, 
     check_names,
     make_settings,
 )
+from sb3_mo2.offline.validation import validation_metrics
 from sb3_mo2.options.policy import OptionPolicy, to_safe_metadata
 from sb3_mo2.options.support import PositionSupport
 from sb3_mo2.options.transition_model import TransitionModel
@@ -381,17 +381,12 @@ class OfflineOptionTrainer:
             batch.states,
             batch.actions,
             batch.episode_start,
-            alpha=self.alpha,
             m=self.m,
-            max_switches=self.max_switches,
-            censored=self.censored_targets,
             generator=self._torch_gen,
             heading_labels=labels,
             heading_weight=weight,
             warm_start=warm_start,
-            pred_fraction=self.pred_fraction,
-            heading_controller_weight=self.heading_controller_weight,
-            heading_termination_weight=self.heading_termination_weight,
+            **self.settings.objective_kwargs(),
         )
         self.options_optimizer.zero_grad(set_to_none=True)
         self.transition_optimizer.zero_grad(set_to_none=True)
@@ -525,38 +520,6 @@ class OfflineOptionTrainer:
         self.logger.dump(step=self.num_steps)
 
     # ------------------------------------------------------------------------------------------ validation
-    def _validation_batches(self) -> list[Any]:
-        if self._val_batches is None:
-            try:
-                self._val_batches = self.dataset.validation_batches(self.batch_size, self.n_eval_batches, seed=self.seed)
-            except ValueError:
-                warnings.warn(
-                    "no validation episodes (val_fraction=0 or too few episodes): validating on training snippets",
-                    stacklevel=2,
-                )
-                rng = np.random.default_rng(np.random.SeedSequence([self.seed, 13]))
-                self._val_batches = [
-                    self.dataset.sample(self.batch_size, "train", generator=rng) for _ in range(self.n_eval_batches)
-                ]
-        return self._val_batches
-
-    def _maze_graph(self) -> Any:
-        """The source env's grid geometry for the bottleneck lifts (:func:`sb3_mo2.data.geometry.geometry_of`), read
-        once; ``None`` when the env cannot be made here, has no grid, or the option state names no position."""
-        if not self._maze_loaded:
-            self._maze_loaded = True
-            if self.dataset.observation_spec.position_dims is not None:
-                from sb3_mo2.data.geometry import geometry_of
-                from sb3_mo2.offline.metrics import source_env
-
-                env = source_env(self.dataset)
-                if env is not None:
-                    try:
-                        self._maze = geometry_of(env)
-                    finally:
-                        env.close()
-        return self._maze
-
     def validate(self, log: bool = False) -> dict[str, float]:
         """Validation metrics on fixed held-out snippets (unconstrained posterior, docs/metrics.md).
 
@@ -567,22 +530,7 @@ class OfflineOptionTrainer:
         ``val/stalled_options``, ``val/stall_fraction`` (5 spawn resets in point mazes, 2 in ant mazes). Uses its own
         randomness, so it does not change the training run.
         """
-        batches = self._validation_batches()
-        self.options.eval()
-        self.transition_model.eval()
-        try:
-            metrics = posterior_metrics(self.options, self.transition_model, batches, maze=self._maze_graph(), seed=self.seed)
-            if self.max_switches is not None:
-                capped = posterior_metrics(self.options, None, batches, max_switches=self.max_switches)
-                metrics["bc_capped"] = capped["bc"]
-                metrics["switch_rate_capped"] = capped["switch_rate"]
-            if self.eval_exploration_episodes > 0:
-                from sb3_mo2.envs.exploration import exploration_metrics
-
-                metrics.update(exploration_metrics(self.options, n_episodes=self.eval_exploration_episodes, seed=self.seed))
-        finally:
-            self.options.train()
-            self.transition_model.train()
+        metrics = validation_metrics(self)
         self.last_validation = metrics
         if log and self.logger is not None:
             for key, value in metrics.items():
