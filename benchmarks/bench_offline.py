@@ -14,11 +14,11 @@ action 8), 4 options:
 ``--configs NAME ...`` adds the network settings of option-training configs (``zoo_configs/*.yml``, by name: batch,
 snippet length, widths, pi^L's torso / inputs / std, ``pred_fraction``) as further settings, and ``--baseline`` adds,
 before each setting, the same setting run with the step as it was until 2026-12-21 (p~T's first layer on
-the concatenated input, ``MixtureSameFamily`` as in :meth:`TransitionModel.reference_expected_log_prob`, the posterior's
-torch loops): with the paper's pi^L and ``pred_fraction`` 1 that is the earlier code's step. All steps of one run are
-timed interleaved, so the machine's load falls on them alike, and ``x base`` is each step's speed-up over the first row.
-``--compile`` adds each setting once more with its networks compiled as the trainer's ``torch_compile=True`` compiles
-them (:mod:`sb3_mo2.offline.compiled`: pi^L, pi^C, beta and p~T's network pass) and prints the compile time;
+the concatenated input, ``MixtureSameFamily`` as in :func:`sb3_mo2.options.reference.reference_expected_log_prob`, the
+posterior's torch loops): with the paper's pi^L and ``pred_fraction`` 1 that is the earlier code's step. All steps of
+one run are timed interleaved, so the machine's load falls on them alike, and ``x base`` is each step's speed-up over the
+first row. ``--compile`` adds each setting once more with its networks compiled as the trainer's ``torch_compile=True``
+compiles them (:mod:`sb3_mo2.offline.compiled`: pi^L, pi^C, beta and p~T's network pass) and prints the compile time;
 ``--numpy-loops`` adds each setting (compiled, with ``--compile``) with the posterior's sequential loops in numpy instead
 of the numba kernels of :mod:`sb3_mo2.options.recursion_loops` (the step as it was on 2026-12-22)::
 
@@ -34,16 +34,15 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
-from contextlib import contextmanager
 from typing import Any
 
 import torch
 
 from sb3_mo2.offline.compiled import compile_option_networks
 from sb3_mo2.offline.objectives import compute_losses
-from sb3_mo2.options import inference, recursion_loops
-from sb3_mo2.options.inference import hindsight_option_posterior
+from sb3_mo2.options.inference import hindsight_option_posterior, posterior_loops
 from sb3_mo2.options.policy import OptionPolicy
+from sb3_mo2.options.reference import ReferenceTransitionModel, reference_params
 from sb3_mo2.options.transition_model import TransitionModel
 
 #: ``--settings`` names -> the option-training config whose step-shaping settings they are (read by name below)
@@ -117,35 +116,20 @@ def make_options(setting: str | dict[str, Any], dims: str = "point") -> OptionPo
     )
 
 
-@contextmanager
-def reference_step() -> Any:
-    """Inside the block, p~T and the posterior run the step as it was until 2026-12-21 (p~T's reference methods, the
-    posterior's torch loops)."""
-    fast = TransitionModel._params, TransitionModel.expected_log_prob
-    TransitionModel._params = TransitionModel.reference_params  # type: ignore[method-assign]
-    TransitionModel.expected_log_prob = TransitionModel.reference_expected_log_prob  # type: ignore[method-assign]
-    inference.NUMPY_LOOPS = False
-    use_numba, recursion_loops.USE_NUMBA = recursion_loops.USE_NUMBA, False
-    try:
-        yield
-    finally:
-        TransitionModel._params, TransitionModel.expected_log_prob = fast  # type: ignore[method-assign]
-        inference.NUMPY_LOOPS = True
-        recursion_loops.USE_NUMBA = use_numba
+def with_loops(fn: Callable[[], None], loops: str) -> Callable[[], None]:
+    """``fn`` with the posterior's sequential loops of ``loops`` (:func:`sb3_mo2.options.inference.posterior_loops`):
+    ``"numpy"`` as before the numba kernels, ``"torch"`` as until 2026-12-21."""
+
+    def wrapped() -> None:
+        with posterior_loops(loops):
+            fn()
+
+    return wrapped
 
 
 def without_compiled_loops(fn: Callable[[], None]) -> Callable[[], None]:
-    """``fn`` with the posterior's sequential loops in numpy (:data:`sb3_mo2.options.recursion_loops.USE_NUMBA` off), as
-    before the numba kernels."""
-
-    def wrapped() -> None:
-        use_numba, recursion_loops.USE_NUMBA = recursion_loops.USE_NUMBA, False
-        try:
-            fn()
-        finally:
-            recursion_loops.USE_NUMBA = use_numba
-
-    return wrapped
+    """``fn`` with the posterior's sequential loops in numpy, as before the numba kernels."""
+    return with_loops(fn, "numpy")
 
 
 def make_step_functions(
@@ -161,7 +145,8 @@ def make_step_functions(
     cfg = SETTINGS[setting] if isinstance(setting, str) else setting
     state_dim, action_dim = DIMS[dims]
     options = make_options(setting, dims)
-    model = TransitionModel(
+    # the baseline's p~T: the same network (same initialisation) through the reference functions
+    model = (ReferenceTransitionModel if baseline else TransitionModel)(
         state_dim,
         action_dim,
         NUM_OPTIONS,
@@ -211,11 +196,11 @@ def make_step_functions(
         out = options.evaluate(states, actions)
         loss = out.log_pi_low.sum() + out.controller_logits.sum() + out.termination_logits.sum()
         loss = loss + out.action_mean.sum() + out.action_log_std.sum()
-        loss = loss + sum(x.sum() for x in model.reference_params(states, onehot_bt, actions))  # O_tran's pass
+        loss = loss + sum(x.sum() for x in reference_params(model, states, onehot_bt, actions))  # O_tran's pass
         if alpha:
             # O_pred's pass: [B, T, M] inputs, gradients to the sampled actions only (p~T's parameters detached)
             sampled = out.action_mean + out.action_log_std.exp()
-            loss = loss + sum(x.sum() for x in model.reference_params(states_o, onehot_o, sampled, detach_params=True))
+            loss = loss + sum(x.sum() for x in reference_params(model, states_o, onehot_o, sampled, detach_params=True))
         loss.backward()
 
     post_inputs = [torch.randn(batch, seq_len, NUM_OPTIONS, requires_grad=True) for _ in range(3)]
@@ -224,17 +209,8 @@ def make_step_functions(
         out = hindsight_option_posterior(*post_inputs, max_switches=max_switches)
         (out.log_likelihood.sum() + out.init_prob.sum() + out.log_prior.sum()).backward()
 
-    if baseline:
-
-        def baseline_step() -> None:
-            with reference_step():
-                step()
-
-        def baseline_posterior() -> None:
-            with reference_step():
-                posterior()
-
-        return {"step": baseline_step, "floor": floor, "posterior": baseline_posterior}
+    if baseline:  # the posterior's torch loops, as until 2026-12-21
+        return {"step": with_loops(step, "torch"), "floor": floor, "posterior": with_loops(posterior, "torch")}
     return {"step": step, "floor": floor, "posterior": posterior}
 
 

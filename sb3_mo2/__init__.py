@@ -3,7 +3,8 @@
 The public API is re-exported here. Heavy submodules (torch networks, MPO) are imported lazily on first
 attribute access so that ``import sb3_mo2`` stays cheap; importing the package registers the transfer
 environments ``sb3_mo2/PointMazeTransfer-v0`` and ``sb3_mo2/AntMazeTransfer-v0`` with gymnasium, and
-gymnasium-robotics' own ids (``PointMaze_Large-v3``, ``AntMaze_Large-v5``, ...), as ``gym.register_envs`` would.
+gymnasium-robotics' own ids (``PointMaze_Large-v3``, ``AntMaze_Large-v5``, ...), as ``gym.register_envs`` would, and
+the ant's heading frame and walker with the options (:mod:`sb3_mo2.ant.registration`).
 """
 
 from __future__ import annotations
@@ -11,11 +12,13 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from sb3_mo2.ant.registration import register_ant
 from sb3_mo2.common.registration import ensure_robotics_registered, register_envs
 from sb3_mo2.version import __version__
 
 register_envs()
 ensure_robotics_registered()
+register_ant()  # the ant's heading frame (options' pi^L) and walker (corridor options), by entry point
 
 # public name -> module that defines it
 _LAZY_EXPORTS: dict[str, str] = {

@@ -235,7 +235,9 @@ def test_evaluate_options_command_passes_the_exploration_flags(tmp_path, monkeyp
     path = tmp_path / "options.pt"
     path.write_bytes(b"")
     calls = []
-    monkeypatch.setattr(evaluate_options_command, "_load_options_and_model", lambda p: (SimpleNamespace(metadata={"dataset_id": "d"}), None))
+    monkeypatch.setattr(
+        evaluate_options_command, "_load_options_and_model", lambda p: (SimpleNamespace(metadata={"dataset_id": "d"}), None)
+    )
     monkeypatch.setattr(metrics, "evaluate_options", lambda *args, **kwargs: calls.append(kwargs) or {"stall_fraction": 0.5})
     monkeypatch.setattr(metrics, "held_out_dataset", lambda options, dataset: dataset)
     monkeypatch.setattr(metrics, "metric_applicability", lambda *args, **kwargs: {"all": "applies: a stand-in"})

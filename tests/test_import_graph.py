@@ -128,9 +128,30 @@ def test_no_subpackage_imports_itself_back():
     assert circles(packages) == [], packages
     assert packages["sb3_mo2.common"] == set()  # the ground floor imports no other layer
     assert "sb3_mo2.offline" not in packages["sb3_mo2.options"]  # the options' file format writes through common
+    assert "sb3_mo2.ant" not in packages["sb3_mo2.options"]  # the ant's frame and walker come through registries
 
 
 def test_the_light_entry_points_import_no_torch():
     code = "import sys, sb3_mo2.cli, sb3_mo2.data, sb3_mo2.common.collectors; print('torch' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "False"
+
+
+def test_the_ant_registers_its_frame_and_walker_by_entry_point():
+    code = (
+        "import sys, sb3_mo2; from sb3_mo2.common.input_transforms import FRAME_TRANSFORMS; "
+        "from sb3_mo2.common.walkers import WALKERS; "
+        "print(FRAME_TRANSFORMS.names(), WALKERS.names(), 'torch' in sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "('heading_frame',) ('ant',) False"
+    from sb3_mo2.ant.frames import HEADING_FRAME
+    from sb3_mo2.common.input_transforms import frame_transform
+
+    assert frame_transform("heading_frame") is HEADING_FRAME
+    try:
+        frame_transform("nowhere")
+    except ValueError as error:
+        assert "no frame transform 'nowhere' is registered (registered: heading_frame)" in str(error)
+    else:
+        raise AssertionError("an unknown frame transform was found")

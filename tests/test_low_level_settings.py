@@ -15,6 +15,7 @@ from sb3_mo2.offline.heading import heading_label_log_likelihood, heading_labels
 from sb3_mo2.offline.objectives import compute_losses, pred_objective
 from sb3_mo2.offline.trainer import MO2, OfflineOptionTrainer
 from sb3_mo2.options.policy import OptionPolicy
+from sb3_mo2.options.reference import reference_expected_log_prob, reference_params
 from sb3_mo2.options.transition_model import TransitionModel
 
 D, A, M = 29, 8, 4
@@ -207,15 +208,15 @@ def test_transition_model_fast_paths_match_the_concatenated_reference():
     states = torch.randn(5, 7, 1, D, dtype=torch.float64)
     actions = torch.randn(5, 7, M, A, dtype=torch.float64, requires_grad=True)
     eye = torch.eye(M, dtype=torch.float64)
-    for fast, reference in zip(model._params(states, eye, actions), model.reference_params(states, eye, actions)):
+    for fast, reference in zip(model._params(states, eye, actions), reference_params(model, states, eye, actions)):
         torch.testing.assert_close(fast, reference, rtol=1e-12, atol=1e-12)
     # an independent reference of the first layer: the concatenated input, every option's row materialised
     x = torch.cat([model.normalizer(states.expand(-1, -1, M, -1)), eye.expand(5, 7, M, M), actions], dim=-1)
     torch.testing.assert_close(model.net(x)[..., : model.n_components], model._params(states, eye, actions)[0])
     # the written-out expectation against MixtureSameFamily with the same draws, values and gradients
     new = model.expected_log_prob(states, eye, actions, generator=torch.Generator().manual_seed(3), detach_params=True)
-    ref = model.reference_expected_log_prob(
-        states, eye, actions, generator=torch.Generator().manual_seed(3), detach_params=True
+    ref = reference_expected_log_prob(
+        model, states, eye, actions, generator=torch.Generator().manual_seed(3), detach_params=True
     )
     torch.testing.assert_close(new, ref, rtol=1e-12, atol=1e-12)
     (grad_new,) = torch.autograd.grad(new.sum(), actions)

@@ -152,6 +152,54 @@ def test_numpy_cache_follows_parameter_updates():
         )
 
 
+@pytest.mark.parametrize("optimizer_kwargs", [{}, {"foreach": True}, {"fused": True}])
+def test_numpy_acting_follows_optimiser_steps_fused_ones_too(optimizer_kwargs):
+    """Fused Adam writes the parameters without bumping their version counters: the numpy copies follow anyway."""
+    try:
+        torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], **optimizer_kwargs)
+    except (RuntimeError, ValueError):
+        pytest.skip(f"torch has no Adam with {optimizer_kwargs} here")
+    policy = make_policy()
+    other = torch.nn.Linear(2, 2)  # another module's optimiser leaves the options' copies alone
+    optimiser = torch.optim.Adam(policy.parameters(), lr=0.05, **optimizer_kwargs)
+    other_optimiser = torch.optim.Adam(other.parameters(), lr=0.05, **optimizer_kwargs)
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(5, 4)).astype(np.float32) * 2
+    current = np.array([0, 1, 2, -1, 1])
+    batch = torch.as_tensor(states)
+    for _ in range(3):
+        with torch.no_grad():
+            out = policy.evaluate(batch, torch.zeros(5, 2))
+        for i, state in enumerate(states):
+            np.testing.assert_allclose(policy.act(state, 1, deterministic=True), out.action_mean[i, 1].numpy(), atol=1e-5)
+            beta = torch.sigmoid(out.termination_logits[i, 2]).item()
+            assert policy.termination_prob(state, 2) == pytest.approx(beta, abs=1e-5)
+        actions, options, new = policy.call_and_return_numpy(states, current, deterministic=True)
+        beta = torch.sigmoid(out.termination_logits[torch.arange(5), torch.as_tensor(current).clamp(min=0)])
+        chosen = out.controller_logits.argmax(-1)
+        expected = torch.where((torch.as_tensor(current) < 0) | (beta >= 0.5), chosen, torch.as_tensor(current))
+        np.testing.assert_array_equal(options, expected.numpy())
+        np.testing.assert_allclose(actions, out.action_mean[torch.arange(5), expected].numpy(), atol=1e-5)
+        assert new[3]
+        loss = (
+            -policy.evaluate(batch, torch.zeros(5, 2)).termination_logits.sum()
+            - policy.evaluate(batch, torch.zeros(5, 2)).action_mean.sum()
+        )
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        cache = policy._np_cache
+        other(torch.ones(1, 2)).sum().backward()
+        other_optimiser.step()
+        assert cache is None or policy._np_cache is cache
+
+
+def test_call_and_return_numpy_refuses_other_low_level_networks():
+    policy = make_policy(low_level_torso="shared")
+    with pytest.raises(ValueError, match="supports the paper's pi"):
+        policy.call_and_return_numpy(np.zeros((2, 4), dtype=np.float32), np.array([0, -1]))
+
+
 def test_protocol_attributes_and_state():
     policy = make_policy()
     assert policy.num_options == 3

@@ -16,13 +16,12 @@ LOOPS = ("compiled", "numpy", "torch")
 
 
 @pytest.fixture(params=LOOPS)
-def loops(request, monkeypatch):
+def loops(request):
     """Run the test with each implementation of the sequential loops."""
     if request.param == "compiled" and not recursion_loops.HAVE_NUMBA:
         pytest.skip("numba is not installed")
-    monkeypatch.setattr(recursion_loops, "USE_NUMBA", request.param == "compiled")
-    monkeypatch.setattr(inference, "NUMPY_LOOPS", request.param == "numpy")
-    return request.param
+    with inference.posterior_loops(request.param):
+        yield request.param
 
 
 def _brute_force(log_pi_low, controller_logits, termination_logits, max_switches=None):
@@ -168,7 +167,7 @@ def _values_and_gradients(base, weights, max_switches, dtype):
 
 
 @pytest.mark.parametrize("max_switches", [None, 0, 2])
-def test_the_loop_implementations_agree_on_values_and_gradients(monkeypatch, max_switches):
+def test_the_loop_implementations_agree_on_values_and_gradients(max_switches):
     gen = torch.Generator().manual_seed(4)
     base = [torch.randn(8, 100, 4, generator=gen, dtype=torch.float64) * 3 for _ in range(3)]
     weights = [torch.randn(8, 100, 4, generator=gen, dtype=torch.float64), torch.randn(8, 100, generator=gen)]
@@ -176,11 +175,10 @@ def test_the_loop_implementations_agree_on_values_and_gradients(monkeypatch, max
     for name in LOOPS:
         if name == "compiled" and not recursion_loops.HAVE_NUMBA:
             continue
-        monkeypatch.setattr(recursion_loops, "USE_NUMBA", name == "compiled")
-        monkeypatch.setattr(inference, "NUMPY_LOOPS", name == "numpy")
-        results[name] = {
-            dtype: _values_and_gradients(base, weights, max_switches, dtype) for dtype in (torch.float32, torch.float64)
-        }
+        with inference.posterior_loops(name):
+            results[name] = {
+                dtype: _values_and_gradients(base, weights, max_switches, dtype) for dtype in (torch.float32, torch.float64)
+            }
     truth = results["torch"][torch.float64]
     for name, by_dtype in results.items():
         for got, want in zip(by_dtype[torch.float64], truth):  # float64: the same to rounding
@@ -225,3 +223,51 @@ def test_input_validation():
         hindsight_option_posterior(np.zeros((2, 3, 4)), x, x)
     with pytest.raises(TypeError, match="dtype"):
         hindsight_option_posterior(x.double(), x, x)
+
+
+def test_the_loops_are_chosen_by_argument_then_block_then_the_module_flags(monkeypatch):
+    """``loops=`` first, then the innermost ``posterior_loops`` block, then the default the two module flags switch;
+    the backward pass runs its forward pass's loops."""
+    ran = []
+    monkeypatch.setattr(inference, "_forward_loop_numpy", _spy(inference._forward_loop_numpy, ran, "numpy"))
+    monkeypatch.setattr(recursion_loops, "unlimited_forward", _spy(recursion_loops.unlimited_forward, ran, "compiled"))
+    inputs = [torch.randn(2, 6, 3) for _ in range(3)]
+
+    def used(**kwargs):
+        ran.clear()
+        hindsight_option_posterior(*inputs, **kwargs)
+        return ran[0] if ran else "torch"
+
+    default = "compiled" if recursion_loops.HAVE_NUMBA else "numpy"
+    assert used() == default
+    assert used(loops="torch") == "torch" and used(loops="numpy") == "numpy"
+    with inference.posterior_loops("torch"):
+        assert used() == "torch"
+        assert used(loops="numpy") == "numpy"
+        with inference.posterior_loops("numpy"):
+            assert used() == "numpy"
+        assert used() == "torch"
+    assert used() == default
+    monkeypatch.setattr(recursion_loops, "USE_NUMBA", False)
+    assert used() == "numpy"
+    monkeypatch.setattr(inference, "NUMPY_LOOPS", False)
+    assert used() == "torch"
+    with pytest.raises(ValueError, match="loops must be one of"):
+        hindsight_option_posterior(*inputs, loops="fortran")
+    # the gradient of a block's forward pass comes from the same loops, wherever backward runs
+    leaves = [x.clone().requires_grad_() for x in inputs]
+    with inference.posterior_loops("numpy"):
+        out = hindsight_option_posterior(*leaves)
+    out.log_likelihood.sum().backward()
+    reference = [x.clone().requires_grad_() for x in inputs]
+    hindsight_option_posterior(*reference, loops="numpy").log_likelihood.sum().backward()
+    for a, b in zip(leaves, reference):
+        torch.testing.assert_close(a.grad, b.grad, rtol=0, atol=0)
+
+
+def _spy(fn, calls, name):
+    def wrapped(*args, **kwargs):
+        calls.append(name)
+        return fn(*args, **kwargs)
+
+    return wrapped

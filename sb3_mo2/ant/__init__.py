@@ -4,12 +4,42 @@
 - :class:`AntWalker` (``walker``): the exported SAC actor, (proprioception, world direction) -> action, torch only.
 - :class:`AntWaypointController` (``controller``): BFS cell waypoints through a maze, followed by the walker.
 - :class:`FlipTermination` (``flip_termination``): end AntMaze episodes when the ant flips (it almost never gets up).
+- the heading frame of the options' ``heading_frame`` torso (``frames``), registered by ``registration``.
 - ``python -m sb3_mo2.ant.train_walker``: resumable SAC training and weight export.
+
+The classes are imported on first access (``import sb3_mo2`` imports :mod:`sb3_mo2.ant.registration`, which needs no
+torch).
 """
 
-from sb3_mo2.ant.controller import AntWaypointController
-from sb3_mo2.ant.flip_termination import FlipTermination
-from sb3_mo2.ant.walker import AntWalker
-from sb3_mo2.ant.walker_env import AntDirectionEnv
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sb3_mo2.ant.controller import AntWaypointController
+    from sb3_mo2.ant.flip_termination import FlipTermination
+    from sb3_mo2.ant.walker import AntWalker
+    from sb3_mo2.ant.walker_env import AntDirectionEnv
 
 __all__ = ["AntDirectionEnv", "AntWalker", "AntWaypointController", "FlipTermination"]
+
+_LAZY_EXPORTS = {
+    "AntDirectionEnv": "sb3_mo2.ant.walker_env",
+    "AntWalker": "sb3_mo2.ant.walker",
+    "AntWaypointController": "sb3_mo2.ant.controller",
+    "FlipTermination": "sb3_mo2.ant.flip_termination",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module_name = _LAZY_EXPORTS.get(name)
+    if module_name is None:
+        raise AttributeError(f"module 'sb3_mo2.ant' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module_name), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -156,4 +156,20 @@ class AntWaypointController:
         return np.clip(action, self.walker.action_low, self.walker.action_high)
 
 
-__all__ = ["DEFAULT_ACTION_SCALE", "AntWaypointController"]
+class AntCorridorWalker:
+    """The ant's entry in the walkers of :mod:`sb3_mo2.common.walkers` (what the scripted corridor options of the ant
+    maze command): :class:`~sb3_mo2.ant.walker.AntWalker` with the waypoint controller's default gait scale."""
+
+    default_action_scale = DEFAULT_ACTION_SCALE
+    check_action_scale = staticmethod(check_action_scale)
+
+    @staticmethod
+    def load() -> AntWalker:
+        """The walker with the newest packaged weights."""
+        return AntWalker.load()
+
+
+#: the ant's walker entry (registered by :func:`sb3_mo2.ant.registration.register_ant`)
+ANT_CORRIDOR_WALKER = AntCorridorWalker()
+
+__all__ = ["ANT_CORRIDOR_WALKER", "DEFAULT_ACTION_SCALE", "AntCorridorWalker", "AntWaypointController"]

@@ -123,3 +123,29 @@ def canonical_proprio_torch(proprio: torch.Tensor) -> tuple[torch.Tensor, torch.
     velocity = torch.stack([c * vx + s * vy, -s * vx + c * vy, vz], dim=-1)  # rotated by -yaw
     out = torch.cat([proprio[..., :1], canon, proprio[..., 5:13], velocity, proprio[..., 16:]], dim=-1)
     return out, yaw
+
+
+class HeadingFrame:
+    """The ant's heading frame as the options' ``heading_frame`` torso reads it (:mod:`sb3_mo2.common.input_transforms`,
+    registered by :func:`sb3_mo2.ant.registration.register_ant`): the ant maze's option state (x, y, then the
+    27-dim proprioception) seen without the yaw, and the direction of each option's heading in the ant's frame."""
+
+    #: x, y and the 27-dim proprioception
+    state_dim = 2 + PROPRIO_DIM
+    #: the yaw-free proprioception
+    feature_dim = PROPRIO_DIM
+    describe = f"ant states (x, y and the {PROPRIO_DIM}-dim proprioception, {2 + PROPRIO_DIM} dims)"
+
+    @staticmethod
+    def torch_features(states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:func:`canonical_proprio_torch` of the proprioception of ``[..., 29]`` option states: features and yaw."""
+        return canonical_proprio_torch(states[..., 2:])
+
+    @staticmethod
+    def numpy_observation(state: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """:func:`heading_frame_observation` of one ``[29]`` option state's proprioception and a world direction."""
+        return heading_frame_observation(state[2:], direction)
+
+
+#: the transform of the options' ``heading_frame`` torso
+HEADING_FRAME = HeadingFrame()

@@ -67,10 +67,6 @@ def _mlp_forward(linears: Sequence[nn.Linear], x: th.Tensor, final_linear: bool)
     return x
 
 
-def _elu(x: np.ndarray) -> np.ndarray:
-    return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
-
-
 def _is_paper_structure(options: OptionPolicy) -> bool:
     """Whether ``options`` has the paper's pi^L (one torso per option, a learned std, all state dims), as HO2Policy
     builds it: the structure :func:`paper_option_heads` computes."""
@@ -229,7 +225,6 @@ class HO2Policy(BasePolicy):
         self.state_std = None if state_std is None else [float(x) for x in state_std]
         self.state_dim = int(observation_space.shape[0])
         self.action_dim = int(action_space.shape[0])
-        self._weights_generation = 0
         self._compiled: dict[str, Any] | None = None
         self._build(lr_schedule)
 
@@ -393,109 +388,25 @@ class HO2Policy(BasePolicy):
     def act_numpy(
         self, states: np.ndarray, current_options: np.ndarray, deterministic: bool = False
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`act` in numpy, for the acting loops (a fraction of torch's per-call cost at one state per env).
+        """:meth:`act` in numpy, for the acting loops (a fraction of torch's per-call cost at one state per env): the
+        options' numpy forward (:meth:`OptionPolicy.call_and_return_numpy
+        <sb3_mo2.options.numpy_forward.NumpyForward.call_and_return_numpy>`).
 
-        The weights are float32 numpy copies, rebuilt whenever a parameter changes (:meth:`mark_weights_changed`,
-        which ``HO2Online`` calls after each update, or a bumped version counter, as ``load_state_dict`` does); the
-        draws come from numpy's global generator, which SB3's ``set_random_seed`` seeds.
+        The weights are float32 numpy copies, rebuilt whenever a parameter changes (an optimiser step, fused ones
+        included, :meth:`mark_weights_changed`, or a bumped version counter, as ``load_state_dict`` does); the draws
+        come from numpy's global generator, which SB3's ``set_random_seed`` seeds.
 
         :param states: ``[n, D]``
         :param current_options: int ``[n]``, the executing options (``NO_OPTION`` at an episode's first step)
         :param deterministic: as :meth:`act`
         :return: as :meth:`act`: actions ``[n, A]`` (not clipped), options ``[n]``, new-execution flags ``[n]``
         """
-        weights = self._numpy_weights()
-        x = np.asarray(states, dtype=np.float32).reshape(-1, self.state_dim)
-        if weights["norm"] is not None:
-            x = (x - weights["norm"][0]) / weights["norm"][1]
-        n, rows = x.shape[0], np.arange(x.shape[0])
-        current = np.asarray(current_options, dtype=np.int64).reshape(n)
-        h = x
-        for w, b in weights["controller"]:
-            h = _elu(h @ w + b)
-        comp_w, comp_b, head_w, head_b = weights["components"]
-        comp = _elu(h @ comp_w + comp_b).reshape(n, self.num_options, -1)
-        logits = (comp * head_w).sum(-1) + head_b  # [n, M]
-        h = x
-        for w, b in weights["termination"][:-1]:
-            h = _elu(h @ w + b)
-        w, b = weights["termination"][-1]
-        starts = current < 0
-        termination_logits = (h @ w + b)[rows, np.maximum(current, 0)]
-        beta = 1.0 / (1.0 + np.exp(-termination_logits))
-        if deterministic:
-            terminate = starts | (beta >= 0.5)
-            chosen = logits.argmax(-1)
-        else:
-            terminate = starts | (np.random.random(n) < beta)
-            probs = np.exp(logits - logits.max(-1, keepdims=True))
-            cumulative = np.cumsum(probs / probs.sum(-1, keepdims=True), axis=-1)
-            chosen = np.minimum((cumulative < np.random.random((n, 1))).sum(-1), self.num_options - 1)
-        options = np.where(terminate, chosen, current)
-        # pi^L of the executing option only: its slice of the first layer, then its own torso
-        first_w, first_b = weights["low_first"]
-        h = _elu(np.einsum("ni,nih->nh", x, first_w[options]) + first_b[options])
-        for w, b in weights["low_hidden"]:
-            h = _elu(np.einsum("ni,nio->no", h, w[options]) + b[options])
-        w, b = weights["low_out"]
-        out = np.einsum("ni,nio->no", h, w[options]) + b[options]
-        a_dim = self.action_dim
-        mean = np.tanh(out[:, :a_dim]) * weights["mean_scale"] + weights["mean_bias"]
-        if deterministic:
-            actions = mean
-        else:
-            log_min, log_range = weights["log_std"]
-            log_std = log_min + log_range / (1.0 + np.exp(-out[:, a_dim:]))
-            actions = mean + np.exp(log_std) * np.random.standard_normal((n, a_dim))
-        return actions.astype(np.float32), options, terminate
+        return self.options.call_and_return_numpy(states, current_options, deterministic)
 
     def mark_weights_changed(self) -> None:
-        """Rebuild :meth:`act_numpy`'s weight copies at its next call: to be called after every optimiser step (fused
-        optimisers write the parameters without bumping the tensors' version counters)."""
-        self._weights_generation += 1
-        # the options' own numpy copies (OptionEnv's protocol, sb3_mo2.options.numpy_forward) are keyed on the version
-        # counters too: drop them
-        self.options._np_cache = None
-
-    def _numpy_weights(self) -> dict[str, Any]:
-        tensors = [*self.options.parameters(), *self.options.buffers()]
-        key = [self._weights_generation] + [t._version for t in tensors] + [id(t) for t in tensors]
-        cache = getattr(self, "_np_cache", None)
-        if cache is not None and cache[0] == key:
-            return cache[1]
-        low = self.options.low_level
-        if low.torso != "separate" or low.std_mode != "learned" or low.input_dims is not None:
-            raise ValueError("HO2Policy.act_numpy supports the paper's pi^L (separate torsos, learned std, all inputs)")
-
-        def arr(t: th.Tensor) -> np.ndarray:
-            return t.detach().cpu().numpy().astype(np.float32)
-
-        def linears(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
-            return [(arr(m.weight).T.copy(), arr(m.bias)) for m in seq if isinstance(m, nn.Linear)]
-
-        controller = self.options.controller
-        num_options, first = self.num_options, low.first
-        first_w = arr(first.weight).reshape(num_options, -1, first.weight.shape[1]).transpose(0, 2, 1).copy()  # [M, in, H]
-        normalizer = self.options.normalizer
-        weights = {
-            "norm": (arr(normalizer.mean), arr(normalizer.std)) if normalizer.enabled else None,
-            "controller": linears(controller.torso),
-            "components": (
-                arr(controller.components.weight).T.copy(),
-                arr(controller.components.bias),
-                arr(controller.head_weight),
-                arr(controller.head_bias),
-            ),
-            "termination": linears(self.options.termination.net),
-            "low_first": (first_w, arr(first.bias).reshape(num_options, -1)),
-            "low_hidden": [(arr(layer.weight), arr(layer.bias)[:, 0]) for layer in low.hidden],
-            "low_out": (arr(low.out.weight), arr(low.out.bias)[:, 0]),
-            "mean_scale": arr(low.action_scale) * low.mean_range,
-            "mean_bias": arr(low.action_bias),
-            "log_std": (low.log_std_min, low.log_std_max - low.log_std_min),
-        }
-        self._np_cache = (key, weights)
-        return weights
+        """Rebuild :meth:`act_numpy`'s weight copies (the options' numpy weights) at its next call; optimiser steps over
+        the options' parameters, fused ones included, do it themselves (:mod:`sb3_mo2.options.numpy_forward`)."""
+        self.options.mark_weights_changed()
 
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         """Actions of fresh executions (an option chosen by pi^C at every state), as :meth:`_predict`."""

@@ -31,6 +31,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from sb3_mo2.common.walkers import walker as registered_walker
 from sb3_mo2.data.maze import Cell, MazeGraph
 from sb3_mo2.data.states import STATE_LAYOUTS, state_from_obs
 
@@ -107,11 +108,9 @@ class CorridorOptions:
         self._walker = walker
         self.walker_deterministic = bool(walker_deterministic)
         self._rng = np.random.default_rng()
-        if layout == "ant":
-            from sb3_mo2.ant.controller import DEFAULT_ACTION_SCALE
-            from sb3_mo2.ant.walker import check_action_scale
-
-            self.action_scale = check_action_scale(DEFAULT_ACTION_SCALE if action_scale is None else action_scale)
+        if layout == "ant":  # the ant's walker (sb3_mo2.common.walkers, registered by sb3_mo2.ant)
+            entry = registered_walker(layout)
+            self.action_scale = entry.check_action_scale(entry.default_action_scale if action_scale is None else action_scale)
         else:
             self.action_scale = 1.0
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(STATE_LAYOUTS[layout],), dtype=np.float32)
@@ -142,9 +141,7 @@ class CorridorOptions:
     def walker(self) -> Any:
         """Ant mazes: the walker (the newest packaged weights are loaded on first use when none was given)."""
         if self._walker is None:
-            from sb3_mo2.ant.walker import AntWalker
-
-            self._walker = AntWalker.load()
+            self._walker = registered_walker(self.layout).load()
         return self._walker
 
     def seed(self, seed: int | None = None) -> None:

@@ -20,10 +20,20 @@ masses, likelihoods) is vectorised over time with ordinary autograd. The adjoint
 and ``torch.autograd.gradcheck`` in the tests. Double backward is not supported. On CPU tensors the two sequential
 loops run as compiled kernels (:mod:`sb3_mo2.options.recursion_loops`, numba) where numba is installed; otherwise, and
 on other devices, as numpy (CPU) or torch loops.
+
+Which loops run (:data:`LOOP_BACKENDS`) is a call's ``loops`` argument, else the innermost :func:`posterior_loops`
+block's (a context manager, for code that calls the posterior through others, e.g. a whole training step), else the
+default: the compiled kernels where numba is installed and :data:`recursion_loops.USE_NUMBA
+<sb3_mo2.options.recursion_loops.USE_NUMBA>` is on, then the numpy loops while :data:`NUMPY_LOOPS` is on, then torch's
+(the two module flags stay as the default's switches for code that sets them). Off the CPU the torch loops run always.
+The backward pass runs the loops of its forward pass.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import numpy as np
@@ -32,20 +42,51 @@ import torch.nn.functional as F
 
 from sb3_mo2.options import recursion_loops
 
-__all__ = ["PosteriorOutput", "hindsight_option_posterior"]
+__all__ = ["LOOP_BACKENDS", "PosteriorOutput", "hindsight_option_posterior", "posterior_loops"]
 
 # Log-weight of (option, count) states that cannot be reached yet. Finite on purpose: logaddexp/logsumexp of
 # all -inf entries have NaN gradients, whereas exp(_UNREACHABLE - finite) is exactly 0 in float32 and float64.
 _UNREACHABLE = -1e30
-#: run :class:`_HO2Recursion`'s sequential loops in numpy for CPU tensors when the compiled kernels are off (False: the
-#: torch loops, as on a GPU; a switch for benchmarks and tests, which compare them). The compiled kernels
-#: (:mod:`sb3_mo2.options.recursion_loops`) come first where numba is installed; ``recursion_loops.USE_NUMBA = False``
-#: turns them off.
+#: the implementations of the recursions' sequential loops: numba kernels (CPU), numpy (CPU; HO2-lim's recursion has
+#: no numpy loop and runs torch's), torch (any device)
+LOOP_BACKENDS = ("compiled", "numpy", "torch")
+#: the default's switch (see the module docstring): with the compiled kernels off, the unlimited recursion's loops run
+#: in numpy on CPU tensors (False: in torch, as on a GPU). Prefer ``loops=`` or :func:`posterior_loops`.
 NUMPY_LOOPS = True
+_LOOPS: contextvars.ContextVar[str | None] = contextvars.ContextVar("sb3_mo2_posterior_loops", default=None)
 
 
-def _compiled_loops(tensor: torch.Tensor) -> bool:
-    return tensor.device.type == "cpu" and recursion_loops.enabled()
+def _check_loops(loops: str) -> str:
+    if loops not in LOOP_BACKENDS:
+        raise ValueError(f"loops must be one of {LOOP_BACKENDS}, got {loops!r}")
+    if loops == "compiled" and not recursion_loops.HAVE_NUMBA:
+        raise ValueError("loops='compiled' needs numba, which is not installed; use 'numpy' or 'torch'")
+    return loops
+
+
+@contextlib.contextmanager
+def posterior_loops(loops: str) -> Iterator[None]:
+    """Inside the block, :func:`hindsight_option_posterior` runs its sequential loops with ``loops`` (one of
+    :data:`LOOP_BACKENDS`) unless a call names its own; blocks nest, and each thread (context) has its own.
+
+    :param loops: ``"compiled"`` (numba), ``"numpy"`` or ``"torch"``
+    :raises ValueError: an unknown backend, or ``"compiled"`` without numba
+    """
+    token = _LOOPS.set(_check_loops(loops))
+    try:
+        yield
+    finally:
+        _LOOPS.reset(token)
+
+
+def _resolve_loops(loops: str | None, tensor: torch.Tensor) -> str:
+    """The loops a call runs on ``tensor``'s device (see the module docstring)."""
+    chosen = _LOOPS.get() if loops is None else _check_loops(loops)
+    if tensor.device.type != "cpu":
+        return "torch"
+    if chosen is None:  # the default, switched by the module flags
+        return "compiled" if recursion_loops.enabled() else "numpy" if NUMPY_LOOPS else "torch"
+    return chosen
 
 
 def _as_array(tensor: torch.Tensor) -> np.ndarray:
@@ -99,6 +140,7 @@ def hindsight_option_posterior(
     termination_logits: torch.Tensor,
     *,
     max_switches: int | None = None,
+    loops: str | None = None,
 ) -> PosteriorOutput:
     """Marginalise over all option / termination sequences of a batch of snippets (HO2 inference, eqs. 1-2).
 
@@ -110,16 +152,19 @@ def hindsight_option_posterior(
     :param termination_logits: ``[B, T, M]`` logit of ``beta(s_t, o)``, the probability that option ``o``, active at
         ``t - 1``, terminates on reaching ``s_t`` (the value at ``t = 0`` is unused)
     :param max_switches: ``None`` for HO2; an int ``N >= 0`` to allow at most N switches per snippet (HO2-lim)
+    :param loops: the sequential loops' implementation, one of :data:`LOOP_BACKENDS` (``None``: the enclosing
+        :func:`posterior_loops` block's, else the default; see the module docstring). The results agree to rounding
     :return: a :class:`PosteriorOutput` (``log_prior`` [B,T,M], ``log_likelihood`` [B,T], ``init_prob`` [B,T])
     """
     _validate(log_pi_low, controller_logits, termination_logits, max_switches)
+    backend = _resolve_loops(loops, log_pi_low)
     if max_switches is None:
-        return _posterior_unlimited(log_pi_low, controller_logits, termination_logits)
-    return _posterior_limited(log_pi_low, controller_logits, termination_logits, max_switches)
+        return _posterior_unlimited(log_pi_low, controller_logits, termination_logits, backend)
+    return _posterior_limited(log_pi_low, controller_logits, termination_logits, max_switches, backend)
 
 
 def _posterior_unlimited(
-    lp: torch.Tensor, controller_logits: torch.Tensor, termination_logits: torch.Tensor
+    lp: torch.Tensor, controller_logits: torch.Tensor, termination_logits: torch.Tensor, loops: str
 ) -> PosteriorOutput:
     batch, seq_len, _ = lp.shape
     log_pi_c = F.log_softmax(controller_logits, dim=-1)
@@ -131,7 +176,7 @@ def _posterior_unlimited(
     lp_prev = lp[:, :-1]
     stay = lp_prev + F.logsigmoid(-termination_logits[:, 1:])
     leave = lp_prev + F.logsigmoid(termination_logits[:, 1:])
-    log_prior = _HO2Recursion.apply(lp_prev, stay, leave, log_pi_c)
+    log_prior = _HO2Recursion.apply(lp_prev, stay, leave, log_pi_c, loops)
     # With the priors known, the normaliser and the switch mass of every step are one vectorised expression.
     prev = log_prior[:, :-1]
     log_norm = torch.logsumexp(prev + lp_prev, dim=-1)  # log pi(a_{t-1} | h_{t-1})
@@ -155,9 +200,10 @@ class _HO2Recursion(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, lp_prev, stay, leave, log_pi_c):  # type: ignore[override]
+    def forward(ctx, lp_prev, stay, leave, log_pi_c, loops):  # type: ignore[override]
         batch, steps, num_options = stay.shape
-        if _compiled_loops(stay):
+        ctx.loops = loops
+        if loops == "compiled":
             arrays = [_as_array(x) for x in (lp_prev, stay, leave, log_pi_c)]
             log_prior = torch.from_numpy(recursion_loops.unlimited_forward(*arrays))
             ctx.save_for_backward(lp_prev, stay, leave, log_pi_c, log_prior)
@@ -165,7 +211,7 @@ class _HO2Recursion(torch.autograd.Function):
         # time-major, contiguous: each step reads one [B, 3, M] block
         terms = torch.stack([lp_prev, leave, stay], dim=2).transpose(0, 1).contiguous()  # [T-1, B, 3, M]
         pi_c = log_pi_c.detach().transpose(0, 1).contiguous()  # [T, B, M]
-        if NUMPY_LOOPS and terms.device.type == "cpu":
+        if loops == "numpy":
             out = torch.from_numpy(_forward_loop_numpy(terms.numpy(), pi_c.numpy()))
         else:
             out = torch.empty(steps + 1, batch, num_options, dtype=stay.dtype, device=stay.device)
@@ -195,16 +241,16 @@ class _HO2Recursion(torch.autograd.Function):
         both = torch.logaddexp(stay_branch, switch_branch)
         r_stay = torch.exp(stay_branch - both)
         r_switch = torch.exp(switch_branch - both)
-        if _compiled_loops(grad_prior):
+        if ctx.loops == "compiled":
             arrays = [_as_array(x) for x in (grad_prior, r_stay, r_switch, s_leave, s_joint)]
             total = torch.from_numpy(recursion_loops.unlimited_adjoint(*arrays))  # [B, T, M]
-            return _HO2Recursion._input_grads(total, r_stay, r_switch, s_leave, s_joint)
+            return (*_HO2Recursion._input_grads(total, r_stay, r_switch, s_leave, s_joint), None)
         # K[b, t, i, j], time-major for the loop
         kernel = torch.diag_embed(r_stay) + s_leave.unsqueeze(-1) * r_switch.unsqueeze(-2) - s_joint.unsqueeze(-1)
         kernel = kernel.transpose(0, 1).contiguous()  # [T-1, B, M, M]
         grad_out = grad_prior.transpose(0, 1).unsqueeze(-1).contiguous()  # [T, B, M, 1]
         steps = kernel.shape[0]
-        if NUMPY_LOOPS and kernel.device.type == "cpu":
+        if ctx.loops == "numpy":
             total = torch.from_numpy(_backward_loop_numpy(kernel.numpy(), grad_out.numpy()))
         else:
             total = torch.empty_like(grad_out)
@@ -214,7 +260,7 @@ class _HO2Recursion(torch.autograd.Function):
                 g = torch.baddbmm(grad_out[t], kernel[t], g)
                 total[t] = g
         total = total.squeeze(-1).transpose(0, 1)  # [B, T, M]: d loss / d P_t, all paths
-        return _HO2Recursion._input_grads(total, r_stay, r_switch, s_leave, s_joint)
+        return (*_HO2Recursion._input_grads(total, r_stay, r_switch, s_leave, s_joint), None)
 
     @staticmethod
     def _input_grads(
@@ -260,7 +306,7 @@ def _backward_loop_numpy(kernel: np.ndarray, grad_out: np.ndarray) -> np.ndarray
 
 
 def _posterior_limited(
-    lp: torch.Tensor, controller_logits: torch.Tensor, termination_logits: torch.Tensor, max_switches: int
+    lp: torch.Tensor, controller_logits: torch.Tensor, termination_logits: torch.Tensor, max_switches: int, loops: str
 ) -> PosteriorOutput:
     batch, seq_len, _ = lp.shape
     log_pi_c = F.log_softmax(controller_logits, dim=-1)
@@ -271,7 +317,7 @@ def _posterior_limited(
     stay = lp_prev + F.logsigmoid(-termination_logits[:, 1:])
     leave = lp_prev + F.logsigmoid(termination_logits[:, 1:])
     # alpha[b, t, o, c] = log p(o_t = o, c_t = c | h_t), c = switches so far (unreachable counts: _UNREACHABLE)
-    alpha = _CappedHO2Recursion.apply(lp_prev, stay, leave, log_pi_c, max_switches)
+    alpha = _CappedHO2Recursion.apply(lp_prev, stay, leave, log_pi_c, max_switches, loops)
     log_prior = torch.logsumexp(alpha, dim=-1)
     log_likelihood = torch.logsumexp(log_prior + lp, dim=-1)
     ones = lp.new_ones(batch, 1)
@@ -295,12 +341,13 @@ class _CappedHO2Recursion(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, lp_prev, stay, leave, log_pi_c, max_switches):  # type: ignore[override]
+    def forward(ctx, lp_prev, stay, leave, log_pi_c, max_switches, loops):  # type: ignore[override]
         batch, steps, num_options = stay.shape
         cap = int(max_switches)
         counts = cap + 1
         ctx.cap = cap
-        if _compiled_loops(stay):
+        ctx.loops = loops
+        if loops == "compiled":
             arrays = [_as_array(x) for x in (lp_prev, stay, leave, log_pi_c)]
             alphas = torch.from_numpy(recursion_loops.capped_forward(*arrays, cap, _UNREACHABLE))
             ctx.save_for_backward(lp_prev, stay, leave, log_pi_c, alphas)
@@ -347,7 +394,7 @@ class _CappedHO2Recursion(torch.autograd.Function):
             both = torch.logaddexp(stay_branch[..., 1:], arrive)
             r_stay[..., 1:] = torch.exp(stay_branch[..., 1:] - both)
             r_arrive = torch.exp(arrive - both)
-        if _compiled_loops(grad_alpha):
+        if ctx.loops == "compiled":
             if cap == 0:
                 r_arrive = s_leave = prev.new_empty((*prev.shape[:-1], 0))
             arrays = [_as_array(x) for x in (grad_alpha, r_stay, r_arrive, s_leave, s_joint)]
@@ -366,7 +413,7 @@ class _CappedHO2Recursion(torch.autograd.Function):
             grad_leave = (grad_arrive.sum(-2, keepdim=True) * s_leave).sum(-1)
         else:
             grad_leave = torch.zeros_like(leave)
-        return grad_lp_prev, grad_stay, grad_leave, grad_pi_c, None
+        return grad_lp_prev, grad_stay, grad_leave, grad_pi_c, None, None
 
     @staticmethod
     def _torch_adjoint(

@@ -45,6 +45,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from sb3_mo2.common.input_transforms import frame_transform
+
 __all__ = [
     "ACTION_TYPES",
     "HEADING_MODES",
@@ -70,10 +72,9 @@ LIKELIHOODS = ("gaussian", "censored")
 #: benchmarks/RESULTS_HISTORY.md, 2026-12-17, "Options that travel")
 DEFAULT_MEAN_RANGE = {"gaussian": 1.0, "censored": 5.0}
 #: pi^L torsos: one per option (the paper's), one shared by all options with a head per option, or one shared network
-#: fed the ant's proprioception in the frame of each option's compass heading (ant states only)
+#: fed the state in the body's own frame and each option's compass heading in that frame: the frame transform of that
+#: name (:mod:`sb3_mo2.common.input_transforms`; ``heading_frame``: the ant's, registered by :mod:`sb3_mo2.ant`)
 LOW_LEVEL_TORSOS = ("separate", "shared", "heading_frame")
-#: the state ``heading_frame`` needs: the ant layout, x, y then the 27-dim proprioception
-ANT_STATE_DIM = 29
 #: the heading of each option of the ``heading_frame`` torso: given (``2 pi k / M``) or a learnt parameter
 HEADING_MODES = ("fixed", "learned")
 #: pi^L standard deviations: a state-dependent head (the paper's), a learnt constant per option, or a fixed value
@@ -171,10 +172,11 @@ class LowLevelNetwork(nn.Module):
     - ``torso="heading_frame"`` (ant states only): one network for all options that sees the ant's proprioception
       with the yaw removed and option k's compass direction ``2 pi k / M`` in the ant's own frame, i.e. the
       observation of the project's ant walker (:func:`sb3_mo2.ant.frames.heading_frame_observation`) with option
-      k's heading as its command. A planar walker's dynamics do not depend on its yaw, so every dataset step trains
-      the one gait, and option k walks towards heading k by construction: the options are learnt walkers whose
-      heading the posterior, pi^C and beta still have to infer from the data. It never sees x, y. Its inputs are
-      normalised with statistics of the data's yaw-free proprioception (:meth:`set_frame_statistics`).
+      k's heading as its command (the frame transform registered under the torso's name,
+      :mod:`sb3_mo2.common.input_transforms`). A planar walker's dynamics do not depend on its yaw, so every
+      dataset step trains the one gait, and option k walks towards heading k by construction: the options are learnt
+      walkers whose heading the posterior, pi^C and beta still have to infer from the data. It never sees x, y. Its
+      inputs are normalised with statistics of the data's yaw-free proprioception (:meth:`set_frame_statistics`).
     - ``input_dims``: the state dimensions pi^L sees (pi^C, beta and p~T keep the full state). Hiding where the agent
       is (x, y) from pi^L leaves the option index as the only way to say where to go (information asymmetry, Salter
       et al., "Priors, hierarchy, and information asymmetry for skill transfer in reinforcement learning", 2022).
@@ -240,11 +242,9 @@ class LowLevelNetwork(nn.Module):
             raise ValueError(f"fixed_std must be a positive number, got {fixed_std!r}")
         self.input_dims = check_input_dims(input_dims, state_dim)
         if torso == "heading_frame":
-            if state_dim != ANT_STATE_DIM:
-                raise ValueError(
-                    f"low-level torso 'heading_frame' needs ant states (x, y and the 27-dim proprioception, "
-                    f"{ANT_STATE_DIM} dims), got {state_dim}-dim states"
-                )
+            frame = frame_transform(torso)
+            if state_dim != frame.state_dim:
+                raise ValueError(f"low-level torso {torso!r} needs {frame.describe}, got {state_dim}-dim states")
             if self.input_dims is not None:
                 raise ValueError("low-level torso 'heading_frame' chooses its own inputs: leave low-level inputs unset")
         mean_range = DEFAULT_MEAN_RANGE[likelihood] if mean_range is None else float(mean_range)
@@ -273,7 +273,7 @@ class LowLevelNetwork(nn.Module):
         if not widths:
             raise ValueError("the low-level policy needs at least one hidden layer")
         in_dim = state_dim if self.input_dims is None else len(self.input_dims)
-        self.input_dim = in_dim  # heading_frame: 27 yaw-free proprioception dims and the 2-dim direction = 29 too
+        self.input_dim = in_dim  # heading_frame: the frame features and the 2-dim direction (the ant's: 27 + 2 = 29 too)
         self._head_dim = 2 * action_dim if std_mode == "learned" else action_dim
         if torso == "separate":
             # first layer: one [D, M * H] matmul shared by the M options' inputs (they all see the same state)
@@ -288,8 +288,8 @@ class LowLevelNetwork(nn.Module):
         else:
             self.trunk = mlp(in_dim, widths)
             self.heads = nn.Linear(widths[-1], self._head_dim)  # one head: the option enters as the direction input
-            self.register_buffer("frame_mean", torch.zeros(ANT_STATE_DIM - 2))
-            self.register_buffer("frame_std", torch.ones(ANT_STATE_DIM - 2))
+            self.register_buffer("frame_mean", torch.zeros(frame.feature_dim))
+            self.register_buffer("frame_std", torch.ones(frame.feature_dim))
             if headings == "learned":
                 self.option_angles = nn.Parameter(2 * math.pi * torch.rand(num_options))
             else:
@@ -321,29 +321,28 @@ class LowLevelNetwork(nn.Module):
         return self.torso == "heading_frame"
 
     def set_frame_statistics(self, states: torch.Tensor) -> None:
-        """``torso="heading_frame"``: normalise the yaw-free proprioception with the mean / std of these raw states'.
+        """``torso="heading_frame"``: normalise the frame features (the ant's yaw-free proprioception) with the mean /
+        std of these raw states'.
 
-        :param states: ``[N, 29]`` unnormalised ant states (e.g. a sample of the training split)
+        :param states: ``[N, D]`` unnormalised states (e.g. a sample of the training split)
         """
         if self.torso != "heading_frame":
             raise ValueError(f"frame statistics belong to the 'heading_frame' torso, this one is {self.torso!r}")
-        from sb3_mo2.ant.frames import canonical_proprio_torch
-
+        frame = frame_transform(self.torso)
         with torch.no_grad():
-            canon, _ = canonical_proprio_torch(torch.as_tensor(states, dtype=torch.float64).reshape(-1, ANT_STATE_DIM)[:, 2:])
+            canon, _ = frame.torch_features(torch.as_tensor(states, dtype=torch.float64).reshape(-1, frame.state_dim))
             std = canon.std(dim=0)
             self.frame_mean.copy_(canon.mean(dim=0).to(self.frame_mean))
             self.frame_std.copy_(torch.where(std < 1e-6, torch.ones_like(std), std).to(self.frame_std))
 
     def _heading_frame_forward(self, states: torch.Tensor) -> torch.Tensor:
-        from sb3_mo2.ant.frames import canonical_proprio_torch
-
-        canon, yaw = canonical_proprio_torch(states[:, 2:])
+        frame = frame_transform(self.torso)
+        canon, yaw = frame.torch_features(states)
         canon = (canon - self.frame_mean) / self.frame_std
         relative = self.option_angles - yaw.unsqueeze(-1)  # [N, M]: each option's heading in the ant's frame
         directions = torch.stack([torch.cos(relative), torch.sin(relative)], dim=-1)  # [N, M, 2]
         first, *rest = self.trunk
-        proprio_dims = ANT_STATE_DIM - 2
+        proprio_dims = frame.feature_dim
         # the first layer's proprioception part once per state, its direction part per option
         h = F.linear(canon, first.weight[:, :proprio_dims], first.bias).unsqueeze(1)
         h = h + F.linear(directions, first.weight[:, proprio_dims:])

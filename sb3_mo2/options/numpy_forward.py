@@ -1,23 +1,61 @@
-"""The numpy side of :class:`~sb3_mo2.options.policy.OptionPolicy`: OptionEnv's options protocol one state at a time.
+"""The numpy forward of the option networks, for acting: OptionEnv's options protocol one state at a time, and
+call-and-return acting over a batch of envs (``HO2Online``'s acting loops).
 
-:class:`NumpyForward` computes ``act``, ``termination_prob``, ``termination_prob_and_act`` and ``controller_probs``
-from cached float32 numpy copies of the torch weights (the input normalisation folded into the first layers), so an
-option step costs a few small matrix-vector products and no torch call. The torch module it is mixed into provides
-the networks (``normalizer``, ``controller``, ``low_level``, ``termination``), the sizes (``state_dim``,
-``action_dim``, ``num_options``, ``controller_component_size``), the bounds (``action_low``, ``action_high``), a
-generator ``_rng`` and the cache slots ``_np_cache``, ``_np_cache_key``, ``_cached_tensors``.
+:class:`NumpyForward` (mixed into :class:`~sb3_mo2.options.policy.OptionPolicy`) computes ``act``,
+``termination_prob``, ``termination_prob_and_act``, ``controller_probs`` (one state) and :meth:`call_and_return_numpy`
+(``[n, D]`` states, each with its executing option) from cached float32 numpy copies of the torch weights, so that a
+step costs a few small matrix products and no torch call. The copies come in two layouts, each built on first use:
+per option a chain of ``[out, in]`` matrices with the input normalisation folded into the first layers (one state:
+matrix-vector products), and ``[in, out]`` / ``[M, in, out]`` blocks for a batch of states (its own normalisation).
+
+One cache serves both, and it is dropped whenever the weights may have changed: a parameter's or buffer's version
+counter moved (optimiser steps and ``load_state_dict`` bump them), ``.to()`` / ``.double()`` (``OptionPolicy._apply``),
+:meth:`~NumpyForward.mark_weights_changed`, or any optimiser step over the module's parameters: fused optimisers
+(``torch.optim.Adam(fused=True)``) write the parameters without bumping their version counters, so a global
+optimiser step hook (``torch.optim.optimizer.register_optimizer_step_post_hook``, registered when this module is
+imported) marks the weights of every module with a live cache whose parameters the stepped optimiser holds.
+
+The torch module it is mixed into provides the networks (``normalizer``, ``controller``, ``low_level``,
+``termination``), the sizes (``state_dim``, ``action_dim``, ``num_options``, ``controller_component_size``), the bounds
+(``action_low``, ``action_high``), a generator ``_rng`` and the cache slots ``_np_cache``, ``_np_cache_key``,
+``_cached_tensors``. The frame torso's inputs come from its registered frame transform
+(:mod:`sb3_mo2.common.input_transforms`).
 """
 
 from __future__ import annotations
 
 import math
+import threading
+import weakref
 from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
+from torch.optim.optimizer import register_optimizer_step_post_hook
+
+from sb3_mo2.common.input_transforms import frame_transform
 
 __all__ = ["NumpyForward"]
+
+#: the modules whose numpy weight copies are live (their parameters' optimiser steps drop them)
+_WATCHED: weakref.WeakSet[Any] = weakref.WeakSet()
+_WATCHED_LOCK = threading.Lock()
+
+
+def _after_optimizer_step(optimizer: torch.optim.Optimizer, args: Any, kwargs: Any) -> None:
+    """Drop the numpy weights of the watched modules whose parameters ``optimizer`` has just stepped."""
+    if not _WATCHED:
+        return
+    stepped = {id(p) for group in optimizer.param_groups for p in group["params"]}
+    with _WATCHED_LOCK:
+        modules = list(_WATCHED)
+    for module in modules:
+        if not stepped.isdisjoint(module._np_param_ids):
+            module.mark_weights_changed()
+
+
+register_optimizer_step_post_hook(_after_optimizer_step)
 
 
 class NumpyForward:
@@ -32,6 +70,7 @@ class NumpyForward:
     _np_cache: dict[str, Any] | None
     _np_cache_key: list[int] | None
     _cached_tensors: list[torch.Tensor] | None
+    _np_param_ids: frozenset[int]
 
     def act(
         self, state: np.ndarray, option: int, deterministic: bool = False, rng: np.random.Generator | None = None
@@ -55,10 +94,8 @@ class NumpyForward:
 
     @staticmethod
     def _frame_inputs(state: np.ndarray, option: int, cache: dict[str, Any]) -> np.ndarray:
-        from sb3_mo2.ant.frames import heading_frame_observation
-
-        mean, std, directions = cache["frame"]
-        features = heading_frame_observation(state[2:], directions[option])
+        transform, mean, std, directions = cache["frame"]
+        features = transform.numpy_observation(state, directions[option])
         features[:-2] = (features[:-2] - mean) / std
         return features
 
@@ -169,6 +206,112 @@ class NumpyForward:
         draw = (rng if rng is not None else self._rng).random() * cumulative[-1]
         return min(int(np.searchsorted(cumulative, draw, side="right")), self.num_options - 1)
 
+    def call_and_return_numpy(
+        self,
+        states: np.ndarray,
+        current_options: np.ndarray,
+        deterministic: bool = False,
+        rng: np.random.Generator | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One call-and-return step for a batch of envs (the model of the paper's eqs. 1-2), in numpy.
+
+        At an episode's first step (``current_options`` ``-1``) ``o ~ pi^C(. | s)``; later the executing option
+        terminates with probability ``beta(s, o)`` and, if it does, ``o ~ pi^C(. | s)`` (it may pick the same option
+        again); then ``a ~ pi^L(. | s, o)``, not clipped. With ``deterministic=True`` the option terminates when
+        ``beta >= 0.5``, the new one is pi^C's most probable and the action is pi^L's mean. For the paper's pi^L (one
+        torso per option, a learned std, all state dims), as ``HO2Online`` builds it.
+
+        :param states: ``[n, D]``
+        :param current_options: int ``[n]``, the option executing before this step, or ``-1`` at an episode's first step
+        :param deterministic: terminate when beta >= 0.5, pick pi^C's most probable option and act with pi^L's mean
+        :param rng: generator of the draws (default: numpy's global one, which SB3's ``set_random_seed`` seeds)
+        :return: the actions ``[n, A]`` (float32, not clipped), the options executing now ``[n]`` and whether a new
+            option was chosen at this step ``[n]`` (True at episode starts)
+        :raises ValueError: options with another pi^L
+        """
+        weights = self._numpy_layout("batch", self._build_batch_weights)
+        random: Any = np.random if rng is None else rng
+        x = np.asarray(states, dtype=np.float32).reshape(-1, self.state_dim)
+        if weights["norm"] is not None:
+            x = (x - weights["norm"][0]) / weights["norm"][1]
+        n, rows = x.shape[0], np.arange(x.shape[0])
+        current = np.asarray(current_options, dtype=np.int64).reshape(n)
+        h = x
+        for w, b in weights["controller"]:
+            h = _elu_(h @ w + b)
+        comp_w, comp_b, head_w, head_b = weights["components"]
+        comp = _elu_(h @ comp_w + comp_b).reshape(n, self.num_options, -1)
+        logits = (comp * head_w).sum(-1) + head_b  # [n, M]
+        h = x
+        for w, b in weights["termination"][:-1]:
+            h = _elu_(h @ w + b)
+        w, b = weights["termination"][-1]
+        starts = current < 0
+        termination_logits = (h @ w + b)[rows, np.maximum(current, 0)]
+        beta = 1.0 / (1.0 + np.exp(-termination_logits))
+        if deterministic:
+            terminate = starts | (beta >= 0.5)
+            chosen = logits.argmax(-1)
+        else:
+            terminate = starts | (random.random(n) < beta)
+            probs = np.exp(logits - logits.max(-1, keepdims=True))
+            cumulative = np.cumsum(probs / probs.sum(-1, keepdims=True), axis=-1)
+            chosen = np.minimum((cumulative < random.random((n, 1))).sum(-1), self.num_options - 1)
+        options = np.where(terminate, chosen, current)
+        # pi^L of the executing option only: its slice of the first layer, then its own torso
+        first_w, first_b = weights["low_first"]
+        h = _elu_(np.einsum("ni,nih->nh", x, first_w[options]) + first_b[options])
+        for w, b in weights["low_hidden"]:
+            h = _elu_(np.einsum("ni,nio->no", h, w[options]) + b[options])
+        w, b = weights["low_out"]
+        out = np.einsum("ni,nio->no", h, w[options]) + b[options]
+        a_dim = self.action_dim
+        mean = np.tanh(out[:, :a_dim]) * weights["mean_scale"] + weights["mean_bias"]
+        if deterministic:
+            actions = mean
+        else:
+            log_min, log_range = weights["log_std"]
+            log_std = log_min + log_range / (1.0 + np.exp(-out[:, a_dim:]))
+            actions = mean + np.exp(log_std) * random.standard_normal((n, a_dim))
+        return actions.astype(np.float32), options, terminate
+
+    def _build_batch_weights(self) -> dict[str, Any]:
+        # float32 copies laid out for [n, D] rows: [in, out] matrices (x @ W), pi^L's per-option layers as [M, in, out]
+        # blocks (each row picks its option's), the normalisation statistics apart
+        low = self.low_level
+        if low.torso != "separate" or low.std_mode != "learned" or low.input_dims is not None:
+            raise ValueError(
+                "call-and-return acting in numpy supports the paper's pi^L (separate torsos, learned std, all inputs)"
+            )
+
+        def arr(t: torch.Tensor) -> np.ndarray:
+            return t.detach().cpu().numpy().astype(np.float32)
+
+        def linears(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
+            return [(arr(m.weight).T.copy(), arr(m.bias)) for m in seq if isinstance(m, nn.Linear)]
+
+        controller = self.controller
+        num_options, first = self.num_options, low.first
+        first_w = arr(first.weight).reshape(num_options, -1, first.weight.shape[1]).transpose(0, 2, 1).copy()  # [M, in, H]
+        normalizer = self.normalizer
+        return {
+            "norm": (arr(normalizer.mean), arr(normalizer.std)) if normalizer.enabled else None,
+            "controller": linears(controller.torso),
+            "components": (
+                arr(controller.components.weight).T.copy(),
+                arr(controller.components.bias),
+                arr(controller.head_weight),
+                arr(controller.head_bias),
+            ),
+            "termination": linears(self.termination.net),
+            "low_first": (first_w, arr(first.bias).reshape(num_options, -1)),
+            "low_hidden": [(arr(layer.weight), arr(layer.bias)[:, 0]) for layer in low.hidden],
+            "low_out": (arr(low.out.weight), arr(low.out.bias)[:, 0]),
+            "mean_scale": arr(low.action_scale) * low.mean_range,
+            "mean_bias": arr(low.action_bias),
+            "log_std": (low.log_std_min, low.log_std_max - low.log_std_min),
+        }
+
     def _check_option(self, option: Any) -> int:
         index = int(option)
         if index != option or not 0 <= index < self.num_options:
@@ -181,19 +324,43 @@ class NumpyForward:
             raise ValueError(f"expected a single option state of shape ({self.state_dim},), got {x.shape}")
         return x
 
-    def _numpy_weights(self) -> dict[str, Any]:
-        # Cached float32 numpy copies of the weights, laid out for one state at a time: per layer a C-contiguous
-        # [out, in] matrix (for matrix-vector products) and a bias; the input normalisation is folded into every
-        # first layer, W ((x - mu) / sigma) + b = (W / sigma) x + (b - (W / sigma) mu), so no call normalises.
-        # Rebuilt whenever a parameter or buffer changes in place (optimiser steps and load_state_dict bump the
-        # tensors' version counters).
+    # ------------------------------------------------------------------------------------ the weight cache
+    def mark_weights_changed(self) -> None:
+        """Rebuild the numpy weight copies at the next numpy call.
+
+        For writes to the weights that neither bump the tensors' version counters nor are an optimiser step (writes
+        through ``.data``, say): version counters, ``.to()`` and optimiser steps over the module's parameters (fused
+        ones included, see the module docstring) drop the copies themselves.
+        """
+        self._np_cache = None
+
+    def _numpy_layout(self, name: str, build: Any) -> dict[str, Any]:
+        """The weight copies of one layout (``"state"`` or ``"batch"``), built by ``build()`` on first use after a
+        change of the weights."""
         tensors = self._cached_tensors
         if tensors is None:
             tensors = self._cached_tensors = [*self.parameters(), *self.buffers()]
         key = [t._version for t in tensors]
-        if self._np_cache is not None and key == self._np_cache_key:
-            return self._np_cache
+        cache = self._np_cache
+        if cache is None or key != self._np_cache_key:
+            cache = self._np_cache = {}
+            self._np_cache_key = key
+            self._np_param_ids = frozenset(id(p) for p in self.parameters())
+            with _WATCHED_LOCK:
+                _WATCHED.add(self)
+        layout = cache.get(name)
+        if layout is None:
+            layout = cache[name] = build()
+        return layout
 
+    def _numpy_weights(self) -> dict[str, Any]:
+        """The weight copies for one state at a time (see :meth:`_build_state_weights`)."""
+        return self._numpy_layout("state", self._build_state_weights)
+
+    def _build_state_weights(self) -> dict[str, Any]:
+        # float32 numpy copies of the weights, laid out for one state at a time: per layer a C-contiguous [out, in]
+        # matrix (for matrix-vector products) and a bias; the input normalisation is folded into every first layer,
+        # W ((x - mu) / sigma) + b = (W / sigma) x + (b - (W / sigma) mu), so no call normalises.
         def arr(t: torch.Tensor) -> np.ndarray:
             return t.detach().cpu().double().numpy()
 
@@ -231,6 +398,7 @@ class NumpyForward:
             low_layers = [chain] * self.num_options
             angles = arr(low.option_angles)
             frame = (
+                frame_transform(low.torso),
                 arr(low.frame_mean).astype(np.float32),
                 arr(low.frame_std).astype(np.float32),
                 np.stack([np.cos(angles), np.sin(angles)], axis=-1),
@@ -290,7 +458,6 @@ class NumpyForward:
             "controller_head_w": arr(self.controller.head_weight).astype(np.float32),
             "controller_head_b": arr(self.controller.head_bias).astype(np.float32),
         }
-        self._np_cache, self._np_cache_key = cache, key
         return cache
 
 

@@ -8,9 +8,11 @@ disk after the first call), which removes the per-call overhead. Hand-written be
 scan for this recurrence; ``torch.compile`` of the loop still pays one kernel launch per step.
 
 Every kernel has a numpy (or torch) twin in :mod:`sb3_mo2.options.inference` that the tests compare it with; where
-numba is not installed (:data:`HAVE_NUMBA` False) or its kernels are switched off (:data:`USE_NUMBA`), the recursions
-fall back to those twins. Results agree with them to rounding (not bitwise: the compiled exp / log differ in the last
-bits), and each kernel is deterministic.
+numba is not installed (:data:`HAVE_NUMBA` False) or its kernels are switched off, the recursions fall back to those
+twins; a call chooses with ``hindsight_option_posterior(..., loops=...)`` or a
+:func:`~sb3_mo2.options.inference.posterior_loops` block, and :data:`USE_NUMBA` switches the default. Results agree
+with the twins to rounding (not bitwise: the compiled exp / log differ in the last bits), and each kernel is
+deterministic.
 
 Arrays are batch-major float32 or float64, any strides (``[B, T, M]`` and ``[B, T - 1, M]``), as the recursions hold
 them; outputs are new C-contiguous arrays.
@@ -40,12 +42,13 @@ except ImportError:  # pragma: no cover - numba is a dependency; the fallback ke
 
 #: numba is importable
 HAVE_NUMBA = numba is not None
-#: use the compiled kernels where numba is importable (False: the numpy / torch loops; a switch for tests and benchmarks)
+#: the default's switch: use the compiled kernels where numba is importable (False: the numpy / torch loops). Prefer a
+#: call's ``loops=`` or :func:`~sb3_mo2.options.inference.posterior_loops`, which leave this module's state alone.
 USE_NUMBA = True
 
 
 def enabled() -> bool:
-    """Whether the recursions run these kernels (numba importable and :data:`USE_NUMBA`)."""
+    """Whether the recursions run these kernels by default (numba importable and :data:`USE_NUMBA`)."""
     return HAVE_NUMBA and USE_NUMBA
 
 

@@ -227,45 +227,6 @@ class TransitionModel(nn.Module):
         log_p = torch.logsumexp(log_w.unsqueeze(-2) + log_normal, dim=-1)  # [..., K draws]
         return (log_w.exp() * log_p).sum(-1)
 
-    def reference_params(
-        self, states: torch.Tensor, options_onehot: torch.Tensor, actions: torch.Tensor, detach_params: bool = False
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """:meth:`_params` the plain way (the offline step's until 2026-12-21): one first layer on the concatenated
-        ``[s, o, a]``, the inputs broadcast to a common shape first. The same function; kept as the reference for the
-        tests and for ``benchmarks/bench_offline.py --baseline``."""
-        shape = torch.broadcast_shapes(states.shape[:-1], options_onehot.shape[:-1], actions.shape[:-1])
-        x = torch.cat(
-            [
-                self.normalizer(states).expand(*shape, -1),
-                options_onehot.to(states.dtype).expand(*shape, -1),
-                actions.expand(*shape, -1),
-            ],
-            dim=-1,
-        )
-        for module in self.net:
-            if isinstance(module, nn.Linear):
-                weight, bias = module.weight, module.bias
-                x = F.linear(x, weight.detach(), bias.detach()) if detach_params else F.linear(x, weight, bias)
-            else:
-                x = module(x)
-        return self._mixture_params(x, states)
-
-    def reference_expected_log_prob(
-        self,
-        states: torch.Tensor,
-        options_onehot: torch.Tensor,
-        actions: torch.Tensor,
-        generator: torch.Generator | None = None,
-        detach_params: bool = False,
-    ) -> torch.Tensor:
-        """:meth:`expected_log_prob` through :meth:`reference_params` and ``MixtureSameFamily`` (the offline step's
-        until 2026-12-21): the same estimate from the same random draws; the reference for tests and benchmarks."""
-        logits, means, sigmas = self.reference_params(states, options_onehot, actions, detach_params)
-        noise = torch.randn(means.shape, generator=generator, dtype=means.dtype, device=means.device)
-        draws = means + sigmas * noise
-        log_p = _mixture(logits, means, sigmas).log_prob(draws.movedim(-2, 0)).movedim(0, -1)  # [..., K]
-        return (torch.softmax(logits, dim=-1) * log_p).sum(-1)
-
     def config(self) -> dict[str, Any]:
         """The constructor arguments (without weights) as plain Python values."""
         return {
