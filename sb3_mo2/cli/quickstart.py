@@ -170,6 +170,7 @@ def run_quickstart(args: argparse.Namespace) -> int:
     posterior_only = {"n_rollout_episodes": 0, "n_exploration_episodes": 0, "n_stall_resets": 0, "seed": args.seed}
     untrained = evaluate_options(trainer.options, None, trainer.dataset, **posterior_only)
     stage = time.time()
+    assert total_steps is not None  # the quickstart's settings name it
     trainer.learn(int(total_steps), progress_bar=not args.no_progress)
     options_path = out / "options_mo2.pt"
     trainer.save(out / "options_mo2_trainer.pt")  # the checkpoint first: it holds the options too

@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Any
+from typing import Any, Literal, overload
 
 __all__ = ["check_float", "check_int"]
 
 
+@overload
+def check_int(name: str, value: Any, minimum: int | None = None, allow_none: Literal[False] = False) -> int: ...
+@overload
+def check_int(name: str, value: Any, minimum: int | None = None, *, allow_none: bool) -> int | None: ...
 def check_int(name: str, value: Any, minimum: int | None = None, allow_none: bool = False) -> int | None:
     """``value`` as an int; integer-valued floats are accepted, fractions, bools and strings are not.
 
@@ -30,9 +34,17 @@ def check_int(name: str, value: Any, minimum: int | None = None, allow_none: boo
         raise ValueError(f"{name} must be an integer, got {value!r}")
     if minimum is not None and value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
-    return int(value)
+    return int(value)  # type: ignore[call-overload]  # typeshed's numbers.Real declares no __int__ (float has one)
 
 
+@overload
+def check_float(
+    name: str, value: Any, minimum: float | None = None, positive: bool = False, allow_none: Literal[False] = False
+) -> float: ...
+@overload
+def check_float(
+    name: str, value: Any, minimum: float | None = None, positive: bool = False, *, allow_none: bool
+) -> float | None: ...
 def check_float(
     name: str, value: Any, minimum: float | None = None, positive: bool = False, allow_none: bool = False
 ) -> float | None:

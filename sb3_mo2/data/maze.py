@@ -109,7 +109,7 @@ class MazeGraph:
             dtype=np.float64,
         )
 
-    def xy_to_cell(self, xy: Sequence[float]) -> Cell:
+    def xy_to_cell(self, xy: Sequence[float] | np.ndarray) -> Cell:
         """Cell (row, col) containing a point (same formula as ``Maze.cell_xy_to_rowcol``)."""
         row = math.floor((self.y_map_center - float(xy[1])) / self.cell_size)
         col = math.floor((float(xy[0]) + self.x_map_center) / self.cell_size)

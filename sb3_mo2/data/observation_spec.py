@@ -30,7 +30,7 @@ import copy
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -348,7 +348,8 @@ class ObservationSpec:
         parts = []
         for part in self.parts:
             if part.kind in ("box", "multi_binary") and part.size is None and part.stop is None:
-                sub = space if part.key is None else space[part.key]
+                sub = space if part.key is None else cast(gym.spaces.Dict, space)[part.key]
+                assert sub.shape is not None  # a Box or MultiBinary entry (the spec's kind)
                 part = ObservationPart(part.key, part.kind, int(np.prod(sub.shape)), len(sub.shape), part.start, part.stop)
             parts.append(part)
         return ObservationSpec(parts, self.position_dims, self.name)
@@ -411,6 +412,7 @@ class ObservationSpec:
             raise ValueError(
                 f"{what} is {_space_text(space)}, but the options' state is made of Dict keys ({self.describe()})"
             )
+        assert isinstance(space, gym.spaces.Dict)
         for part in self.parts:
             if part.key not in space.spaces:
                 raise ValueError(

@@ -15,12 +15,15 @@ import hashlib
 import numbers
 import os
 import warnings
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import torch
 
 from sb3_mo2.data.datasets import flatten_episodes, load_minari_dataset
+
+if TYPE_CHECKING:
+    from sb3_mo2.data.observation_spec import ObservationSpec
 
 
 class SnippetBatch(NamedTuple):
@@ -79,9 +82,9 @@ class SequenceDataset:
             raise TypeError(
                 f"dataset must be a Minari dataset id (str) or a minari.MinariDataset, got {type(dataset).__name__}"
             )
-        self.minari_dataset = load_minari_dataset(dataset) if isinstance(dataset, str) else dataset
+        self.minari_dataset: Any = load_minari_dataset(dataset) if isinstance(dataset, str) else dataset
         self.dataset_id: str = self.minari_dataset.id
-        self.seq_len = int(seq_len)
+        self.seq_len: int = int(seq_len)
         self.seed = int(seed)
         if state_layout is not None:
             if observation is not None and observation != state_layout:
@@ -91,7 +94,7 @@ class SequenceDataset:
         self._flat = flat
         self.env_id: str | None = flat.env_id
         #: how the dataset's observations became option states (saved with the options trained on it)
-        self.observation_spec = flat.observation_spec
+        self.observation_spec: ObservationSpec = flat.observation_spec
         #: the dataset's action space (Box: actions as they are; Discrete: stored one-hot)
         self.action_space = flat.action_space
         self.episode_ids = flat.episode_ids

@@ -438,6 +438,7 @@ class OptionEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         to_state, env_step = self._to_state, self.env.step
         rng, gamma, max_steps, deterministic = self.np_random, self.gamma, self.max_option_steps, self.deterministic_actions
         state, option_return, discount, k, fired = self._state, 0.0, 1.0, 0, False
+        assert state is not None  # step() checked it
         states, actions, rewards, betas = [state], [], [], []
         mask = self._mask if self._available is not None else None
         masks = [mask(state)] if mask is not None else None

@@ -10,7 +10,7 @@ gradient steps, ``learn``'s locals hold ``total_timesteps``, and ``get_env()`` r
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 
@@ -28,7 +28,7 @@ def convert_callback(callback: Any) -> BaseCallback | None:
     if callback is None or isinstance(callback, BaseCallback):
         return callback
     if isinstance(callback, list):
-        return CallbackList([convert_callback(c) for c in callback])
+        return CallbackList(cast(list[BaseCallback], [convert_callback(c) for c in callback]))
     if callable(callback):
         return ConvertCallback(callback)
     raise TypeError(f"callback must be a BaseCallback, a list of them or a callable, got {type(callback).__name__}")
@@ -56,7 +56,8 @@ class ValidationCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         if self.num_timesteps % self.eval_interval == 0:
-            self.model.validate(log=True)
+            trainer: Any = self.model  # the offline trainer, not an SB3 algorithm
+            trainer.validate(log=True)
         return True
 
 

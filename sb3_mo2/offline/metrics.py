@@ -82,7 +82,7 @@ def posterior_metrics(
             maze = None  # no position in the option state: no lift
     in_turn_fn = getattr(maze, "in_turn", None)
     # a grid geometry's bottleneck mask (an object with only the earlier in_junction is a maze)
-    in_bottleneck = getattr(maze, "in_bottleneck", None) or getattr(maze, "in_junction", None)
+    in_bottleneck: Any = getattr(maze, "in_bottleneck", None) or getattr(maze, "in_junction", None)
     position_index = None if position_dims is None else torch.as_tensor(position_dims, device=device)
     for batch in batches:
         states = batch.states.to(device)

@@ -57,6 +57,7 @@ from sb3_mo2.offline.settings import (  # noqa: F401 (CLIPPED_ACTION_THRESHOLD, 
     make_settings,
 )
 from sb3_mo2.offline.validation import validation_metrics
+from sb3_mo2.options.networks import LowLevelNetwork
 from sb3_mo2.options.policy import OptionPolicy, to_safe_metadata
 from sb3_mo2.options.support import PositionSupport
 from sb3_mo2.options.transition_model import TransitionModel
@@ -198,7 +199,9 @@ class OfflineOptionTrainer:
             ).to(self.device)
         if self.low_level_torso == "heading_frame":
             # pi^L normalises the ant's yaw-free proprioception itself: statistics of (up to 100k) training states
-            self.options.low_level.set_frame_statistics(self.dataset.train_state_sample(100_000, seed=self.seed))
+            low_level = self.options.low_level
+            assert isinstance(low_level, LowLevelNetwork)  # the frame torso is a Box pi^L's
+            low_level.set_frame_statistics(self.dataset.train_state_sample(100_000, seed=self.seed))
             # where the training data's x, y went: the "support" availability rule of these heading options
             self.options.position_support = PositionSupport.from_training_split(self.dataset)
         self.m = self.transition_model.max_log_prob if self.settings.m == "auto" else float(self.settings.m)

@@ -427,6 +427,7 @@ class _CappedHO2Recursion(torch.autograd.Function):
     ) -> torch.Tensor:
         """The adjoint loop in torch (devices other than the CPU, or numba off): ``[B, T, M, C]`` total gradients."""
         if cap > 0:
+            assert s_leave is not None and r_arrive is not None  # the switch terms exist below the cap
             s_leave_t = s_leave.transpose(0, 1).contiguous()
             r_arrive_t = r_arrive.transpose(0, 1).contiguous()
         r_stay_t = r_stay.transpose(0, 1).contiguous()

@@ -41,6 +41,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -102,6 +103,10 @@ class StateNormalizer(nn.Module):
     :param mean: per-dimension mean (e.g. of the training split); ``None`` for no normalisation
     :param std: per-dimension standard deviation; values below ``1e-6`` are replaced by 1
     """
+
+    # buffers, declared for type checkers (nn.Module holds them)
+    mean: torch.Tensor
+    std: torch.Tensor
 
     def __init__(self, state_dim: int, mean: torch.Tensor | None = None, std: torch.Tensor | None = None) -> None:
         super().__init__()
@@ -206,14 +211,25 @@ class LowLevelNetwork(nn.Module):
         with the rest: the direction is not given)
     """
 
+    # buffers and parameters, declared for type checkers (nn.Module holds them)
+    action_scale: torch.Tensor
+    action_bias: torch.Tensor
+    action_low: torch.Tensor
+    action_high: torch.Tensor
+    input_index: torch.Tensor
+    log_std_param: torch.Tensor
+    option_angles: torch.Tensor
+    frame_mean: torch.Tensor
+    frame_std: torch.Tensor
+
     def __init__(
         self,
         state_dim: int,
         action_dim: int,
         num_options: int,
         net_arch: Sequence[int],
-        action_low: Sequence[float] | torch.Tensor,
-        action_high: Sequence[float] | torch.Tensor,
+        action_low: Sequence[float] | torch.Tensor | np.ndarray,
+        action_high: Sequence[float] | torch.Tensor | np.ndarray,
         std_min: float = 0.01,
         std_max: float = 2.0,
         likelihood: str = "gaussian",
@@ -342,6 +358,7 @@ class LowLevelNetwork(nn.Module):
         relative = self.option_angles - yaw.unsqueeze(-1)  # [N, M]: each option's heading in the ant's frame
         directions = torch.stack([torch.cos(relative), torch.sin(relative)], dim=-1)  # [N, M, 2]
         first, *rest = self.trunk
+        assert isinstance(first, nn.Linear)
         proprio_dims = frame.feature_dim
         # the first layer's proprioception part once per state, its direction part per option
         h = F.linear(canon, first.weight[:, :proprio_dims], first.bias).unsqueeze(1)
@@ -471,6 +488,7 @@ class CategoricalLowLevelNetwork(nn.Module):
 
     likelihood = "categorical"
     sees_raw_states = False
+    input_index: torch.Tensor  # a buffer, declared for type checkers
 
     def __init__(
         self,

@@ -27,7 +27,8 @@ from __future__ import annotations
 import math
 import threading
 import weakref
-from typing import Any
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -71,6 +72,19 @@ class NumpyForward:
     _np_cache_key: list[int] | None
     _cached_tensors: list[torch.Tensor] | None
     _np_param_ids: frozenset[int]
+
+    if TYPE_CHECKING:  # what the torch module it is mixed into provides
+        normalizer: Any
+        controller: Any
+        low_level: Any
+        termination: Any
+
+        @property
+        def num_options(self) -> int: ...
+
+        def parameters(self, recurse: bool = True) -> Iterator[nn.Parameter]: ...
+
+        def buffers(self, recurse: bool = True) -> Iterator[torch.Tensor]: ...
 
     def act(
         self, state: np.ndarray, option: int, deterministic: bool = False, rng: np.random.Generator | None = None

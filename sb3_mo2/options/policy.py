@@ -438,11 +438,13 @@ class OptionPolicy(nn.Module, NumpyForward):
         """Heading-frame options (``low_level_torso="heading_frame"``): the world-frame compass heading each option
         walks, ``2 pi k / M`` radians (0 = +x, pi / 2 = +y; learned headings: their values); ``None`` for other pi^L
         (an optional part of OptionEnv's options protocol, read by the ``"support"`` availability rule)."""
-        if self.low_level.torso != "heading_frame":
+        low = self.low_level
+        if low.torso != "heading_frame":
             return None
-        if self.low_level.headings == "fixed":
+        assert isinstance(low, LowLevelNetwork)  # the frame torso is a Box pi^L's
+        if low.headings == "fixed":
             return 2 * np.pi * np.arange(self.num_options) / self.num_options
-        return np.mod(self.low_level.option_angles.detach().cpu().double().numpy(), 2 * np.pi)
+        return np.mod(low.option_angles.detach().cpu().double().numpy(), 2 * np.pi)
 
     def to_payload(self) -> dict[str, Any]:
         """What :meth:`save` writes: format tag, package version, config, metadata, CPU weights and, when set, the

@@ -20,6 +20,7 @@ them; outputs are new C-contiguous arrays.
 
 from __future__ import annotations
 
+import importlib
 import math
 from typing import Any
 
@@ -35,8 +36,9 @@ __all__ = [
     "unlimited_forward",
 ]
 
+numba: Any
 try:
-    import numba
+    numba = importlib.import_module("numba")
 except ImportError:  # pragma: no cover - numba is a dependency; the fallback keeps a broken install usable
     numba = None
 

@@ -99,7 +99,7 @@ class WithStallTermination(OptionsWrapper):
         return f"WithStallTermination({self.options!r}, window={self.window}, min_distance={self.min_distance})"
 
 
-def with_stall_termination(options: Any, stall: Sequence[float] | bool | None = True) -> Any:
+def with_stall_termination(options: Any, stall: Sequence[Any] | bool | None = True) -> Any:
     """Wrap ``options`` with stall termination.
 
     :param options: the options

@@ -39,6 +39,10 @@ class TransitionModel(nn.Module):
     :param state_std: state std for input normalisation and for the scale of the predicted offsets / spreads
     """
 
+    # buffers, declared for type checkers (nn.Module holds them)
+    target_index: torch.Tensor
+    target_scale: torch.Tensor
+
     def __init__(
         self,
         state_dim: int,
@@ -96,6 +100,7 @@ class TransitionModel(nn.Module):
             return t.detach() if detach_params else t
 
         first, *rest = self.net
+        assert isinstance(first, nn.Linear)
         weight, d_s, d_o = param(first.weight), self.state_dim, self.num_options
         x = F.linear(self.normalizer(states), weight[:, :d_s], param(first.bias))
         x = x + F.linear(options_onehot.to(states.dtype), weight[:, d_s : d_s + d_o])
