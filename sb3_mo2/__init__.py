@@ -9,10 +9,10 @@ the ant's heading frame and walker with the options (:mod:`sb3_mo2.ant.registrat
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 from sb3_mo2.ant.registration import register_ant
+from sb3_mo2.common.lazy import LazyExports
 from sb3_mo2.common.registration import ensure_robotics_registered, register_envs
 from sb3_mo2.version import __version__
 
@@ -62,14 +62,12 @@ _LAZY_EXPORTS: dict[str, str] = {
 __all__ = ["__version__", "register_envs", *_LAZY_EXPORTS]
 
 
+_EXPORTS = LazyExports(globals(), _LAZY_EXPORTS)
+
+
 def __getattr__(name: str) -> Any:
-    module_name = _LAZY_EXPORTS.get(name)
-    if module_name is None:
-        raise AttributeError(f"module 'sb3_mo2' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module_name), name)
-    globals()[name] = value
-    return value
+    return _EXPORTS.attribute(name)
 
 
 def __dir__() -> list[str]:
-    return sorted(__all__)
+    return _EXPORTS.names()

@@ -320,10 +320,11 @@ def test_the_sweep_commands_of_the_readme_and_the_docs_parse_and_name_packaged_s
             assert argv[0] in available_sweeps(), argv
 
 
-def test_ci_runs_the_readme_test_command_with_the_sweep_extra():
+def test_ci_runs_the_readme_test_command_with_the_sweep_extra_then_the_type_checker():
     readme = _bash_commands((REPO / "README.md").read_text())
-    ci = (REPO / ".ci" / "run").read_text().strip().splitlines()[-1]
-    assert 'pip install -e ".[dev,sweep]"' in readme and ci == 'pip install -e ".[dev,sweep]" && pytest'
+    ci = [line for line in (REPO / ".ci" / "run").read_text().splitlines() if line and not line.startswith("#")]
+    assert 'pip install -e ".[dev,sweep]"' in readme
+    assert ci[-2:] == ['pip install -e ".[dev,sweep]" && pytest', "mypy"]
 
 
 def test_a_local_offline_sweep_without_its_dataset_stops_before_it_starts(tmp_path, capsys):

@@ -13,8 +13,9 @@ torch).
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING, Any
+
+from sb3_mo2.common.lazy import LazyExports
 
 if TYPE_CHECKING:
     from sb3_mo2.ant.controller import AntWaypointController
@@ -32,14 +33,12 @@ _LAZY_EXPORTS = {
 }
 
 
+_EXPORTS = LazyExports(globals(), _LAZY_EXPORTS)
+
+
 def __getattr__(name: str) -> Any:
-    module_name = _LAZY_EXPORTS.get(name)
-    if module_name is None:
-        raise AttributeError(f"module 'sb3_mo2.ant' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module_name), name)
-    globals()[name] = value
-    return value
+    return _EXPORTS.attribute(name)
 
 
 def __dir__() -> list[str]:
-    return sorted(__all__)
+    return _EXPORTS.names()

@@ -25,13 +25,10 @@ __all__ = ["add_train_options", "run_train_options"]
 
 def add_train_options(sub: argparse._SubParsersAction) -> None:
     p = add_parser(sub, "train-options", "learn options offline with MO2, HO2 or HO2-lim")
-    p.add_argument(
-        "--method", choices=["mo2", "ho2", "ho2-lim"], default=None, help="objective (default: the config's, else mo2)"
-    )
-    p.add_argument("--dataset", default=None, help="Minari dataset id (default: the config's)")
+    p.add_argument("--method", choices=["mo2", "ho2", "ho2-lim"], help="objective (default: the config's, else mo2)")
+    p.add_argument("--dataset", help="Minari dataset id (default: the config's)")
     p.add_argument(
         "--config",
-        default=None,
         help="YAML config: a file, or the name of a packaged one, e.g. zoo_configs/options_pointmaze_cpu.yml or "
         "options_pointmaze_cpu (default: the generic setting of the dataset, sizes from its spaces; --print-config "
         "shows it)",
@@ -44,25 +41,22 @@ def add_train_options(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--steps",
         type=positive_int,
-        default=None,
         help="total gradient steps to reach, >= 1 (default: the config's total_steps; required with --resume)",
     )
-    p.add_argument("--seed", type=int, default=None, help="seeds initialisation, data split and sampling (default: 0)")
+    p.add_argument("--seed", type=int, help="seeds initialisation, data split and sampling (default: 0)")
     p.add_argument(
         "--alpha",
         type=finite_float,
-        default=None,
         help="MO2's predictability weight alpha (the O_pred weight; default: the config's, else 1.0)",
     )
-    p.add_argument("--max-switches", type=non_negative_int, default=None, help="switch cap N (HO2-lim; default 1)")
-    p.add_argument("--device", default=None, help="torch device: auto, cpu, cuda, cuda:1, ... (default: auto)")
+    p.add_argument("--max-switches", type=non_negative_int, help="switch cap N (HO2-lim; default 1)")
+    p.add_argument("--device", help="torch device: auto, cpu, cuda, cuda:1, ... (default: auto)")
     p.add_argument(
         "--save-path",
-        default=None,
         help="options file to write; the trainer checkpoint goes beside it as <stem>_trainer.pt "
         "(default: options_<method>.pt)",
     )
-    p.add_argument("--resume", default=None, help="continue from a trainer checkpoint (<stem>_trainer.pt or a periodic one)")
+    p.add_argument("--resume", help="continue from a trainer checkpoint (<stem>_trainer.pt or a periodic one)")
     p.add_argument(
         "--allow-dataset-change",
         action="store_true",
@@ -71,17 +65,14 @@ def add_train_options(sub: argparse._SubParsersAction) -> None:
     add_overwrite(
         p, "replace the options file and trainer checkpoint of an earlier run (and write over its periodic checkpoints)"
     )
-    p.add_argument("--checkpoint-dir", default=None, help="where periodic checkpoints go (default: the config's)")
+    p.add_argument("--checkpoint-dir", help="where periodic checkpoints go (default: the config's)")
     p.add_argument(
         "--keep-checkpoints",
         type=positive_int,
-        default=None,
         metavar="N",
         help="keep only the N latest periodic checkpoints, deleting older ones (default: the config's, else all)",
     )
-    p.add_argument(
-        "--tensorboard-log", default=None, help="tensorboard log root; each run gets its own subfolder (default: none)"
-    )
+    p.add_argument("--tensorboard-log", help="tensorboard log root; each run gets its own subfolder (default: none)")
     p.add_argument("--no-eval", action="store_true", help="skip the metrics table at the end")
     add_no_progress(p)
     add_num_threads(p)

@@ -225,6 +225,7 @@ class NumpyForward:
         states: np.ndarray,
         current_options: np.ndarray,
         deterministic: bool = False,
+        *,
         rng: np.random.Generator | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One call-and-return step for a batch of envs (the model of the paper's eqs. 1-2), in numpy.

@@ -28,14 +28,8 @@ def reference_params(
     detach_params: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``model._params`` the plain way: one first layer on the concatenated ``[s, o, a]``, the inputs broadcast to a
-    common shape first. The same function (mixture logits, means, standard deviations).
-
-    :param model: p~T
-    :param states: ``[..., D]``
-    :param options_onehot: ``[..., M]``
-    :param actions: ``[..., A]``
-    :param detach_params: block gradients into the model's parameters (they still reach the inputs)
-    """
+    common shape first. The same function (mixture logits, means, standard deviations) of the same arguments, the model
+    first."""
     shape = torch.broadcast_shapes(states.shape[:-1], options_onehot.shape[:-1], actions.shape[:-1])
     x = torch.cat(
         [
@@ -63,16 +57,7 @@ def reference_expected_log_prob(
     detach_params: bool = False,
 ) -> torch.Tensor:
     """``model.expected_log_prob`` through :func:`reference_params` and ``MixtureSameFamily``: the same estimate from the
-    same random draws.
-
-    :param model: p~T
-    :param states: ``[..., D]`` option start states
-    :param options_onehot: ``[..., M]``
-    :param actions: ``[..., A]``
-    :param generator: randomness of the K Gaussian draws
-    :param detach_params: block gradients into the model's parameters
-    :return: ``[...]``
-    """
+    same random draws, of the same arguments, the model first."""
     logits, means, sigmas = reference_params(model, states, options_onehot, actions, detach_params)
     noise = torch.randn(means.shape, generator=generator, dtype=means.dtype, device=means.device)
     draws = means + sigmas * noise
@@ -83,17 +68,5 @@ def reference_expected_log_prob(
 class ReferenceTransitionModel(TransitionModel):
     """A p~T whose network pass and O_pred expectation are the reference functions (same parameters, same function)."""
 
-    def _params(
-        self, states: torch.Tensor, options_onehot: torch.Tensor, actions: torch.Tensor, detach_params: bool = False
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        return reference_params(self, states, options_onehot, actions, detach_params)
-
-    def expected_log_prob(
-        self,
-        states: torch.Tensor,
-        options_onehot: torch.Tensor,
-        actions: torch.Tensor,
-        generator: torch.Generator | None = None,
-        detach_params: bool = False,
-    ) -> torch.Tensor:
-        return reference_expected_log_prob(self, states, options_onehot, actions, generator, detach_params)
+    _params = reference_params
+    expected_log_prob = reference_expected_log_prob

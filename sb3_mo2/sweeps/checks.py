@@ -74,6 +74,19 @@ class Checker:
     def fail(self, message: str) -> NoReturn:
         raise ValueError(f"sweep file {self.source}: {message}")
 
+    def mapping(self, name: str, value: Any, of: str) -> Mapping[Any, Any]:
+        """A section that is a mapping: ``value`` (``None``: an empty one), else a failure naming what it maps.
+
+        :param name: the section's key in the sweep file
+        :param value: what the file gives
+        :param of: what it maps, e.g. ``"key -> list of values"``
+        """
+        if value is None:
+            return {}
+        if not isinstance(value, Mapping):
+            self.fail(f"{name} must be a mapping of {of}, got {value!r}")
+        return value
+
 
 def is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(float(value))
@@ -97,12 +110,8 @@ def check_resources(check: Checker, resources: Any) -> dict[str, Any]:
 
 
 def check_search(check: Checker, search: Any) -> dict[str, dict[str, Any]]:
-    if search is None:
-        return {}
-    if not isinstance(search, Mapping):
-        check.fail(f"search must be a mapping of key -> distribution, got {search!r}")
     result = {}
-    for key, distribution in search.items():
+    for key, distribution in check.mapping("search", search, "key -> distribution").items():
         if not isinstance(distribution, Mapping) or len(distribution) != 1:
             check.fail(
                 f"search: {key} must be one of {{uniform: [low, high]}}, {{loguniform: [low, high]}}, "
@@ -126,12 +135,8 @@ def check_search(check: Checker, search: Any) -> dict[str, dict[str, Any]]:
 
 
 def check_grid(check: Checker, grid: Any) -> dict[str, list[Any]]:
-    if grid is None:
-        return {}
-    if not isinstance(grid, Mapping):
-        check.fail(f"grid must be a mapping of key -> list of values, got {grid!r}")
     result = {}
-    for key, values in grid.items():
+    for key, values in check.mapping("grid", grid, "key -> list of values").items():
         if not isinstance(values, list) or not values:
             check.fail(f"grid: {key} must be a non-empty list of values, got {values!r}")
         labels = [format_value(v) for v in values]
@@ -143,10 +148,7 @@ def check_grid(check: Checker, grid: Any) -> dict[str, list[Any]]:
 
 
 def check_linked(check: Checker, linked: Any, grid: Mapping[str, list[Any]]) -> dict[str, dict[str, dict[str, Any]]]:
-    if linked is None:
-        return {}
-    if not isinstance(linked, Mapping):
-        check.fail(f"linked must be a mapping of grid key -> grid value -> settings, got {linked!r}")
+    linked = check.mapping("linked", linked, "grid key -> grid value -> settings")
     result: dict[str, dict[str, dict[str, Any]]] = {}
     for key, table in linked.items():
         if key not in grid:
