@@ -194,6 +194,31 @@ def test_numpy_acting_follows_optimiser_steps_fused_ones_too(optimizer_kwargs):
         assert cache is None or policy._np_cache is cache
 
 
+def test_a_deep_copy_watches_its_own_weights():
+    import copy
+
+    policy = make_policy()
+    state = np.zeros(4, dtype=np.float32)
+    policy.termination_prob(state, 0)  # the original's numpy copies exist
+    twin = copy.deepcopy(policy)
+    optimiser = torch.optim.Adam(twin.parameters(), lr=0.5, **({"fused": True} if _has_fused_adam() else {}))
+    assert twin.termination_prob(state, 0) == policy.termination_prob(state, 0)
+    (-twin.evaluate(torch.as_tensor(state)[None], torch.zeros(1, 2)).termination_logits[0, 0]).backward()
+    optimiser.step()
+    with torch.no_grad():
+        beta = torch.sigmoid(twin.evaluate(torch.as_tensor(state)[None], torch.zeros(1, 2)).termination_logits[0, 0])
+    assert twin.termination_prob(state, 0) == pytest.approx(beta.item(), abs=1e-5)
+    assert twin.termination_prob(state, 0) != policy.termination_prob(state, 0)
+
+
+def _has_fused_adam() -> bool:
+    try:
+        torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], fused=True)
+    except (RuntimeError, ValueError):
+        return False
+    return True
+
+
 def test_call_and_return_numpy_refuses_other_low_level_networks():
     policy = make_policy(low_level_torso="shared")
     with pytest.raises(ValueError, match="supports the paper's pi"):

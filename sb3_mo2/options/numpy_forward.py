@@ -355,7 +355,7 @@ class NumpyForward:
         tensors = self._cached_tensors
         if tensors is None:
             tensors = self._cached_tensors = [*self.parameters(), *self.buffers()]
-        key = [t._version for t in tensors]
+        key = [id(self), *(t._version for t in tensors)]  # a deep copy (another id) builds and watches its own
         cache = self._np_cache
         if cache is None or key != self._np_cache_key:
             cache = self._np_cache = {}
