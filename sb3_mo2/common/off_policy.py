@@ -27,7 +27,7 @@ import sys
 import warnings
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any, ClassVar, TypedDict, TypeVar, Unpack
+from typing import Any, ClassVar, TypedDict, TypeVar
 
 import numpy as np
 import torch as th
@@ -39,6 +39,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import safe_mean
+from typing_extensions import Unpack
 
 from sb3_mo2.common.checks import check_float, check_int
 from sb3_mo2.common.defaults import DEFAULT_GAMMA

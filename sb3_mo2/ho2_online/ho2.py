@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from typing import Any, ClassVar, Unpack
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
@@ -36,6 +36,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch.profiler import record_function
+from typing_extensions import Unpack
 
 from sb3_mo2.common.checks import check_int
 from sb3_mo2.common.duals import clamp_duals, dual_value, new_dual
@@ -44,6 +45,7 @@ from sb3_mo2.ho2_online.buffers import SnippetReplayBuffer, SnippetSamples
 from sb3_mo2.ho2_online.losses import e_step, ho2_policy_loss, masked_mean, next_option_log_prior, sample_option_actions
 from sb3_mo2.ho2_online.policies import NO_OPTION, HO2Policy
 from sb3_mo2.options.inference import hindsight_option_posterior
+from sb3_mo2.options.networks import LowLevelNetwork
 
 __all__ = ["HO2Online", "MlpPolicy"]
 
@@ -419,9 +421,9 @@ class HO2Online(OptionOffPolicyAlgorithm):
                 q_all = policy.update_target_values(states, policy.clip_actions(sampled_all))  # [B T + B, M, K]
             with record_function("ho2/target_posterior_and_td"):
                 target_mean, target_log_std, sampled, q_sampled = map(snippet, (mean_all, log_std_all, sampled_all, q_all))
-                target_lp = policy.options_target.low_level.log_prob_from_params(
-                    actions.unsqueeze(-2), target_mean, target_log_std
-                )
+                target_low = policy.options_target.low_level
+                assert isinstance(target_low, LowLevelNetwork)  # HO2Online: Box actions, a Gaussian pi^L
+                target_lp = target_low.log_prob_from_params(actions.unsqueeze(-2), target_mean, target_log_std)
                 target_log_prior = hindsight_option_posterior(
                     target_lp, snippet(controller_all), snippet(termination_all)
                 ).log_prior
@@ -452,7 +454,9 @@ class HO2Online(OptionOffPolicyAlgorithm):
         with record_function("ho2/online_networks"):
             controller_logits, termination_logits, mean, log_std = policy.update_heads(policy.options, obs)
         with record_function("ho2/online_posterior"):
-            log_pi_low = policy.options.low_level.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
+            low = policy.options.low_level
+            assert isinstance(low, LowLevelNetwork)  # HO2Online: Box actions, a Gaussian pi^L
+            log_pi_low = low.log_prob_from_params(actions.unsqueeze(-2), mean, log_std)
             posterior = hindsight_option_posterior(log_pi_low, controller_logits, termination_logits)
         with record_function("ho2/m_step"):
             alpha_options = dual_value(self.log_alpha_options).squeeze()

@@ -13,8 +13,8 @@ is pi^C's most probable and the action is pi^L's mean. Actions are returned as s
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -25,7 +25,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_mo2.common.off_policy import fast_optimizer_kwargs
-from sb3_mo2.options.networks import mlp
+from sb3_mo2.options.networks import LowLevelNetwork, _BatchedLinear, mlp
 from sb3_mo2.options.policy import OptionPolicy
 
 __all__ = ["HO2Policy", "OptionCritic", "paper_option_heads"]
@@ -75,7 +75,8 @@ def paper_option_heads(options: OptionPolicy, states: th.Tensor) -> tuple[th.Ten
     """
     lead = states.shape[:-1]
     x = options.normalizer(states).reshape(-1, states.shape[-1])
-    controller, low = options.controller, options.low_level
+    # the paper's structure (_is_paper_structure) is a Gaussian pi^L with one torso per option
+    controller, low = options.controller, cast(LowLevelNetwork, options.low_level)
     num_options, action_dim = low.num_options, low.action_dim
     h = _mlp_forward([m for m in controller.torso if isinstance(m, nn.Linear)], x, final_linear=False)
     components = F.elu(th.addmm(controller.components.bias, h, controller.components.weight.t()), inplace=True)
@@ -87,7 +88,7 @@ def paper_option_heads(options: OptionPolicy, states: th.Tensor) -> tuple[th.Ten
     first_weight = low.first.weight.view(num_options, width, -1).transpose(1, 2)  # [M, D, H]
     h = th.baddbmm(low.first.bias.view(num_options, 1, width), x.expand(num_options, *x.shape), first_weight)
     h = F.elu(h, inplace=True)  # [M, N, H]
-    for layer in low.hidden:
+    for layer in cast("Iterable[_BatchedLinear]", low.hidden):
         h = F.elu(th.baddbmm(layer.bias, h, layer.weight), inplace=True)
     out = th.baddbmm(low.out.bias, h, low.out.weight).transpose(0, 1)  # [N, M, 2 A]
     mean = th.tanh(out[..., :action_dim]) * (low.mean_range * low.action_scale) + low.action_bias
@@ -172,6 +173,10 @@ class HO2Policy(BasePolicy):
         :func:`~sb3_mo2.common.off_policy.fast_optimizer_kwargs`)
     """
 
+    #: the action space's bounds (buffers registered in _build)
+    action_low: th.Tensor
+    action_high: th.Tensor
+
     def __init__(
         self,
         observation_space: spaces.Space,
@@ -246,8 +251,10 @@ class HO2Policy(BasePolicy):
             module.requires_grad_(False)
             module.train(False)
         optimizer_kwargs = fast_optimizer_kwargs(self.optimizer_class, self.optimizer_kwargs)
-        self.optimizer = self.optimizer_class(self.options.parameters(), lr=lr_schedule(1), **optimizer_kwargs)
-        self.critic_optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **optimizer_kwargs)
+        # SB3 types optimizer_class as type[Optimizer], whose own __init__ takes no lr; its subclasses do
+        optimizer_class = cast(Callable[..., th.optim.Optimizer], self.optimizer_class)
+        self.optimizer = optimizer_class(self.options.parameters(), lr=lr_schedule(1), **optimizer_kwargs)
+        self.critic_optimizer = optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **optimizer_kwargs)
         bounds = (th.as_tensor(self.action_space.low), th.as_tensor(self.action_space.high))  # type: ignore[attr-defined]
         self.register_buffer("action_low", bounds[0].float(), persistent=False)
         self.register_buffer("action_high", bounds[1].float(), persistent=False)
@@ -255,6 +262,7 @@ class HO2Policy(BasePolicy):
     def _set_initial_std(self, fraction: float) -> None:
         """Start pi^L's std at ``fraction`` of the half-width: the std head's bias, its weights scaled down 10x."""
         low = self.options.low_level
+        assert isinstance(low, LowLevelNetwork)  # _make_options: a Box action space's Gaussian pi^L
         half_width = (self.action_space.high - self.action_space.low) / 2  # type: ignore[attr-defined]
         std = np.clip(fraction * half_width, 1.01 * self.std_min, 0.99 * self.std_max)
         share = (np.log(std) - low.log_std_min) / (low.log_std_max - low.log_std_min)  # sigmoid of the head's output

@@ -353,20 +353,29 @@ class OptionReplayBuffer(_OptionBufferMixin, ReplayBuffer):
                 self.full = True
             self.pos = int((self.pos + k) % self.buffer_size)
 
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> OptionReplayBufferSamples:
+    # ignored override: SB3 annotates _get_samples with its own sample NamedTuples, which a NamedTuple cannot subclass
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> OptionReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
         rewards, discounts, last = self._sampled_returns(batch_inds, env_indices, env)
-        data = (
-            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
-            self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(self.next_observations[last, env_indices, :], env),
-            (self.dones[last, env_indices] * (1 - self.timeouts[last, env_indices])).reshape(-1, 1),
-            rewards,
-            discounts,
-            self.betas[last, env_indices].reshape(-1, 1),  # 1 in "smdp" mode, the only one with n_steps > 1
-        )
+        obs = self._normalize_obs(self.observations[batch_inds, env_indices, :], env)
+        next_obs = self._normalize_obs(self.next_observations[last, env_indices, :], env)
+        assert isinstance(obs, np.ndarray) and isinstance(next_obs, np.ndarray)
+        dones = self.dones[last, env_indices] * (1 - self.timeouts[last, env_indices])
         masks, next_masks = self._sampled_masks(batch_inds, env_indices, last)
-        return OptionReplayBufferSamples(*tuple(map(self.to_torch, data)), action_masks=masks, next_action_masks=next_masks)
+        return OptionReplayBufferSamples(
+            observations=self.to_torch(obs),
+            actions=self.to_torch(self.actions[batch_inds, env_indices, :]),
+            next_observations=self.to_torch(next_obs),
+            dones=self.to_torch(dones.reshape(-1, 1)),
+            rewards=self.to_torch(rewards),
+            discounts=self.to_torch(discounts),
+            # betas: 1 in "smdp" mode, the only one with n_steps > 1
+            betas=self.to_torch(self.betas[last, env_indices].reshape(-1, 1)),
+            action_masks=masks,
+            next_action_masks=next_masks,
+        )
 
 
 class OptionDictReplayBuffer(_OptionBufferMixin, DictReplayBuffer):

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numbers
 import warnings
-from typing import Any, ClassVar, Unpack
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
@@ -35,6 +35,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import FloatSchedule, get_parameters_by_name, polyak_update
+from typing_extensions import Unpack
 
 from sb3_mo2.common.checks import check_float
 from sb3_mo2.common.duals import clamp_duals, dual_value, new_dual, set_dual_grad
@@ -474,7 +475,9 @@ class MPO(OptionOffPolicyAlgorithm):
         """Target actor and critic at s (for the E-step) and the TD targets (bootstrap at s'), for every row of ``data``."""
         # One pass of each target network over [s, s'].
         if isinstance(data.observations, dict):
-            both = {key: th.cat([data.observations[key], data.next_observations[key]]) for key in data.observations}
+            both: th.Tensor | dict[str, th.Tensor] = {
+                key: th.cat([data.observations[key], data.next_observations[key]]) for key in data.observations
+            }
         else:
             both = th.cat([data.observations, data.next_observations])
         target_logits, next_target_logits = self.actor_target(both).chunk(2)

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from collections.abc import Callable
+from typing import Any, ClassVar, cast
 
 import numpy as np
 import torch as th
@@ -184,6 +185,7 @@ class MPOPolicy(BasePolicy):
     actor_target: CategoricalActor
     critic: DiscreteCritic
     critic_target: DiscreteCritic
+    action_space: spaces.Discrete  # __init__ refuses other spaces
 
     def __init__(
         self,
@@ -244,7 +246,7 @@ class MPOPolicy(BasePolicy):
         self.critic_target.requires_grad_(False)
         # One optimizer, one parameter group per network (MPO adds the duals as a third group): a single step per
         # update instead of one per network matters for these small, overhead-bound networks.
-        self.optimizer = self.optimizer_class(
+        self.optimizer = self._optimizer_class()(
             [
                 {"params": list(self.actor.parameters()), "name": "actor"},
                 {"params": list(self.critic.parameters()), "name": "critic"},
@@ -270,7 +272,7 @@ class MPOPolicy(BasePolicy):
             [p for p, q in zip(self.critic_target.parameters(), self.critic.parameters(), strict=True) if q.requires_grad],
             with_grad=False,
         )
-        self.optimizer = self.optimizer_class(
+        self.optimizer = self._optimizer_class()(
             [
                 {"params": [self.flat_actor.data], "name": "actor", "lr": groups.get("actor", self.optimizer.defaults["lr"])},
                 {
@@ -282,6 +284,10 @@ class MPOPolicy(BasePolicy):
             lr=self.optimizer.defaults["lr"],
             **self._optimizer_kwargs(),
         )
+
+    def _optimizer_class(self) -> Callable[..., th.optim.Optimizer]:
+        # SB3 types optimizer_class as type[Optimizer], whose own __init__ takes no lr; its subclasses do
+        return cast(Callable[..., th.optim.Optimizer], self.optimizer_class)
 
     def _optimizer_kwargs(self) -> dict[str, Any]:
         return fast_optimizer_kwargs(self.optimizer_class, self.optimizer_kwargs)
@@ -337,7 +343,9 @@ class MPOPolicy(BasePolicy):
             raise ValueError("MPOPolicy.predict: every row of action_masks needs at least one available action")
         with th.no_grad():
             actions = self._predict(obs_tensor, deterministic, th.as_tensor(masks, device=self.device))
-        actions_np = actions.cpu().numpy().reshape((-1, *self.action_space.shape))
+        shape = self.action_space.shape
+        assert shape is not None  # gymnasium types Space.shape as optional; a Discrete space's is ()
+        actions_np = actions.cpu().numpy().reshape((-1, *shape))
         if not vectorized_env:
             actions_np = actions_np.squeeze(axis=0)
         return actions_np, state
