@@ -342,3 +342,17 @@ def test_the_checkpoint_file_has_its_own_module(pointmaze_dataset_id, tmp_path):
     assert fresh.num_steps == 2
     state, reference = fresh.options.state_dict(), trainer.options.state_dict()
     assert all(torch.equal(state[k], reference[k]) for k in reference)
+
+
+def test_pred_warmup_trains_as_ho2_then_adds_o_pred(pointmaze_dataset_id):
+    """MO2 with ``pred_warmup_steps=N`` is HO2 for its first N steps (the same parameters, bit for bit), then O_pred."""
+    mo2 = MO2(pointmaze_dataset_id, alpha=0.5, pred_warmup_steps=3, seed=2, **TINY)
+    ho2 = HO2(mo2.dataset, seed=2, seq_len=None, **{k: v for k, v in TINY.items() if k != "seq_len"})
+    assert "pred" not in mo2.train_step()  # step 0 of the warm-up (train_step does not count steps; learn does)
+    mo2 = MO2(pointmaze_dataset_id, alpha=0.5, pred_warmup_steps=3, seed=2, **TINY)
+    mo2.learn(3, progress_bar=False)
+    ho2.learn(3, progress_bar=False)
+    for (name, a), (_, b) in zip(mo2.options.state_dict().items(), ho2.options.state_dict().items()):
+        assert torch.equal(a, b), name
+    assert "pred" in mo2.train_step()  # after the warm-up, O_pred joins the loss
+    assert mo2.config()["pred_warmup_steps"] == 3 and "pred_warmup_steps" not in ho2.config()

@@ -128,6 +128,8 @@ class TrainerSettings:
         starts only options whose heading the data takes at that state (0: off)
     :param heading_termination_weight: also train beta to fire where the label changes, ``w_beta`` times the
         log-likelihood of ``[label_t != label_{t-1}]`` under ``beta(s_t, label_{t-1})`` (0: off)
+    :param pred_warmup_steps: MO2 leaves O_pred out for this many first steps (the options form under O_bc alone, as
+        HO2's), then weighs it by alpha; beyond the paper (0: from the first step, the paper's)
     :param pred_fraction: MO2's O_pred is estimated on this share of the (b, t) of a batch, drawn uniformly (an
         unbiased estimate; 1: all of them, exact). p~T's pass over ``[B, T, M]`` inputs is the step's largest part
     :param normalize_states: normalise network inputs with the training split's state mean / std
@@ -192,6 +194,7 @@ class TrainerSettings:
     heading_controller_weight: float = 0.0
     heading_termination_weight: float = 0.0
     pred_fraction: float = 1.0
+    pred_warmup_steps: int = 0
     normalize_states: bool = True
     censored_targets: str = "drop"
     max_grad_norm: float | None = None
@@ -287,6 +290,7 @@ class TrainerSettings:
                 "heading_controller_weight / heading_termination_weight act through the heading labels: also set "
                 "heading_weight > 0 or heading_warm_start_steps > 0"
             )
+        self._set("pred_warmup_steps", check_int("pred_warmup_steps", self.pred_warmup_steps, minimum=0))
         pred_fraction = check_float("pred_fraction", self.pred_fraction)
         if not 0.0 < pred_fraction <= 1.0:
             raise ValueError(f"pred_fraction must be in (0, 1], got {pred_fraction}")
@@ -468,6 +472,8 @@ class TrainerSettings:
             del values["torch_compile"]  # how a run executes, not what it learns: files without it stay as they were
         if self.observation is None:
             del values["observation"]  # the default spec: files of the two maze datasets before specs stay as they were
+        if not self.pred_warmup_steps:
+            del values["pred_warmup_steps"]  # O_pred from the first step: files from before the setting stay as they were
         if self.low_level_headings == "fixed":
             del values["low_level_headings"]  # the given headings: files from before the setting stay as they were
         values.update((name, getattr(self, name)) for name in _CONFIG_LAST)

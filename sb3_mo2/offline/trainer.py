@@ -376,6 +376,13 @@ class OfflineOptionTrainer:
         self._compile_pending = False
         return stats
 
+    def _objective_kwargs(self) -> dict[str, Any]:
+        """The step's loss settings; alpha 0 during ``pred_warmup_steps``."""
+        kwargs = self.settings.objective_kwargs()
+        if self.num_steps < self.settings.pred_warmup_steps:
+            kwargs["alpha"] = 0.0
+        return kwargs
+
     def _optimise(self, batch: Any, labels: torch.Tensor | None, warm_start: bool, weight: float) -> dict[str, float]:
         """The losses of one batch, their backward pass and both optimiser updates; returns the step's statistics."""
         losses = compute_losses(
@@ -389,7 +396,7 @@ class OfflineOptionTrainer:
             heading_labels=labels,
             heading_weight=weight,
             warm_start=warm_start,
-            **self.settings.objective_kwargs(),
+            **self._objective_kwargs(),
         )
         self.options_optimizer.zero_grad(set_to_none=True)
         self.transition_optimizer.zero_grad(set_to_none=True)
